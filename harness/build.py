@@ -1,0 +1,180 @@
+"""Build FMUs from the Modelica models: ``python -m harness build``.
+
+Pipeline: Modelica front end (:mod:`harness.frontend`) -> causalisation
+(:mod:`harness.symbolic`) -> C code (:mod:`harness.codegen`) + the bench's FMI runtime
+(``harness/runtime``) -> gcc -> FMU archive. For every model an FMI 2.0 and an FMI 3.0
+FMU are written, each with Model Exchange and Co-Simulation interfaces, an
+x86_64-linux binary and the C sources. The instantiation token is derived from the
+Modelica source and the tool versions, so an unchanged model rebuilds to the same
+modelDescription.
+
+An FMU is assembled in a temporary folder and moved into place only when complete: a
+failing build leaves no partial file in the output folder.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import uuid
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from .errors import BuildError, CompilerNotFoundError
+from .frontend import ModelicaFrontend, get_frontend
+from .modeldesc import build_description, model_description
+from .symbolic import ExplicitModel, causalize
+from . import codegen
+
+RUNTIME = Path(__file__).with_name("runtime")
+PLATFORM_DIR = {2: "linux64", 3: "x86_64-linux"}
+CFLAGS = ["-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-std=c99", "-D_POSIX_C_SOURCE=200809L"]
+__version__ = "0.1.0"
+
+
+@dataclass(frozen=True)
+class BuildResult:
+    """FMUs built from one Modelica model."""
+
+    model: str
+    source: Path
+    fmus: dict[int, Path]  #: FMI version -> FMU path
+    token: str
+
+
+def find_compiler() -> str:
+    """The C compiler: ``$CC`` or ``gcc`` or ``cc`` on the PATH."""
+    candidates = [os.environ["CC"]] if os.environ.get("CC") else ["gcc", "cc"]
+    for c in candidates:
+        path = shutil.which(c)
+        if path:
+            return path
+    raise CompilerNotFoundError(
+        f"no C compiler found (looked for {', '.join(candidates)} on PATH); install gcc "
+        "(e.g. 'apt-get install gcc') or set CC to the compiler's path")
+
+
+def fmi_headers(version: int) -> list[Path]:
+    """The FMI standard headers, as shipped with FMPy."""
+    import fmpy
+
+    d = Path(fmpy.__file__).parent / "c-code"
+    names = (["fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"] if version == 2 else
+             ["fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h"])
+    paths = [d / n for n in names]
+    missing = [str(p) for p in paths if not p.exists()]
+    if missing:
+        raise BuildError(f"FMI headers not found: {', '.join(missing)}")
+    return paths
+
+
+def instantiation_token(em: ExplicitModel, tool: str) -> str:
+    digest = hashlib.sha256((em.flat.source_hash + "\0" + tool).encode()).digest()
+    return "{" + str(uuid.UUID(bytes=digest[:16], version=5)) + "}"
+
+
+def _zip_dir(src: Path, dest: Path) -> None:
+    """Deterministic zip: sorted entries, fixed timestamps."""
+    with zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zf:
+        for path in sorted(p for p in src.rglob("*") if p.is_file()):
+            info = zipfile.ZipInfo(str(path.relative_to(src)), date_time=(2000, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            zf.writestr(info, path.read_bytes())
+
+
+def _compile(cc: str, sources: list[Path], include: Path, out: Path) -> None:
+    cmd = [cc, *CFLAGS, f"-I{include}", *map(str, sources), "-o", str(out), "-lm"]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    except FileNotFoundError:
+        raise CompilerNotFoundError(f"the C compiler {cc!r} could not be run") from None
+    if proc.returncode != 0:
+        raise BuildError(f"C compilation failed ({' '.join(cmd)}):\n{proc.stderr[-4000:]}")
+
+
+def build_model(mo_file: Path, out_dir: Path, frontend: ModelicaFrontend | None = None,
+                fmi_versions: tuple[int, ...] = (2, 3)) -> BuildResult:
+    """Compile one ``.mo`` file into FMUs ``out_dir/fmi<N>/<Model>.fmu``.
+
+    Raises
+    ------
+    ModelicaSyntaxError
+        The file does not parse (file, line and column in the message).
+    UnsupportedConstructError
+        The model uses something the front end or the runtime cannot translate.
+    CompilerNotFoundError, BuildError
+        No C compiler, or compilation failed.
+    """
+    mo_file = Path(mo_file)
+    frontend = frontend or get_frontend("pymoca")
+    cc = find_compiler()
+    flat = frontend.flatten(mo_file)
+    em = causalize(flat)
+    tool = f"manifold-stability bench {__version__} ({frontend.version()})"
+    token = instantiation_token(em, tool)
+    fmus: dict[int, Path] = {}
+    out_dir = Path(out_dir)
+    with tempfile.TemporaryDirectory(prefix="bench-build-") as tmp:
+        tmp = Path(tmp)
+        gen_dir = tmp / "gen"
+        generated = codegen.generate_sources(em, token, gen_dir)
+        for version in fmi_versions:
+            root = tmp / f"fmi{version}"
+            src = root / "sources"
+            src.mkdir(parents=True)
+            for name in generated:
+                shutil.copy(gen_dir / name, src / name)
+            runtime = ["model_core.c", "model_core.h", f"fmi{version}_api.c"]
+            for name in runtime:
+                shutil.copy(RUNTIME / name, src / name)
+            for h in fmi_headers(version):
+                shutil.copy(h, src / h.name)
+            sources = sorted(p.name for p in src.iterdir())
+            bin_dir = root / "binaries" / PLATFORM_DIR[version]
+            bin_dir.mkdir(parents=True)
+            _compile(cc, [src / n for n in sources if n.endswith(".c")], src, bin_dir / f"{flat.name}.so")
+            (root / "modelDescription.xml").write_bytes(
+                model_description(em, version, token, tool, sources))
+            if version == 3:
+                (src / "buildDescription.xml").write_bytes(build_description(flat.name, sources))
+            doc = root / "documentation"
+            doc.mkdir()
+            (doc / "index.html").write_text(
+                f"<html><body><h1>{flat.name}</h1><p>{flat.description}</p>{flat.documentation}"
+                f"<p>Built from {mo_file.name} by {tool}.</p></body></html>\n", encoding="utf-8")
+            archive = tmp / f"{flat.name}.fmi{version}.fmu"
+            _zip_dir(root, archive)
+            fmus[version] = archive
+        # everything built: move into place
+        final: dict[int, Path] = {}
+        for version, archive in fmus.items():
+            dest_dir = out_dir / f"fmi{version}"
+            dest_dir.mkdir(parents=True, exist_ok=True)
+            dest = dest_dir / f"{flat.name}.fmu"
+            staging = dest_dir / f".{flat.name}.fmu.partial"
+            shutil.copy(archive, staging)
+            os.replace(staging, dest)
+            final[version] = dest
+    return BuildResult(model=flat.name, source=mo_file, fmus=final, token=token)
+
+
+def build_all(models_dir: Path, out_dir: Path, stream=sys.stderr) -> tuple[list[BuildResult], list[str]]:
+    """Build every ``*.mo`` in ``models_dir``; returns the results and the error messages."""
+    results, errors = [], []
+    for mo in sorted(Path(models_dir).glob("*.mo")):
+        try:
+            res = build_model(mo, out_dir)
+        except Exception as exc:  # one broken model must not stop the others
+            msg = str(exc)
+            errors.append(msg)
+            print(f"error: {msg}", file=stream)
+            continue
+        results.append(res)
+        for v, p in sorted(res.fmus.items()):
+            print(f"built {p} (FMI {v}.0, ME+CS)", file=stream)
+    return results, errors

@@ -1,0 +1,294 @@
+/* See model_core.h. The embedded integrator of doStep is an extrapolated linearly
+ * implicit Euler method (the LIMEX/SEULEX family, a W-method that uses the generated
+ * Jacobian df/dx): for a macro step H the linearly implicit Euler scheme
+ *     (I - h J) (y_{m+1} - y_m) = h f(t_m, y_m) + h^2 df/dt,   h = H / n_j
+ * is run with n_j = 1, 2, ..., K substeps; Aitken-Neville extrapolation of the K results
+ * in h gives order K, and the difference of the two highest-order results is the local
+ * error estimate that controls H. K = 4. Each stage solves with an LU factorisation of
+ * (I - h J), so stiff modes (damped distal links, Baumgarte poles) do not limit H. */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "model_core.h"
+#include "model_gen.h"
+
+#define K_EXTRAP 4
+#define MAX_STEPS_PER_CALL 2000000L
+
+static const double *P(const Core *m) { return m->v + OFF_P; }
+static const double *X(const Core *m) { return m->v + OFF_X; }
+static const double *U(const Core *m) { return m->v + OFF_U; }
+
+void core_log(Core *m, int status, const char *category, const char *fmt, ...) {
+    char buf[1024];
+    va_list ap;
+    if (!m->logger) return;
+    if (!m->logging_on && status == CORE_OK) return;
+    va_start(ap, fmt);
+    vsnprintf(buf, sizeof buf, fmt, ap);
+    va_end(ap);
+    m->logger(m->log_env, status, category, buf);
+}
+
+void core_reset(Core *m) {
+    memcpy(m->v, START_VALUES, sizeof(double) * N_VARS);
+    m->time = DEFAULT_START_TIME;
+    m->dirty = 1;
+    m->mode = MODE_INSTANTIATED;
+    m->rtol = DEFAULT_TOLERANCE;
+    m->h_next = 0.0;
+    m->n_steps = m->n_rejected = m->n_f = m->n_jac = 0;
+}
+
+void core_init(Core *m, const char *name, int is_cs, void *env, CoreLogger logger, int logging_on) {
+    memset(m, 0, sizeof *m);
+    strncpy(m->instance_name, name ? name : "", sizeof m->instance_name - 1);
+    m->is_cs = is_cs;
+    m->log_env = env;
+    m->logger = logger;
+    m->logging_on = logging_on;
+    core_reset(m);
+}
+
+/* f(t, x) with the inputs and parameters held in m */
+static int eval_f(Core *m, double t, const double *x, double *xdot) {
+    m->arg[0] = &t; m->arg[1] = x; m->arg[2] = U(m); m->arg[3] = P(m);
+    m->res[0] = xdot;
+    m->n_f++;
+    return MODEL_ODE(m->arg, m->res, m->iw, m->w, 0);
+}
+
+/* J = df/dx (column-major, N_X x N_X) and ft = df/dt */
+static int eval_jac(Core *m, double t, const double *x, double *J, double *ft) {
+    m->arg[0] = &t; m->arg[1] = x; m->arg[2] = U(m); m->arg[3] = P(m);
+    m->res[0] = J; m->res[1] = ft;
+    m->n_jac++;
+    return MODEL_JAC(m->arg, m->res, m->iw, m->w, 0);
+}
+
+CoreStatus core_update(Core *m) {
+    double t = m->time;
+    if (!m->dirty) return CORE_OK;
+    m->arg[0] = &t; m->arg[1] = X(m); m->arg[2] = U(m); m->arg[3] = P(m);
+    m->res[0] = m->v + OFF_DX;
+    m->res[1] = m->v + OFF_Z;
+    m->res[2] = m->v + OFF_CP;
+    if (MODEL_ALL(m->arg, m->res, m->iw, m->w, 0)) {
+        core_log(m, CORE_ERROR, "logStatusError", "evaluation of the model equations failed");
+        return CORE_ERROR;
+    }
+    m->dirty = 0;
+    return CORE_OK;
+}
+
+int core_is_settable(const Core *m, unsigned int vr) {
+    if (vr >= N_VARS) return 0;
+    if (vr >= OFF_U && vr < OFF_U + N_U) return 1;                        /* inputs: always */
+    if (vr < OFF_P + N_P)                                                  /* parameters */
+        return m->mode == MODE_INSTANTIATED || m->mode == MODE_INITIALIZATION;
+    if (vr >= OFF_X && vr < OFF_X + N_X)                                   /* states: initial="exact" */
+        return m->mode == MODE_INSTANTIATED || m->mode == MODE_INITIALIZATION;
+    return 0;
+}
+
+CoreStatus core_set(Core *m, const unsigned int vr[], size_t n, const double value[]) {
+    size_t i;
+    for (i = 0; i < n; i++) {
+        if (vr[i] >= N_VARS) {
+            core_log(m, CORE_ERROR, "logStatusError", "unknown value reference %u", vr[i]);
+            return CORE_ERROR;
+        }
+        if (!core_is_settable(m, vr[i])) {
+            core_log(m, CORE_ERROR, "logStatusError",
+                     "variable %s (value reference %u) cannot be set in this state",
+                     VAR_NAMES[vr[i]], vr[i]);
+            return CORE_ERROR;
+        }
+    }
+    for (i = 0; i < n; i++) m->v[vr[i]] = value[i];
+    if (n) m->dirty = 1;
+    return CORE_OK;
+}
+
+CoreStatus core_get(Core *m, const unsigned int vr[], size_t n, double value[]) {
+    size_t i;
+    if (core_update(m) != CORE_OK) return CORE_ERROR;
+    for (i = 0; i < n; i++) {
+        if (vr[i] == VR_TIME) { value[i] = m->time; continue; }
+        if (vr[i] >= N_VARS) {
+            core_log(m, CORE_ERROR, "logStatusError", "unknown value reference %u", vr[i]);
+            return CORE_ERROR;
+        }
+        value[i] = m->v[vr[i]];
+    }
+    return CORE_OK;
+}
+
+/* ---- dense LU with partial pivoting (column-major A, n x n) ---- */
+static int lu_factor(double *A, int *piv, int n) {
+    int i, j, k;
+    for (k = 0; k < n; k++) {
+        int p = k;
+        double amax = fabs(A[k + k * n]);
+        for (i = k + 1; i < n; i++)
+            if (fabs(A[i + k * n]) > amax) { amax = fabs(A[i + k * n]); p = i; }
+        piv[k] = p;
+        if (amax == 0.0 || !isfinite(amax)) return -1;
+        if (p != k)
+            for (j = 0; j < n; j++) { double t = A[k + j * n]; A[k + j * n] = A[p + j * n]; A[p + j * n] = t; }
+        for (i = k + 1; i < n; i++) A[i + k * n] /= A[k + k * n];
+        for (j = k + 1; j < n; j++) {
+            double akj = A[k + j * n];
+            if (akj != 0.0)
+                for (i = k + 1; i < n; i++) A[i + j * n] -= A[i + k * n] * akj;
+        }
+    }
+    return 0;
+}
+
+static void lu_solve(const double *A, const int *piv, int n, double *b) {
+    int i, k;
+    for (k = 0; k < n; k++) {
+        if (piv[k] != k) { double t = b[k]; b[k] = b[piv[k]]; b[piv[k]] = t; }
+        for (i = k + 1; i < n; i++) b[i] -= A[i + k * n] * b[k];
+    }
+    for (k = n - 1; k >= 0; k--) {
+        b[k] /= A[k + k * n];
+        for (i = 0; i < k; i++) b[i] -= A[i + k * n] * b[k];
+    }
+}
+
+/* One extrapolated step of size H from (t, y). Returns 0 on success, -1 when a stage
+ * failed (singular matrix, non-finite values); *err is the scaled error norm. */
+static int limex_step(Core *m, double t, const double *y, double H, double *ynew, double *err) {
+    double J[N_X * N_X > 0 ? N_X * N_X : 1], ft[N_X > 0 ? N_X : 1], f0[N_X > 0 ? N_X : 1];
+    double W[N_X * N_X > 0 ? N_X * N_X : 1], T[K_EXTRAP][K_EXTRAP][N_X > 0 ? N_X : 1];
+    double yy[N_X > 0 ? N_X : 1], rhs[N_X > 0 ? N_X : 1];
+    int piv[N_X > 0 ? N_X : 1];
+    int i, j, l, s, n = N_X;
+    double sum = 0.0;
+
+    if (eval_f(m, t, y, f0) || eval_jac(m, t, y, J, ft)) return -1;
+    for (j = 0; j < K_EXTRAP; j++) {
+        int nj = j + 1;                       /* harmonic sequence 1, 2, 3, 4 */
+        double h = H / nj;
+        for (i = 0; i < n * n; i++) W[i] = -h * J[i];
+        for (i = 0; i < n; i++) W[i + i * n] += 1.0;
+        if (lu_factor(W, piv, n)) return -1;
+        memcpy(yy, y, sizeof(double) * n);
+        for (s = 0; s < nj; s++) {
+            if (s == 0) memcpy(rhs, f0, sizeof(double) * n);
+            else if (eval_f(m, t + s * h, yy, rhs)) return -1;
+            for (i = 0; i < n; i++) rhs[i] = h * rhs[i] + h * h * ft[i];
+            lu_solve(W, piv, n, rhs);
+            for (i = 0; i < n; i++) yy[i] += rhs[i];
+        }
+        memcpy(T[j][0], yy, sizeof(double) * n);
+        /* Aitken-Neville extrapolation to h -> 0 */
+        for (l = 1; l <= j; l++) {
+            double ratio = (double)nj / (double)(nj - l) - 1.0;
+            for (i = 0; i < n; i++)
+                T[j][l][i] = T[j][l - 1][i] + (T[j][l - 1][i] - T[j - 1][l - 1][i]) / ratio;
+        }
+    }
+    for (i = 0; i < n; i++) {
+        double yk = T[K_EXTRAP - 1][K_EXTRAP - 1][i];
+        double sc = m->rtol * (STATE_NOMINALS[i] + fmax(fabs(y[i]), fabs(yk)));
+        double e = (yk - T[K_EXTRAP - 1][K_EXTRAP - 2][i]) / sc;
+        if (!isfinite(yk)) return -1;
+        sum += e * e;
+        ynew[i] = yk;
+    }
+    *err = n ? sqrt(sum / n) : 0.0;
+    return 0;
+}
+
+CoreStatus core_do_step(Core *m, double t0, double H) {
+    double *x = m->v + OFF_X;
+    double t = t0, tend = t0 + H, h, ynew[N_X > 0 ? N_X : 1], err;
+    long steps = 0;
+    if (H < 0) {
+        core_log(m, CORE_ERROR, "logStatusError", "negative communication step %g", H);
+        return CORE_ERROR;
+    }
+    if (N_X == 0 || H == 0) { m->time = tend; m->dirty = 1; return CORE_OK; }
+    h = m->h_next > 0 ? fmin(m->h_next, H) : fmin(H, 1e-4);
+    while (tend - t > 1e-13 * fmax(1.0, fabs(tend))) {
+        double hs = fmin(h, tend - t), fac;
+        int last = (hs >= tend - t);
+        int bad = limex_step(m, t, x, hs, ynew, &err);
+        if (++steps > MAX_STEPS_PER_CALL) {
+            core_log(m, CORE_ERROR, "logStatusError",
+                     "integrator: more than %ld steps in one doStep at t = %.17g", MAX_STEPS_PER_CALL, t);
+            return CORE_ERROR;
+        }
+        if (bad || err > 1.0) {
+            m->n_rejected++;
+            h = hs * (bad ? 0.25 : fmax(0.2, 0.9 * pow(err, -1.0 / K_EXTRAP)));
+            if (h < 1e-14 * fmax(1.0, fabs(t))) {
+                core_log(m, CORE_ERROR, "logStatusError",
+                         "integrator: step size underflow at t = %.17g (%s)", t,
+                         bad ? "the states or the iteration matrix are not finite" : "error test failed");
+                m->time = t;
+                m->dirty = 1;
+                return CORE_ERROR;
+            }
+            continue;
+        }
+        memcpy(x, ynew, sizeof(double) * N_X);
+        t = last ? tend : t + hs;
+        m->n_steps++;
+        fac = err > 0 ? fmin(4.0, fmax(0.2, 0.9 * pow(err, -1.0 / K_EXTRAP))) : 4.0;
+        /* a step shortened to hit tend does not shrink the proposal */
+        h = last && hs < h ? fmax(h, hs * fac) : hs * fac;
+    }
+    m->h_next = h;
+    m->time = tend;
+    m->dirty = 1;
+    return CORE_OK;
+}
+
+CoreStatus core_directional_derivative(Core *m, const unsigned int unknowns[], size_t n_unknowns,
+                                       const unsigned int knowns[], size_t n_knowns,
+                                       const double seed[], double sensitivity[]) {
+    /* D = d(der(x), z) / d(x, u), column-major (N_X + N_Z) x (N_X + N_U) */
+    static const int NR = N_X + N_Z;
+    double D[(N_X + N_Z) * (N_X + N_U) > 0 ? (N_X + N_Z) * (N_X + N_U) : 1];
+    double t = m->time;
+    size_t i, j;
+    m->arg[0] = &t; m->arg[1] = X(m); m->arg[2] = U(m); m->arg[3] = P(m);
+    m->res[0] = D;
+    if (MODEL_DD(m->arg, m->res, m->iw, m->w, 0)) return CORE_ERROR;
+    for (i = 0; i < n_unknowns; i++) {
+        unsigned int a = unknowns[i];
+        int row;
+        double s = 0.0;
+        if (a >= OFF_DX && a < OFF_DX + N_X) row = (int)(a - OFF_DX);
+        else if (a >= OFF_Z && a < OFF_Z + N_Z) row = N_X + (int)(a - OFF_Z);
+        else if (a >= OFF_X && a < OFF_X + N_X) row = -1 - (int)(a - OFF_X);   /* state: identity */
+        else {
+            core_log(m, CORE_ERROR, "logStatusError",
+                     "directional derivative of %s is not available (only derivatives, outputs and states)",
+                     a < N_VARS ? VAR_NAMES[a] : "?");
+            return CORE_ERROR;
+        }
+        for (j = 0; j < n_knowns; j++) {
+            unsigned int b = knowns[j];
+            int col;
+            if (b >= OFF_X && b < OFF_X + N_X) col = (int)(b - OFF_X);
+            else if (b >= OFF_U && b < OFF_U + N_U) col = N_X + (int)(b - OFF_U);
+            else {
+                core_log(m, CORE_ERROR, "logStatusError",
+                         "directional derivative with respect to %s is not available (only states and inputs)",
+                         b < N_VARS ? VAR_NAMES[b] : "?");
+                return CORE_ERROR;
+            }
+            if (row >= 0) s += D[row + col * NR] * seed[j];
+            else if (col == -1 - row) s += seed[j];
+        }
+        sensitivity[i] = s;
+    }
+    return CORE_OK;
+}
