@@ -1,0 +1,52 @@
+#!/usr/bin/env python3
+"""Set up and run the bench with nothing but python3 and gcc on the machine.
+
+    python3 run.py main     # build FMUs into fmus/, run the default study, write reports/
+    python3 run.py test     # run the test suite through tox
+
+Both create ``.venv/`` on first use (pinned dependencies from pyproject.toml) and reuse it.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import venv
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+VENV = ROOT / ".venv"
+PY = VENV / "bin" / "python"
+STAMP = VENV / ".installed"
+
+
+def sh(*cmd: str | os.PathLike) -> None:
+    print("+", " ".join(map(str, cmd)), flush=True)
+    subprocess.run([str(c) for c in cmd], check=True, cwd=ROOT)
+
+
+def ensure_venv(extra: tuple[str, ...] = ()) -> None:
+    key = (ROOT / "pyproject.toml").read_text() + repr(extra)
+    if PY.exists() and STAMP.exists() and STAMP.read_text() == key:
+        return
+    if not PY.exists():
+        venv.EnvBuilder(with_pip=True, clear=True).create(VENV)
+    sh(PY, "-m", "pip", "install", "--quiet", "--upgrade", "pip==25.3")
+    sh(PY, "-m", "pip", "install", "--quiet", "-e", ".[test]", *extra)
+    STAMP.write_text(key)
+
+
+def main(argv: list[str]) -> int:
+    if not argv or argv[0] not in ("main", "test"):
+        print(__doc__)
+        return 2
+    if argv[0] == "main":
+        ensure_venv()
+        return subprocess.run([str(PY), "-m", "harness", "run", *argv[1:]], cwd=ROOT).returncode
+    ensure_venv(("tox==4.68.3",))
+    env = dict(os.environ, MPLBACKEND="Agg")
+    return subprocess.run([str(PY), "-m", "tox", "-e", "py311", "--", *argv[1:]], cwd=ROOT, env=env).returncode
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,44 @@
+"""Small drivers of the plant FMU used by several tests."""
+from __future__ import annotations
+
+import numpy as np
+
+from harness.fmu import FMU
+
+Q = [f"q[{i}]" for i in range(1, 5)]
+QD = [f"qd[{i}]" for i in range(1, 5)]
+U = [f"u[{i}]" for i in range(1, 5)]
+
+
+def run_cs(path, t_end, h, u_of_t, tolerance=1e-10, values=None, outputs=("Ekin", "Epot", "z", "lambda")):
+    """Co-simulate with inputs u_of_t(t) held over each step; returns t, states, outputs."""
+    with FMU(path) as fmu:
+        inst = fmu.instantiate("CS")
+        try:
+            inst.setup(tolerance=tolerance, values=values)
+            vx = fmu.vrs(Q + QD)
+            vu = fmu.vrs(U)
+            vy = fmu.vrs(list(outputs))
+            n = int(round(t_end / h))
+            ts = np.arange(n + 1) * h
+            X = np.empty((n + 1, 8))
+            Y = np.empty((n + 1, len(outputs)))
+            X[0], Y[0] = inst.get(vx), inst.get(vy)
+            for k in range(n):
+                inst.set(vu, u_of_t(ts[k]))
+                inst.do_step(ts[k], h)
+                X[k + 1], Y[k + 1] = inst.get(vx), inst.get(vy)
+        finally:
+            inst.free()
+    return ts, X, dict(zip(outputs, Y.T))
+
+
+def rel_err(a, b, floor=1e-3):
+    """Largest error of a column relative to the column's largest magnitude in ``b``.
+
+    The magnitude is floored at ``floor`` (1e-3 rad or rad/s) so that a signal that stays
+    at zero (an equilibrium) is compared absolutely instead of against round-off.
+    """
+    a, b = np.asarray(a), np.asarray(b)
+    scale = np.maximum(np.abs(b).max(axis=0), floor)
+    return float((np.abs(a - b).max(axis=0) / scale).max())
