@@ -33,12 +33,11 @@ def _cmd_run(args) -> int:
     rc = _cmd_build(args)
     if rc:
         return rc
-    from .openloop import run_open_loop
+    from .paper import reproduce
 
-    out = Path(args.reports) / "open_loop"
-    for fmu in sorted(Path(args.out).glob("fmi*/*.fmu")):
-        path = run_open_loop(fmu, out)
-        print(f"wrote {path}", file=sys.stderr)
+    out = Path(args.reports) / "paper"
+    reproduce(Path(args.out), out, Path(args.scenarios))
+    print(f"wrote {out}", file=sys.stderr)
     return 0
 
 
@@ -51,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
         sp.add_argument("--models", default="models", help="folder of .mo files (default: models)")
         sp.add_argument("--out", default="fmus", help="folder for the FMUs (default: fmus)")
         sp.add_argument("--reports", default="reports", help="folder for reports (default: reports)")
+        sp.add_argument("--scenarios", default="scenarios", help="folder of scenario files (default: scenarios)")
         sp.set_defaults(func=fn)
     args = p.parse_args(argv)
     try:

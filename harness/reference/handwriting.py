@@ -229,3 +229,19 @@ def simulate(t_eval, q0=Q0, qd0=np.zeros(4), u_of=None, P: ArmParameters = ArmPa
     if not sol.success:
         raise RuntimeError(f"reference integration failed: {sol.message}")
     return ReferenceTrajectory(t=sol.t, q=sol.y[:4].T, qd=sol.y[4:].T)
+
+
+def eq5_torque(q, qd, k=15.0, c=0.02, lambda_d=0.5, x_d=(0.03, 0.1212), P: ArmParameters = ArmParameters()):
+    """Eq (5) evaluated on the reference model (geometric Jacobians, exact gravity)."""
+    kin = _kinematics(np.asarray(q, dtype=float), P)
+    Jt = kin.Jt[0]
+    dx = kin.tip[0, :2] - np.asarray(x_d)
+    g = P.g0 * np.asarray(P.m) @ kin.Jv[0, :, 2, :]
+    return g - c * np.asarray(qd) - k * Jt[:2].T @ dx - lambda_d * Jt[2]
+
+
+def simulate_eq5(t_eval, k=15.0, c=0.02, lambda_d=0.5, x_d=(0.03, 0.1212), q0=Q0, qd0=np.zeros(4),
+                 P: ArmParameters = ArmParameters(), rtol=1e-10, atol=1e-12) -> ReferenceTrajectory:
+    """Continuous-time closed loop of eq (5): the reference for the sampled co-simulation."""
+    law = lambda t, q, qd: eq5_torque(q, qd, k, c, lambda_d, x_d, P)
+    return simulate(t_eval, q0=q0, qd0=qd0, u_of=law, P=P, rtol=rtol, atol=atol, method="Radau")

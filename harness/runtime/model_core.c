@@ -15,7 +15,7 @@
 #include "model_gen.h"
 
 #define K_EXTRAP 4
-#define MAX_STEPS_PER_CALL 2000000L
+#define MAX_STEPS_PER_CALL 100000L
 
 static const double *P(const Core *m) { return m->v + OFF_P; }
 static const double *X(const Core *m) { return m->v + OFF_X; }

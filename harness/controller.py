@@ -1,0 +1,140 @@
+"""Controllers written against FMU inputs and outputs, by name.
+
+A controller declares the FMU outputs it ``reads`` and the inputs it ``writes`` (with the
+units it assumes); :mod:`harness.cosim` binds those names to an FMU before the first step.
+The controller is called as ``u = controller(t, y)`` with the measurements ``y`` in the
+order of ``reads``, keeps its own state (the adaptive law integrates Θ̂), and knows nothing
+of FMI.
+"""
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .kinematics import ArmModel
+
+Q = tuple(f"q[{i}]" for i in range(1, 5))
+QD = tuple(f"qd[{i}]" for i in range(1, 5))
+U = tuple(f"u[{i}]" for i in range(1, 5))
+
+
+class Controller(abc.ABC):
+    """Base class: a sampled feedback law ``u = controller(t, y)``.
+
+    Attributes
+    ----------
+    reads : tuple of str
+        FMU outputs measured, in the order of ``y``.
+    writes : tuple of str
+        FMU inputs written, in the order of ``u``.
+    units : dict
+        Unit the controller assumes for each name it reads or writes.
+    signal_names : tuple of str
+        Controller-side signals recorded after every call (see :meth:`signals`).
+    """
+
+    reads: tuple[str, ...] = ()
+    writes: tuple[str, ...] = ()
+    units: dict[str, str] = {}
+    signal_names: tuple[str, ...] = ()
+
+    def reset(self) -> None:
+        """Forget the state of the previous run."""
+
+    def observe(self, t: float, y: np.ndarray, h: float) -> None:
+        """Called once a communication step of length ``h`` is done (for integrators)."""
+
+    @abc.abstractmethod
+    def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
+        """Inputs for the next communication step."""
+
+    def signals(self) -> np.ndarray:
+        """Values of :attr:`signal_names` after the last call."""
+        return np.zeros(0)
+
+
+@dataclass(frozen=True)
+class HandwritingGains:
+    """Gains and targets of eq (5) and Section 5 (Tables 2 and 4, CONVENTIONS.md)."""
+
+    k: float = 15.0                 #: K = k I2 [N/m]
+    c: float = 0.02                 #: C1 = c I4 [N m s/rad]
+    lambda_d: float = 0.5           #: desired pressing force [N]
+    x_d: tuple[float, float] = (0.03, 0.1212)   #: target pen position [m] (Table 4)
+    gamma: float = 500.0            #: Γ = γ I3 (eq 37)
+    alpha: float = 50.0             #: α = 1/c (Table 2)
+    theta_hat0: tuple[float, float, float] | None = None   #: Θ̂(0); None: the nominal Θ
+
+
+_UNITS = {**{n: "rad" for n in Q}, **{n: "rad/s" for n in QD}, **{n: "N.m" for n in U}, "x": "m", "y": "m"}
+
+
+@dataclass
+class Eq5Controller(Controller):
+    """u = g(q) − C1 q̇ − J_xᵀ K (x − x_d) − J_φᵀ λ_d (eq 5).
+
+    Gravity and Jacobians come from the controller's nominal :class:`ArmModel`; the pen
+    position x, y is the measured one (the FMU's outputs), as in the paper's sensory feedback.
+    """
+
+    gains: HandwritingGains = field(default_factory=HandwritingGains)
+    model: ArmModel = field(default_factory=ArmModel)
+    reads: tuple[str, ...] = Q + QD + ("x", "y")
+    writes: tuple[str, ...] = U
+    units: dict = field(default_factory=lambda: dict(_UNITS))
+    signal_names: tuple[str, ...] = ()
+
+    def gravity_term(self, q: np.ndarray) -> np.ndarray:
+        return self.model.gravity(q)
+
+    def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
+        q, qd, pos = y[0:4], y[4:8], y[8:10]
+        g = self.gains
+        Jx, Jphi = self.model.jacobians(q)
+        dx = pos - np.asarray(g.x_d)
+        return self.gravity_term(q) - g.c * qd - g.k * (Jx.T @ dx) - Jphi * g.lambda_d  # eq (5)
+
+
+@dataclass
+class AdaptiveController(Eq5Controller):
+    """Eq (36) with the update law (37), Θ̂ integrated over each communication step.
+
+    u = Z(q) Θ̂ − C q̇ − J_xᵀ K Δx − J_φᵀ λ_d, and
+    dΘ̂/dt = −Γ⁻¹ Zᵀ(q) {q̇ + α P_φ J_xᵀ K Δx}, Γ = γ I3. The integral is taken by the
+    trapezoidal rule between samples (a discrete-time implementation, as on a real controller).
+    """
+
+    signal_names: tuple[str, ...] = ("theta_hat[1]", "theta_hat[2]", "theta_hat[3]")
+
+    def __post_init__(self):
+        self.reset()
+
+    def reset(self) -> None:
+        th0 = self.gains.theta_hat0
+        self.theta_hat = np.array(self.model.theta if th0 is None else th0, dtype=float)
+        self._rate = None
+
+    def _rate_of(self, y: np.ndarray) -> np.ndarray:
+        q, qd, pos = y[0:4], y[4:8], y[8:10]
+        g = self.gains
+        Jx, _ = self.model.jacobians(q)
+        Z = self.model.regressor(q)
+        dx = pos - np.asarray(g.x_d)
+        return -(Z.T @ (qd + g.alpha * self.model.P_phi(q) @ (Jx.T @ (g.k * dx)))) / g.gamma   # eq (37)
+
+    def gravity_term(self, q: np.ndarray) -> np.ndarray:
+        return self.model.regressor(q) @ self.theta_hat           # Z(q) Θ̂ of eq (36)
+
+    def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
+        self._rate = self._rate_of(y)
+        return super().__call__(t, y)
+
+    def observe(self, t: float, y: np.ndarray, h: float) -> None:
+        new = self._rate_of(y)
+        self.theta_hat = self.theta_hat + 0.5 * h * (self._rate + new)
+        self._rate = new
+
+    def signals(self) -> np.ndarray:
+        return self.theta_hat.copy()

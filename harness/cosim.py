@@ -1,0 +1,228 @@
+"""Co-simulation master: an FMU (CS or ME) in closed loop with a :class:`Controller`.
+
+The loop samples the FMU's outputs every communication step ``h``, calls the controller,
+holds its inputs over the next step (zero-order hold) and records outputs and controller
+signals into a :class:`RunResult`. A run stops cleanly, with a reason, when the FMU reports
+an error, a value becomes NaN or infinite, or a recorded value leaves a stated bound.
+"""
+from __future__ import annotations
+
+import difflib
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .controller import Controller
+from .errors import BindingError, FMUError
+from .fmu import FMU, Instance
+from .units import same_dimension
+
+
+@dataclass(frozen=True)
+class Binding:
+    """A controller's names resolved to value references of one FMU."""
+
+    read_vrs: tuple[int, ...]
+    write_vrs: tuple[int, ...]
+    record_names: tuple[str, ...]
+    record_vrs: tuple[int, ...]
+
+
+def _closest(name: str, pool) -> str:
+    close = difflib.get_close_matches(name, list(pool), n=5, cutoff=0.4)
+    return f"; closest: {', '.join(close)}" if close else ""
+
+
+def bind(fmu: FMU, controller: Controller, record: tuple[str, ...] | None = None) -> Binding:
+    """Check a controller's names, causalities and units against the modelDescription.
+
+    Raises
+    ------
+    BindingError
+        Names the variable, the FMU and the closest existing names.
+    """
+    where = f"FMU {fmu.name!r} ({fmu.path.name})"
+    readable = {n for n, v in fmu.variables.items() if v.causality in ("output", "local", "parameter",
+                                                                        "calculatedParameter", "input")}
+    for name in controller.reads:
+        if name not in fmu.variables:
+            raise BindingError(f"controller {type(controller).__name__} reads {name!r}, which {where} "
+                               f"does not have{_closest(name, fmu.outputs or fmu.variables)}")
+        v = fmu.variables[name]
+        if v.causality != "output":
+            raise BindingError(f"controller reads {name!r}, but in {where} it has causality "
+                               f"{v.causality!r}, not 'output'{_closest(name, fmu.outputs)}")
+    for name in controller.writes:
+        if name not in fmu.variables:
+            raise BindingError(f"controller {type(controller).__name__} writes {name!r}, which {where} "
+                               f"does not have{_closest(name, fmu.inputs or fmu.variables)}")
+        v = fmu.variables[name]
+        if v.causality != "input":
+            raise BindingError(f"controller writes {name!r}, but in {where} it has causality "
+                               f"{v.causality!r}, not 'input'{_closest(name, fmu.inputs)}")
+    for name, unit in controller.units.items():
+        if name in fmu.variables and unit is not None:
+            have = fmu.variables[name].unit
+            try:
+                ok = same_dimension(have or "1", unit or "1")
+            except ValueError:
+                ok = (have or "") == (unit or "")
+            if not ok:
+                raise BindingError(f"unit mismatch for {name!r}: the controller assumes {unit!r}, "
+                                   f"{where} declares {have or 'no unit'!r}")
+    rec = tuple(record) if record is not None else tuple(fmu.outputs)
+    for name in rec:
+        if name not in readable:
+            raise BindingError(f"cannot record {name!r}: {where} has no such variable{_closest(name, readable)}")
+    return Binding(tuple(fmu.vrs(controller.reads)), tuple(fmu.vrs(controller.writes)), rec,
+                   tuple(fmu.vrs(rec)))
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Recorded signals of one closed-loop run."""
+
+    t: np.ndarray                        #: sample times [s]
+    names: tuple[str, ...]               #: recorded FMU variables
+    values: np.ndarray                   #: shape (len(t), len(names))
+    inputs: np.ndarray                   #: inputs applied from each sample on
+    input_names: tuple[str, ...]
+    signals: np.ndarray                  #: controller-side signals
+    signal_names: tuple[str, ...]
+    status: str                          #: "ok" or "failed"
+    reason: str = ""                     #: why a failed run stopped
+    wall_time: float = 0.0
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name in self.names:
+            return self.values[:, self.names.index(name)]
+        if name in self.input_names:
+            return self.inputs[:, self.input_names.index(name)]
+        if name in self.signal_names:
+            return self.signals[:, self.signal_names.index(name)]
+        if name == "time":
+            return self.t
+        raise KeyError(f"run has no signal {name!r}{_closest(name, self.names + self.input_names + self.signal_names)}")
+
+    def to_dataframe(self):
+        """All signals as a pandas DataFrame indexed by time."""
+        import pandas as pd
+
+        data = np.column_stack([self.values, self.inputs, self.signals]) if len(self.t) else np.zeros((0, 0))
+        cols = list(self.names) + list(self.input_names) + list(self.signal_names)
+        df = pd.DataFrame(data, columns=cols)
+        df.insert(0, "time", self.t)
+        return df
+
+
+def simulate(instance: Instance, controller: Controller, binding: Binding, *, horizon: float, h: float,
+             start_values: dict[str, float] | None = None, tolerance: float | None = None,
+             record_every: int = 1, bounds: dict[str, tuple[float, float]] | None = None) -> RunResult:
+    """One closed-loop run from ``t = 0`` to ``horizon`` with communication step ``h``.
+
+    The instance is reset and initialised with ``start_values`` first, so one instance
+    serves many runs.
+    """
+    if not (h > 0 and horizon > 0):
+        raise ValueError(f"horizon and communication step must be positive (got {horizon}, {h})")
+    n = int(round(horizon / h))
+    if abs(n * h - horizon) > 1e-9 * horizon:
+        raise ValueError(f"horizon {horizon} is not a multiple of the step {h}")
+    record_every = max(1, int(record_every))
+    bounds = bounds or {}
+    bound_idx = []
+    for name, (lo, hi) in bounds.items():
+        if name not in binding.record_names:
+            raise BindingError(f"bound on {name!r}, which is not recorded")
+        bound_idx.append((binding.record_names.index(name), name, lo, hi))
+
+    wall = _time.perf_counter()
+    controller.reset()
+    instance.reset()
+    nrec = n // record_every + 1
+    T = np.empty(nrec)
+    Y = np.empty((nrec, len(binding.record_vrs)))
+    Ui = np.empty((nrec, len(binding.write_vrs)))
+    S = np.empty((nrec, len(controller.signal_names)))
+    status, reason, k_rec = "ok", "", 0
+    fmu_name = instance.fmu.name
+    me = instance.kind == "ME"
+    read, write, rec = list(binding.read_vrs), list(binding.write_vrs), list(binding.record_vrs)
+    try:
+        instance.setup(start_time=0.0, tolerance=tolerance, values=start_values)
+        stepper = _MEStepper(instance, tolerance) if me else None
+        y = instance.get(read)
+        for k in range(n + 1):
+            t = k * h
+            if not np.all(np.isfinite(y)):
+                bad = [binding_name for binding_name, v in zip(controller.reads, y) if not np.isfinite(v)]
+                status, reason = "failed", f"non-finite measurement {', '.join(bad)} at t = {t:.6g} s"
+                break
+            u = np.asarray(controller(t, y), dtype=float)
+            if not np.all(np.isfinite(u)):
+                status, reason = "failed", f"controller returned a non-finite input at t = {t:.6g} s"
+                break
+            if k % record_every == 0 or k == n:
+                if k_rec == nrec:
+                    break
+                vals = instance.get(rec)
+                T[k_rec], Y[k_rec], Ui[k_rec], S[k_rec] = t, vals, u, controller.signals()
+                k_rec += 1
+                if not np.all(np.isfinite(vals)):
+                    bad = [nm for nm, v in zip(binding.record_names, vals) if not np.isfinite(v)]
+                    status, reason = "failed", f"non-finite value of {', '.join(bad)} at t = {t:.6g} s"
+                    break
+                out = [(nm, v, lo, hi) for i, nm, lo, hi in bound_idx if not lo <= (v := vals[i]) <= hi]
+                if out:
+                    nm, v, lo, hi = out[0]
+                    status, reason = "failed", f"{nm} = {v:.6g} left its bound [{lo:g}, {hi:g}] at t = {t:.6g} s"
+                    break
+            if k == n:
+                break
+            instance.set(write, u)
+            if me:
+                stepper.step(t, h)
+            else:
+                instance.do_step(t, h)
+            y = instance.get(read)
+            controller.observe(t + h, y, h)
+    except FMUError as exc:
+        status, reason = "failed", f"FMU error: {exc}"
+    except Exception as exc:  # a controller that raises ends its own run, not the study
+        status, reason = "failed", f"{type(exc).__name__} in run of {fmu_name!r}: {exc}"
+    return RunResult(t=T[:k_rec].copy(), names=binding.record_names, values=Y[:k_rec].copy(),
+                     inputs=Ui[:k_rec].copy(), input_names=tuple(controller.writes),
+                     signals=S[:k_rec].copy(), signal_names=tuple(controller.signal_names),
+                     status=status, reason=reason, wall_time=_time.perf_counter() - wall)
+
+
+class _MEStepper:
+    """Integrates a Model Exchange instance over one communication step (inputs held)."""
+
+    def __init__(self, instance: Instance, tolerance: float | None):
+        self.inst = instance
+        self.nx = len(instance.fmu.model_description.derivatives)
+        self.rtol = tolerance or 1e-8
+
+    def step(self, t: float, h: float) -> None:
+        from scipy.integrate import solve_ivp
+
+        inst = self.inst
+
+        def f(tt, x):
+            inst.set_time(tt)
+            inst.set_states(x)
+            return inst.derivatives(self.nx)
+
+        x0 = inst.states(self.nx)
+        sol = solve_ivp(f, (t, t + h), x0, method="Radau", rtol=self.rtol, atol=self.rtol * 1e-2)
+        if not sol.success:
+            raise FMUError(f"ME integration failed at t = {t:.6g} s: {sol.message}")
+        inst.set_time(t + h)
+        inst.set_states(sol.y[:, -1])

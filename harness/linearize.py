@@ -1,0 +1,112 @@
+"""Linearisation of a closed loop at an equilibrium, continuous and sampled.
+
+The plant's ``A = df/dx`` and ``B = df/du`` and the measurement map ``C = dy/dx`` come from
+the FMU's directional derivatives (Model Exchange instance); the controller's
+``K = du/dy`` from central differences of the control law. The continuous closed loop is a
+python-control ``StateSpace``; the sampled loop (zero-order hold, step h) is
+``x+ = (Φ + Γ K C) x`` with ``Φ = exp(A h)`` and ``Γ = ∫ exp(A s) ds B``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from .controller import Controller
+from .fmu import FMU
+
+
+@dataclass(frozen=True)
+class Linearization:
+    """Plant and controller Jacobians at one operating point."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray         #: d(controller measurements)/dx
+    K: np.ndarray         #: d(controller inputs)/d(measurements)
+    x: np.ndarray         #: operating point (states)
+    u: np.ndarray         #: operating point (inputs)
+    state_names: tuple[str, ...]
+
+    @property
+    def A_cl(self) -> np.ndarray:
+        return self.A + self.B @ self.K @ self.C
+
+    def state_space(self):
+        """The continuous closed loop as a ``control.StateSpace`` (all states as outputs)."""
+        import control
+
+        n = self.A.shape[0]
+        return control.ss(self.A_cl, np.zeros((n, 1)), np.eye(n), np.zeros((n, 1)))
+
+    def sampled(self, h: float) -> np.ndarray:
+        """Transition matrix of the sampled closed loop for communication step ``h``."""
+        n, m = self.B.shape
+        M = np.zeros((n + m, n + m))
+        M[:n, :n] = self.A * h
+        M[:n, n:] = self.B * h
+        E = expm(M)
+        Phi, Gamma = E[:n, :n], E[:n, n:]
+        return Phi + Gamma @ self.K @ self.C
+
+
+def linearize(fmu: FMU, controller: Controller, x: np.ndarray, start_values: dict | None = None,
+              eps: float = 1e-7) -> Linearization:
+    """Linearise plant (FMU, by directional derivatives) and controller at state ``x``."""
+    md = fmu.model_description
+    ders = [d.variable for d in md.derivatives]
+    states = [d.derivative for d in ders]
+    state_names = tuple(s.name for s in states)
+    x_vr = [s.valueReference for s in states]
+    der_vr = [d.valueReference for d in ders]
+    u_vr = fmu.vrs(controller.writes)
+    y_vr = fmu.vrs(controller.reads)
+    inst = fmu.instantiate("ME", "linearize")
+    try:
+        inst.setup(values=start_values)
+        inst.set_states(np.asarray(x, dtype=float))
+        y = inst.get(y_vr)
+        controller.reset()
+        u = np.asarray(controller(0.0, y), dtype=float)
+        inst.set(u_vr, u)
+        n, m, p = len(x_vr), len(u_vr), len(y_vr)
+        A = np.column_stack([inst.directional_derivative(der_vr, [x_vr[j]], [1.0]) for j in range(n)])
+        B = np.column_stack([inst.directional_derivative(der_vr, [u_vr[j]], [1.0]) for j in range(m)])
+        C = np.column_stack([inst.directional_derivative(y_vr, [x_vr[j]], [1.0]) for j in range(n)])
+    finally:
+        inst.free()
+    K = np.empty((m, p))
+    for j in range(p):
+        d = np.zeros(p)
+        d[j] = eps * max(1.0, abs(y[j]))
+        controller.reset()
+        up = np.asarray(controller(0.0, y + d))
+        controller.reset()
+        um = np.asarray(controller(0.0, y - d))
+        K[:, j] = (up - um) / (2 * d[j])
+    controller.reset()
+    return Linearization(A=A, B=B, C=C, K=K, x=np.asarray(x, float), u=u, state_names=state_names)
+
+
+def spectral_radius(M: np.ndarray, exclude_unit: float = 1e-6) -> float:
+    """Largest |eigenvalue| of M, leaving out eigenvalues within ``exclude_unit`` of 1
+    (the directions along the equilibrium manifold M1)."""
+    ev = np.linalg.eigvals(M)
+    ev = ev[np.abs(ev - 1.0) > exclude_unit]
+    return float(np.abs(ev).max()) if ev.size else 0.0
+
+
+def critical_step(lin: Linearization, lo: float = 1e-5, hi: float = 5e-3, rel: float = 1e-3) -> float:
+    """Smallest communication step at which the sampled loop has a mode outside the unit circle."""
+    if spectral_radius(lin.sampled(hi)) <= 1.0:
+        return float("inf")
+    if spectral_radius(lin.sampled(lo)) > 1.0:
+        return lo
+    while hi - lo > rel * lo:
+        mid = 0.5 * (lo + hi)
+        if spectral_radius(lin.sampled(mid)) > 1.0:
+            hi = mid
+        else:
+            lo = mid
+    return hi

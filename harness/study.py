@@ -1,0 +1,63 @@
+"""Running scenarios: FMU instances are created once and reset between runs."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from .cosim import Binding, RunResult, bind, simulate
+from .fmu import FMU, Instance
+from .scenario import Scenario
+
+
+@dataclass(frozen=True)
+class Run:
+    """A scenario and what came of it."""
+
+    scenario: Scenario
+    result: RunResult
+
+
+class Runner:
+    """Keeps one FMU instance per (model, FMI version, interface) and reuses it."""
+
+    def __init__(self, fmu_dir: Path):
+        self.fmu_dir = Path(fmu_dir)
+        self._fmus: dict[tuple, FMU] = {}
+        self._instances: dict[tuple, Instance] = {}
+
+    def fmu(self, model: str, version: int) -> FMU:
+        key = (model, version)
+        if key not in self._fmus:
+            self._fmus[key] = FMU(self.fmu_dir / f"fmi{version}" / f"{model}.fmu")
+        return self._fmus[key]
+
+    def instance(self, s: Scenario) -> Instance:
+        key = (s.model, s.fmi_version, s.interface)
+        if key not in self._instances:
+            self._instances[key] = self.fmu(s.model, s.fmi_version).instantiate(s.interface, s.name)
+        return self._instances[key]
+
+    def run(self, s: Scenario, record: tuple[str, ...] | None = None) -> RunResult:
+        controller = s.make_controller()
+        fmu = self.fmu(s.model, s.fmi_version)
+        binding: Binding = bind(fmu, controller, record)
+        return simulate(self.instance(s), controller, binding, horizon=s.horizon, h=s.step,
+                        start_values=s.start_values(), tolerance=s.tolerance,
+                        record_every=s.record_every, bounds=s.bounds)
+
+    def run_all(self, scenario: Scenario) -> list[Run]:
+        return [Run(s, self.run(s)) for s in scenario.expand()]
+
+    def close(self) -> None:
+        for inst in self._instances.values():
+            inst.free()
+        for f in self._fmus.values():
+            f.close()
+        self._instances.clear()
+        self._fmus.clear()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
