@@ -36,6 +36,21 @@ def ensure_venv(extra: tuple[str, ...] = ()) -> None:
     STAMP.write_text(key)
 
 
+def ensure_chromium() -> None:
+    """The report's screenshot test renders the page in Debian's headless Chromium."""
+    import shutil
+
+    if shutil.which("chromium") or shutil.which("chromium-browser"):
+        return
+    if os.geteuid() != 0 or not shutil.which("apt-get"):
+        print("warning: chromium is missing and cannot be installed here (needs root and apt-get); "
+              "the browser screenshot test will fail", file=sys.stderr)
+        return
+    env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
+    subprocess.run(["apt-get", "update", "-qq"], check=True, env=env)
+    subprocess.run(["apt-get", "install", "-y", "-qq", "--no-install-recommends", "chromium"], check=True, env=env)
+
+
 def main(argv: list[str]) -> int:
     if not argv or argv[0] not in ("main", "test"):
         print(__doc__)
@@ -44,6 +59,7 @@ def main(argv: list[str]) -> int:
         ensure_venv()
         return subprocess.run([str(PY), "-m", "harness", "run", *argv[1:]], cwd=ROOT).returncode
     ensure_venv(("tox==4.68.3",))
+    ensure_chromium()
     env = dict(os.environ, MPLBACKEND="Agg")
     return subprocess.run([str(PY), "-m", "tox", "-e", "py311", "--", *argv[1:]], cwd=ROOT, env=env).returncode
 

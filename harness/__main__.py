@@ -4,8 +4,11 @@ Commands
 --------
 build
     Compile every model in ``models/`` into FMI 2.0 and 3.0 FMUs in ``fmus/``.
+verify
+    Run scenario files, check every run, write ``reports/<study>/``; exit 1 if a check fails.
 run
-    The main job: build, then run the default studies and write their reports.
+    The main job: build, reproduce the paper's figures (``reports/paper``) and verify the
+    default study (``reports/default``); the exit code is the default study's verdict.
 """
 from __future__ import annotations
 
@@ -29,24 +32,100 @@ def _cmd_build(args) -> int:
     return 0
 
 
+def _parse_thresholds(items) -> dict[str, float]:
+    out = {}
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--threshold takes NAME=VALUE, got {item!r}")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise SystemExit(f"--threshold {name}: {value!r} is not a number") from None
+    return out
+
+
+def _verdict(rep) -> int:
+    fails = sum(not r.passed for r in rep.runs)
+    print(f"{rep.name}: {'PASS' if rep.passed else 'FAIL'} ({len(rep.runs) - fails}/{len(rep.runs)} runs pass); "
+          f"report: {Path(rep_dir(rep)) / 'index.html'}", file=sys.stderr)
+    return 0 if rep.passed else 1
+
+
+def rep_dir(rep) -> Path:
+    return Path(_REPORTS) / rep.name
+
+
+_REPORTS = "reports"
+
+
+def _cmd_verify(args) -> int:
+    global _REPORTS
+    _REPORTS = args.reports
+    if not args.no_build:
+        rc = _cmd_build(args)
+        if rc:
+            return rc
+    from .verify import load_all, verify
+
+    scen = args.scenario or [str(Path(args.scenarios) / "handwriting_eq5.toml")]
+    rep = verify(args.study, load_all(scen), Path(args.out), Path(args.reports), _parse_thresholds(args.threshold))
+    return _verdict(rep)
+
+
 def _cmd_run(args) -> int:
+    """Main job: build, reproduce the paper's figures (a report of its own), verify the default study."""
+    global _REPORTS
+    _REPORTS = args.reports
     rc = _cmd_build(args)
     if rc:
         return rc
-    from .paper import reproduce
+    from .paper import FIGURES, reproduce
+    from .report import StudyReport, write_report
+    from .study import Runner
+    from .verify import check_runs, load_all, verify
+    from .checks import thresholds_for
+    import pandas as pd
 
-    out = Path(args.reports) / "paper"
-    reproduce(Path(args.out), out, Path(args.scenarios))
-    print(f"wrote {out}", file=sys.stderr)
-    return 0
+    overrides = _parse_thresholds(args.threshold)
+    paper_dir = Path(args.reports) / "paper"
+    summary, runs = reproduce(Path(args.out), paper_dir, Path(args.scenarios))
+    with Runner(Path(args.out)) as runner:
+        records = check_runs(runs, runner, overrides)
+    st = summary["step_study"]
+    paper = StudyReport(
+        name="paper", description="Reproduction of Figs 5-8 and Section 5 (informational: its verdicts do not gate)",
+        runs=records, thresholds=thresholds_for(None, overrides),
+        figures=[(cap, paper_dir / f) for f, cap in FIGURES],
+        tables=[("Communication-step study (errors against the continuous reference, 1 s)", pd.DataFrame(st["rows"])),
+                ("k sweep", pd.DataFrame(summary["k_sweep"]["runs"])),
+                ("Adaptive law", pd.DataFrame(summary["adaptive"]["runs"]))],
+        notes=[f"Sampled loop linearised at the final equilibrium of k = 15: unstable above h = "
+               f"{st['critical_step_ms']:.3f} ms; fastest pole {st['poles'][0][0]:.0f} 1/s.",
+               "For the adaptive runs, E of eq (8) is not a Lyapunov function of the loop: gravity is "
+               "compensated only through the estimate, so the identity of eq (7) does not hold; their "
+               "lyapunov verdicts are informational. Their stability check linearises with Θ̂ frozen at its final value.",
+               "Verdicts of this study do not gate the main job; k = 5 and 10 have not settled at 5 s and "
+               "k = 30 makes λ dip below zero, which the contact check reports."])
+    write_report(paper, paper_dir)
+    _verdict(paper)
+    rep = verify("default", load_all([Path(args.scenarios) / "handwriting_eq5.toml"]), Path(args.out),
+                 Path(args.reports), overrides)
+    return _verdict(rep)
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m harness", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
     for name, fn, help_ in (("build", _cmd_build, "build FMUs from models/"),
-                            ("run", _cmd_run, "main job: build, run the default studies, write reports")):
+                            ("run", _cmd_run, "main job: build, run the default studies, write reports"),
+                            ("verify", _cmd_verify, "run scenarios, check them, write a report; exit 1 on failure")):
         sp = sub.add_parser(name, help=help_)
+        sp.add_argument("--threshold", action="append", metavar="NAME=VALUE", help="override a check threshold")
+        if name == "verify":
+            sp.add_argument("scenario", nargs="*", help="scenario files (default: scenarios/handwriting_eq5.toml)")
+            sp.add_argument("--study", default="default", help="study name: the report goes to reports/<study>")
+            sp.add_argument("--no-build", action="store_true", help="use the FMUs already in --out")
         sp.add_argument("--models", default="models", help="folder of .mo files (default: models)")
         sp.add_argument("--out", default="fmus", help="folder for the FMUs (default: fmus)")
         sp.add_argument("--reports", default="reports", help="folder for reports (default: reports)")

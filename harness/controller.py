@@ -84,7 +84,17 @@ class Eq5Controller(Controller):
     reads: tuple[str, ...] = Q + QD + ("x", "y")
     writes: tuple[str, ...] = U
     units: dict = field(default_factory=lambda: dict(_UNITS))
-    signal_names: tuple[str, ...] = ()
+    #: W_c = ∫ q̇ᵀ C1 q̇ dt, the energy the damping feedback took out (trapezoid per step)
+    signal_names: tuple[str, ...] = ("W_c",)
+    #: deliberate faults, for testing the checks: "flip_damping" or "drop_gravity"
+    fault: str = "none"
+
+    def __post_init__(self):
+        self.reset()
+
+    def reset(self) -> None:
+        self._w = 0.0
+        self._p_last = None
 
     def gravity_term(self, q: np.ndarray) -> np.ndarray:
         return self.model.gravity(q)
@@ -94,7 +104,20 @@ class Eq5Controller(Controller):
         g = self.gains
         Jx, Jphi = self.model.jacobians(q)
         dx = pos - np.asarray(g.x_d)
-        return self.gravity_term(q) - g.c * qd - g.k * (Jx.T @ dx) - Jphi * g.lambda_d  # eq (5)
+        c = -g.c if self.fault == "flip_damping" else g.c
+        grav = 0.0 if self.fault == "drop_gravity" else self.gravity_term(q)
+        if self._p_last is None:
+            self._p_last = g.c * float(qd @ qd)
+        return grav - c * qd - g.k * (Jx.T @ dx) - Jphi * g.lambda_d  # eq (5)
+
+    def observe(self, t: float, y: np.ndarray, h: float) -> None:
+        qd = y[4:8]
+        p = self.gains.c * float(qd @ qd)
+        self._w += 0.5 * h * (p + (self._p_last if self._p_last is not None else p))
+        self._p_last = p
+
+    def signals(self) -> np.ndarray:
+        return np.array([self._w])
 
 
 @dataclass
@@ -106,12 +129,10 @@ class AdaptiveController(Eq5Controller):
     trapezoidal rule between samples (a discrete-time implementation, as on a real controller).
     """
 
-    signal_names: tuple[str, ...] = ("theta_hat[1]", "theta_hat[2]", "theta_hat[3]")
-
-    def __post_init__(self):
-        self.reset()
+    signal_names: tuple[str, ...] = ("W_c", "theta_hat[1]", "theta_hat[2]", "theta_hat[3]")
 
     def reset(self) -> None:
+        super().reset()
         th0 = self.gains.theta_hat0
         self.theta_hat = np.array(self.model.theta if th0 is None else th0, dtype=float)
         self._rate = None
@@ -132,9 +153,10 @@ class AdaptiveController(Eq5Controller):
         return super().__call__(t, y)
 
     def observe(self, t: float, y: np.ndarray, h: float) -> None:
+        super().observe(t, y, h)
         new = self._rate_of(y)
         self.theta_hat = self.theta_hat + 0.5 * h * (self._rate + new)
         self._rate = new
 
     def signals(self) -> np.ndarray:
-        return self.theta_hat.copy()
+        return np.r_[self._w, self.theta_hat]

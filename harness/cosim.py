@@ -168,6 +168,7 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
             if not np.all(np.isfinite(u)):
                 status, reason = "failed", f"controller returned a non-finite input at t = {t:.6g} s"
                 break
+            instance.set(write, u)            # held over [t, t + h); outputs at t now see u(t)
             if k % record_every == 0 or k == n:
                 if k_rec == nrec:
                     break
@@ -185,7 +186,6 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
                     break
             if k == n:
                 break
-            instance.set(write, u)
             if me:
                 stepper.step(t, h)
             else:

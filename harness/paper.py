@@ -106,7 +106,7 @@ def k_sweep(runner: Runner, scenario: Scenario, out: Path) -> dict:
     fig.tight_layout()
     fig.savefig(out / "fig8_norms_and_pen_path.png", dpi=110)
     plt.close(fig)
-    return {"runs": rows}
+    return {"runs": rows}, runs
 
 
 def adaptive(runner: Runner, scenario: Scenario, out: Path) -> dict:
@@ -145,7 +145,7 @@ def adaptive(runner: Runner, scenario: Scenario, out: Path) -> dict:
     fig.tight_layout()
     fig.savefig(out / "section5_adaptive.png", dpi=110)
     plt.close(fig)
-    return {"runs": rows}
+    return {"runs": rows}, runs
 
 
 def step_study(runner: Runner, base: Scenario, out: Path, horizon: float = 1.0) -> dict:
@@ -202,19 +202,30 @@ def step_study(runner: Runner, base: Scenario, out: Path, horizon: float = 1.0) 
             "spectral_radius": rho, "poles": [[float(p.real), float(p.imag)] for p in sorted(poles, key=lambda p: p.real)]}
 
 
-def reproduce(fmu_dir: Path, out_dir: Path, scenarios_dir: Path = Path("scenarios")) -> dict:
-    """Run the paper's handwriting scenarios and write plots and tables into ``out_dir``."""
+FIGURES = (
+    ("fig5-7_x_y_lambda.png", "Figs 5-7: x(t), y(t) and λ(t) under eq (5) for k = 5, 10, 15, 20, 30 N/m, c = 0.02"),
+    ("fig8_norms_and_pen_path.png", "Fig 8: ‖q‖² and ‖Δq‖² with Δq = (I − J⁺J) q, and the pen's path on the paper"),
+    ("section5_adaptive.png", "Section 5: adaptive gravity compensation (eqs 36-37) from Θ̂(0) = 0 and 0.8 Θ"),
+    ("communication_step_study.png", "Error of the co-simulation against the continuous-time reference vs the communication step"),
+)
+
+
+def reproduce(fmu_dir: Path, out_dir: Path, scenarios_dir: Path = Path("scenarios")) -> tuple[dict, list[Run]]:
+    """Run the paper's handwriting scenarios and write plots and tables into ``out_dir``.
+
+    Returns the summary and the runs of the k sweep and the adaptive law.
+    """
     import pandas as pd
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = {}
     with Runner(fmu_dir) as runner:
-        summary["k_sweep"] = k_sweep(runner, load_scenario(scenarios_dir / "handwriting_k_sweep.toml"), out_dir)
-        summary["adaptive"] = adaptive(runner, load_scenario(scenarios_dir / "handwriting_adaptive.toml"), out_dir)
+        summary["k_sweep"], sweep_runs = k_sweep(runner, load_scenario(scenarios_dir / "handwriting_k_sweep.toml"), out_dir)
+        summary["adaptive"], adaptive_runs = adaptive(runner, load_scenario(scenarios_dir / "handwriting_adaptive.toml"), out_dir)
         summary["step_study"] = step_study(runner, load_scenario(scenarios_dir / "handwriting_eq5.toml"), out_dir)
     pd.DataFrame(summary["k_sweep"]["runs"]).to_csv(out_dir / "k_sweep_summary.csv", index=False)
     pd.DataFrame(summary["adaptive"]["runs"]).to_csv(out_dir / "adaptive_summary.csv", index=False)
     pd.DataFrame(summary["step_study"]["rows"]).to_csv(out_dir / "communication_step_study.csv", index=False)
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    return summary
+    (out_dir / "paper_summary.json").write_text(json.dumps(summary, indent=2))
+    return summary, sweep_runs + adaptive_runs

@@ -31,6 +31,7 @@ from .kinematics import ArmModel
 #: CONVENTIONS.md initial posture (pen at (0, 0.0912, 0) m, pen link vertical)
 Q0 = (0.0, -1.221719190373, -1.593618307854, -0.326255155362)
 LAWS = ("eq5", "adaptive")
+FAULTS = ("none", "flip_damping", "drop_gravity")
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,8 @@ class ControllerSpec:
     l: tuple[float, float, float, float] = ArmModel.l
     m: tuple[float, float, float, float] = ArmModel.m
     g0: float = 9.81
+    #: deliberate fault for self-tests of the checks: "none", "flip_damping", "drop_gravity"
+    fault: str = "none"
 
 
 @dataclass(frozen=True)
@@ -96,7 +99,7 @@ class Scenario:
 
     def make_controller(self) -> Controller:
         cls = Eq5Controller if self.controller.law == "eq5" else AdaptiveController
-        return cls(gains=self.gains(), model=self.arm_model())
+        return cls(gains=self.gains(), model=self.arm_model(), fault=self.controller.fault)
 
     def start_values(self) -> dict[str, float]:
         vals = {f"q[{i + 1}]": float(v) for i, v in enumerate(self.q0)}
@@ -183,6 +186,8 @@ def _check_field(cls, name: str, v: Any, src: str, key: str):
             raise ScenarioError(f"{src}: {key} must be a string, got {v!r}")
         if name == "law" and v not in LAWS:
             raise ScenarioError(f"{src}: {key} must be one of {', '.join(LAWS)}, got {v!r}")
+        if name == "fault" and v not in FAULTS:
+            raise ScenarioError(f"{src}: {key} must be one of {', '.join(FAULTS)}, got {v!r}")
         if name == "interface" and v not in ("CS", "ME"):
             raise ScenarioError(f"{src}: {key} must be 'CS' or 'ME', got {v!r}")
         return v

@@ -70,6 +70,7 @@ def test_adaptive_law_rate_and_trapezoid_update():
     rate = -(Z.T @ (qd + 50.0 * P @ Jx.T @ (15.0 * dx))) / 500.0      # eq (37)
     assert np.allclose(u, -0.02 * qd - Jx.T @ (15.0 * dx) - Jphi * 0.5)  # Θ̂ = 0: no gravity term
     c.observe(1e-3, y, 1e-3)
-    assert np.allclose(c.signals(), 1e-3 * rate, rtol=1e-12)          # same y: trapezoid = Euler
+    assert np.allclose(c.signals()[1:], 1e-3 * rate, rtol=1e-12)      # same y: trapezoid = Euler
+    assert np.isclose(c.signals()[0], 1e-3 * 0.02 * qd @ qd)            # W_c = ∫ qd' C1 qd dt
     c.reset()
     assert np.all(c.signals() == 0.0)
