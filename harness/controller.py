@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .kinematics import ArmModel
+from .kinematics import ArmModel, eq5_scalar
 
 Q = tuple(f"q[{i}]" for i in range(1, 5))
 QD = tuple(f"qd[{i}]" for i in range(1, 5))
@@ -96,23 +96,23 @@ class Eq5Controller(Controller):
         self._w = 0.0
         self._p_last = None
 
-    def gravity_term(self, q: np.ndarray) -> np.ndarray:
-        return self.model.gravity(q)
+    def theta_for_gravity(self):
+        """Θ used in g(q) = Z(q) Θ: the nominal model's (eq 5) or the estimate (eq 36)."""
+        return (0.0, 0.0, 0.0) if self.fault == "drop_gravity" else tuple(self.model.theta)
 
     def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
-        q, qd, pos = y[0:4], y[4:8], y[8:10]
         g = self.gains
-        Jx, Jphi = self.model.jacobians(q)
-        dx = pos - np.asarray(g.x_d)
+        qd = y[4:8].tolist()
         c = -g.c if self.fault == "flip_damping" else g.c
-        grav = 0.0 if self.fault == "drop_gravity" else self.gravity_term(q)
         if self._p_last is None:
-            self._p_last = g.c * float(qd @ qd)
-        return grav - c * qd - g.k * (Jx.T @ dx) - Jphi * g.lambda_d  # eq (5)
+            self._p_last = g.c * sum(v * v for v in qd)
+        u = eq5_scalar(self.model, y[0:4].tolist(), qd, y[8:10].tolist(), g.k, c, g.lambda_d, g.x_d,
+                       self.theta_for_gravity())  # eq (5)
+        return np.array(u)
 
     def observe(self, t: float, y: np.ndarray, h: float) -> None:
-        qd = y[4:8]
-        p = self.gains.c * float(qd @ qd)
+        qd = y[4:8].tolist()
+        p = self.gains.c * sum(v * v for v in qd)
         self._w += 0.5 * h * (p + (self._p_last if self._p_last is not None else p))
         self._p_last = p
 
@@ -145,8 +145,8 @@ class AdaptiveController(Eq5Controller):
         dx = pos - np.asarray(g.x_d)
         return -(Z.T @ (qd + g.alpha * self.model.P_phi(q) @ (Jx.T @ (g.k * dx)))) / g.gamma   # eq (37)
 
-    def gravity_term(self, q: np.ndarray) -> np.ndarray:
-        return self.model.regressor(q) @ self.theta_hat           # Z(q) Θ̂ of eq (36)
+    def theta_for_gravity(self):
+        return (0.0, 0.0, 0.0) if self.fault == "drop_gravity" else tuple(self.theta_hat)   # Z(q) Θ̂, eq (36)
 
     def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
         self._rate = self._rate_of(y)

@@ -153,11 +153,13 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
     status, reason, k_rec = "ok", "", 0
     fmu_name = instance.fmu.name
     me = instance.kind == "ME"
-    read, write, rec = list(binding.read_vrs), list(binding.write_vrs), list(binding.record_vrs)
     try:
         instance.setup(start_time=0.0, tolerance=tolerance, values=start_values)
-        stepper = _MEStepper(instance, tolerance) if me else None
-        y = instance.get(read)
+        get_y = instance.getter(binding.read_vrs)
+        get_rec = instance.getter(binding.record_vrs)
+        set_u = instance.setter(binding.write_vrs)
+        step = _MEStepper(instance, tolerance).step if me else instance.stepper()
+        y = get_y()
         for k in range(n + 1):
             t = k * h
             if not np.all(np.isfinite(y)):
@@ -168,11 +170,11 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
             if not np.all(np.isfinite(u)):
                 status, reason = "failed", f"controller returned a non-finite input at t = {t:.6g} s"
                 break
-            instance.set(write, u)            # held over [t, t + h); outputs at t now see u(t)
+            set_u(u)                          # held over [t, t + h); outputs at t now see u(t)
             if k % record_every == 0 or k == n:
                 if k_rec == nrec:
                     break
-                vals = instance.get(rec)
+                vals = get_rec()
                 T[k_rec], Y[k_rec], Ui[k_rec], S[k_rec] = t, vals, u, controller.signals()
                 k_rec += 1
                 if not np.all(np.isfinite(vals)):
@@ -186,11 +188,8 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
                     break
             if k == n:
                 break
-            if me:
-                stepper.step(t, h)
-            else:
-                instance.do_step(t, h)
-            y = instance.get(read)
+            step(t, h)
+            y = get_y()
             controller.observe(t + h, y, h)
     except FMUError as exc:
         status, reason = "failed", f"FMU error: {exc}"

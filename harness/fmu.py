@@ -266,6 +266,85 @@ class Instance:
     def do_step(self, t: float, h: float) -> None:
         self._call(f"doStep at t = {t:.9g} s", self._f.doStep, t, h)
 
+    # -- fast paths for the master loop: raw FMI calls on preallocated buffers -----------
+    def _raw(self, name: str):
+        return self._f._functions[name]
+
+    def _check(self, status: int, what: str) -> None:
+        if status > 1:
+            raise FMUError(f"FMU {self.fmu.name!r}: {what} returned status {status}{self._log_tail()}")
+
+    def getter(self, vrs):
+        """A function that returns the values of ``vrs`` (one reused buffer; copy to keep)."""
+        from ctypes import POINTER, c_double, c_uint
+
+        n = len(vrs)
+        vr = (c_uint * n)(*vrs)
+        buf = np.zeros(n)
+        ptr = buf.ctypes.data_as(POINTER(c_double))
+        comp = self._f.component
+        if self.fmu.fmi_version == 2:
+            fn = self._raw("fmi2GetReal")
+
+            def get():
+                st = fn(comp, vr, n, ptr)
+                if st > 1:
+                    self._check(st, "fmi2GetReal")
+                return buf
+        else:
+            fn = self._raw("fmi3GetFloat64")
+
+            def get():
+                st = fn(comp, vr, n, ptr, n)
+                if st > 1:
+                    self._check(st, "fmi3GetFloat64")
+                return buf
+        return get
+
+    def setter(self, vrs):
+        """A function ``set(values)`` for ``vrs``."""
+        from ctypes import POINTER, c_double, c_uint
+
+        n = len(vrs)
+        vr = (c_uint * n)(*vrs)
+        buf = np.zeros(n)
+        ptr = buf.ctypes.data_as(POINTER(c_double))
+        comp = self._f.component
+        name = "fmi2SetReal" if self.fmu.fmi_version == 2 else "fmi3SetFloat64"
+        fn = self._raw(name)
+        v2 = self.fmu.fmi_version == 2
+
+        def set_(values):
+            buf[:] = values
+            st = fn(comp, vr, n, ptr) if v2 else fn(comp, vr, n, ptr, n)
+            if st > 1:
+                self._check(st, name)
+        return set_
+
+    def stepper(self):
+        """A function ``step(t, h)`` calling doStep directly."""
+        comp = self._f.component
+        if self.fmu.fmi_version == 2:
+            fn = self._raw("fmi2DoStep")
+
+            def step(t, h):
+                st = fn(comp, t, h, 1)
+                if st > 1:
+                    self._check(st, f"fmi2DoStep at t = {t:.9g} s")
+        else:
+            from ctypes import byref
+            from fmpy.fmi3 import fmi3Boolean, fmi3Float64
+
+            fn = self._raw("fmi3DoStep")
+            a, b, c, d = fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64()
+            ra, rb, rc, rd = byref(a), byref(b), byref(c), byref(d)
+
+            def step(t, h):
+                st = fn(comp, t, h, 1, ra, rb, rc, rd)
+                if st > 1:
+                    self._check(st, f"fmi3DoStep at t = {t:.9g} s")
+        return step
+
     # -- model exchange -----------------------------------------------------------------
     def set_time(self, t: float) -> None:
         self._call("setTime", self._f.setTime, t)

@@ -6,6 +6,7 @@ joint vectors ``q`` of shape ``(..., 4)``.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,3 +99,40 @@ class ArmModel:
         """P_phi = I - J_phi⁺ J_phi (eq 12)."""
         _, Jphi = self.jacobians(q)
         return np.eye(4) - Jphi[..., :, None] * Jphi[..., None, :] / (Jphi ** 2).sum(-1)[..., None, None]
+
+
+def eq5_scalar(model: ArmModel, q, qd, pos, k: float, c: float, lambda_d: float, x_d, theta) -> list[float]:
+    """Eq (5) with gravity Z(q) Θ, for one state, in plain floats (the master loop's fast path).
+
+    Same formulas as :meth:`ArmModel.jacobians` and :meth:`ArmModel.regressor`; the tests
+    hold both against the independent reference model.
+    """
+    l1, l2, l3, l4 = model.l
+    q1, q2, q3, q4 = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+    p2 = q2
+    p3 = p2 + q3
+    p4 = p3 + q4
+    s2, s3, s4 = math.sin(p2), math.sin(p3), math.sin(p4)
+    c2, c3, c4 = math.cos(p2), math.cos(p3), math.cos(p4)
+    S = l2 * s2 + l3 * s3 + l4 * s4
+    dS4 = l4 * c4
+    dS3 = l3 * c3 + dS4
+    dS2 = l2 * c2 + dS3
+    dz4 = -l4 * s4
+    dz3 = -l3 * s3 + dz4
+    dz2 = -l2 * s2 + dz3
+    sn1, cs1 = math.sin(q1), math.cos(q1)
+    ex = k * (float(pos[0]) - x_d[0])
+    ey = k * (float(pos[1]) - x_d[1])
+    g0 = model.g0
+    t1, t2, t3 = theta[0], theta[1], theta[2]
+    g4 = -g0 * t3 * s4
+    g3 = -g0 * t2 * s3 + g4
+    g2 = -g0 * t1 * s2 + g3
+    # u = g - c qd - Jx' K dx - Jphi' lambda_d, with Jx = [[S c1, s1 dS], [S s1, -c1 dS]]
+    return [
+        -c * qd[0] - (S * cs1 * ex + S * sn1 * ey),
+        g2 - c * qd[1] - (sn1 * ex - cs1 * ey) * dS2 - dz2 * lambda_d,
+        g3 - c * qd[2] - (sn1 * ex - cs1 * ey) * dS3 - dz3 * lambda_d,
+        g4 - c * qd[3] - (sn1 * ex - cs1 * ey) * dS4 - dz4 * lambda_d,
+    ]
