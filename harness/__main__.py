@@ -114,6 +114,41 @@ def _cmd_run(args) -> int:
     return _verdict(rep)
 
 
+def _cmd_mc(args) -> int:
+    from .montecarlo import load_study, run_study
+
+    spec = load_study(args.study_file)
+    if args.runs is not None:
+        from dataclasses import replace
+
+        spec = replace(spec, runs=args.runs)
+    if not args.no_build:
+        rc = _cmd_build(args)
+        if rc:
+            return rc
+    out = run_study(spec, Path(args.out), Path(args.reports), workers=args.workers, scheduler=args.scheduler,
+                    overrides=_parse_thresholds(args.threshold))
+    print(f"{spec.name}: {'PASS' if out.passed else 'FAIL'} ({out.n_runs - out.n_failed}/{out.n_runs} runs pass, "
+          f"{out.wall_s:.1f} s); report: {out.folder / 'index.html'}", file=sys.stderr)
+    return 0 if out.passed else 1
+
+
+def _cmd_replay(args) -> int:
+    from .montecarlo import load_study, replay
+    from .report import RunRecord, StudyReport, write_report
+
+    spec = load_study(args.study_file)
+    folder = Path(args.reports) / spec.name
+    s, r, checks = replay(folder, args.run_id, Path(args.out), spec)
+    rep = StudyReport(name=f"{spec.name}-replay-{args.run_id}", description=f"replay of run {args.run_id} of {spec.name}",
+                      runs=[RunRecord(s, r, tuple(checks))])
+    index = write_report(rep, folder / "replays" / str(args.run_id))
+    for c in checks:
+        print(f"{c.name:11s} {c.verdict}  {c.message}")
+    print(f"trajectory and report: {index.parent}", file=sys.stderr)
+    return 0 if rep.passed else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m harness", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -131,6 +166,22 @@ def main(argv: list[str] | None = None) -> int:
         sp.add_argument("--reports", default="reports", help="folder for reports (default: reports)")
         sp.add_argument("--scenarios", default="scenarios", help="folder of scenario files (default: scenarios)")
         sp.set_defaults(func=fn)
+    sp = sub.add_parser("mc", help="run (or resume) a Monte-Carlo study file")
+    sp.add_argument("study_file")
+    sp.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://127.0.0.1:8786 (default: local processes)")
+    sp.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
+    sp.add_argument("--runs", type=int, help="override the number of runs")
+    sp.add_argument("--no-build", action="store_true", help="use the FMUs already in --out")
+    sp.set_defaults(func=_cmd_mc)
+    sp2 = sub.add_parser("replay", help="re-run one sample of a Monte-Carlo study with its full trajectory")
+    sp2.add_argument("study_file")
+    sp2.add_argument("run_id", type=int)
+    sp2.set_defaults(func=_cmd_replay)
+    for sp_ in (sp, sp2):
+        sp_.add_argument("--out", default="fmus", help="folder of the FMUs (default: fmus)")
+        sp_.add_argument("--models", default="models")
+        sp_.add_argument("--reports", default="reports", help="folder for reports (default: reports)")
+        sp_.add_argument("--threshold", action="append", metavar="NAME=VALUE")
     args = p.parse_args(argv)
     try:
         return args.func(args)

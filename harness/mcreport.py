@@ -1,0 +1,208 @@
+"""Report of a Monte-Carlo study: pass fractions with Clopper-Pearson bounds, metric
+distributions, initial states coloured by verdict, and the failing runs with a replay command."""
+from __future__ import annotations
+
+import html
+import json
+import math
+import shlex
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+
+from .montecarlo import CHECKS, ResultStore
+from .report import CSS, _png_data_uri
+
+
+def clopper_pearson_upper(failures: int, n: int, confidence: float = 0.95) -> float:
+    """One-sided upper confidence bound on a failure probability (exact binomial)."""
+    from scipy.stats import beta
+
+    if n == 0:
+        return 1.0
+    if failures >= n:
+        return 1.0
+    return float(beta.ppf(confidence, failures + 1, n - failures))
+
+
+def _plots(res, smp, out: Path) -> list[tuple[str, Path]]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figs = []
+    col = lambda name: np.asarray(res[name], dtype=float) if name in res else np.full(len(res), np.nan)
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+    final_err = np.hypot(col("m1.x_err"), col("m1.y_err"))
+    series = [("m1.settle_2pct_s", col("m1.settle_2pct_s"), "settle time (2 %) [s]", False),
+              ("final position error", final_err, "final |x − x_d| [m]", True),
+              ("energy identity residual", col("lyapunov.identity_residual_rel"), "|E − E(0) + ∫q̇ᵀCq̇| / E(0)", True),
+              ("null-space share", col("nullspace.metric"), "∫‖(I − J⁺J)q̇‖ / ∫‖q̇‖", False)]
+    for ax, (title, data, xlabel, logx) in zip(axes.ravel(), series):
+        if data is None:
+            ax.set_visible(False)
+            continue
+        v = np.asarray(data, dtype=float)
+        v = v[np.isfinite(v)]
+        if logx:
+            v = v[v > 0]
+        if v.size:
+            bins = np.logspace(np.log10(v.min()), np.log10(v.max()) + 1e-9, 30) if logx and v.min() < v.max() else 30
+            ax.hist(v, bins=bins, color="#4477aa")
+            if logx:
+                ax.set_xscale("log")
+        ax.set_title(title)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("runs")
+        ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    p = out / "mc_distributions.png"
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    figs.append(("Distributions over the runs: settle time, final error, energy residual, null-space share", p))
+
+    m = smp.merge(res[["run_id", "passed"]], on="run_id", how="inner")
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    for flag, color, label in ((True, "#228833", "pass"), (False, "#cc3311", "fail")):
+        sel = m["passed"].astype(bool) == flag
+        a1.scatter(m.loc[sel, "dq_norm"], m.loc[sel, "E0"], s=10, c=color, label=f"{label} ({int(sel.sum())})")
+        a2.scatter(m.loc[sel, "q0_2"], m.loc[sel, "q0_3"], s=10, c=color, label=label)
+    a1.set_xlabel("‖q(0) − q⁰‖ [rad]")
+    a1.set_ylabel("E(0) [J]")
+    a1.set_title("initial states in N_6(δ) ∩ N^8(r)")
+    a1.legend()
+    a2.set_xlabel("q2(0) [rad]")
+    a2.set_ylabel("q3(0) [rad]")
+    a2.set_title("initial joint angles (projected on φ = 0)")
+    for ax in (a1, a2):
+        ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    p = out / "mc_initial_states.png"
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    figs.append(("Initial states coloured by verdict", p))
+    if "h" in m and m["h"].nunique() > 1:
+        fig, ax = plt.subplots(figsize=(6.5, 4))
+        for flag, color in ((True, "#228833"), (False, "#cc3311")):
+            sel = m["passed"].astype(bool) == flag
+            ax.scatter(m.loc[sel, "h"] * 1e3, m.loc[sel, "E0"], s=10, c=color, label="pass" if flag else "fail")
+        ax.set_xscale("log")
+        ax.set_xlabel("communication step h [ms]")
+        ax.set_ylabel("E(0) [J]")
+        ax.legend()
+        ax.grid(True, which="both", alpha=0.3)
+        ax.set_title("verdict against the communication step")
+        fig.tight_layout()
+        p = out / "mc_step.png"
+        fig.savefig(p, dpi=100)
+        plt.close(fig)
+        figs.append(("Verdict against the communication step", p))
+    return figs
+
+
+def write_mc_report(outcome) -> Path:
+    spec, out = outcome.spec, outcome.folder
+    store = ResultStore(out / "results.sqlite")
+    try:
+        res = store.results()
+        smp = store.samples()
+    finally:
+        store.close()
+    out.mkdir(parents=True, exist_ok=True)
+    smp.to_csv(out / "samples.csv", index=False)
+    res.to_csv(out / "results.csv", index=False)
+    n = len(res)
+    table = []
+    for c in CHECKS:
+        col = f"{c}.pass"
+        if col not in res:
+            continue
+        fails = int((~res[col].fillna(False).astype(bool)).sum())
+        table.append({"check": c, "runs": n, "pass": n - fails, "pass_fraction": (n - fails) / n if n else 0.0,
+                      "failures": fails, "failure_prob_upper_95": clopper_pearson_upper(fails, n)})
+    n_fail = int((~res["passed"].astype(bool)).sum()) if n else 0
+    summary = {"study": spec.name, "description": spec.description, "runs": n, "failed_runs": n_fail,
+               "fail_fraction": n_fail / n if n else 0.0, "max_fail_fraction": spec.max_fail_fraction,
+               "passed": outcome.passed, "seed": spec.seed, "r": spec.r, "delta": spec.delta,
+               "wall_s": outcome.wall_s, "checks": table,
+               "mean_run_wall_s": float(res["wall_s"].dropna().mean()) if n and "wall_s" in res else None}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    _junit(spec.name, res, out / "junit.xml")
+    figs = _plots(res, smp, out) if n else []
+    failing = res[~res["passed"].astype(bool)] if n else res
+    study_file = spec.source or "STUDY.toml"
+    parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(spec.name)} — Monte-Carlo report</title>"
+             f"<style>{CSS}</style></head><body><h1>{html.escape(spec.name)}</h1>"
+             f"<p class='sub'>{html.escape(spec.description)}</p>",
+             f"<div class='banner {'pass' if outcome.passed else 'fail'}'>{'PASS' if outcome.passed else 'FAIL'}: "
+             f"{n - n_fail} of {n} runs pass every check (allowed failure fraction {spec.max_fail_fraction:g})</div>",
+             f"<p>Seed {spec.seed}; initial states in N_6(δ = {spec.delta:g}) ∩ N^8(r = {spec.r:g} rad) on φ = 0; "
+             f"perturbations: plant masses ±{spec.plant_mass_rel:g}, plant lengths ±{spec.plant_length_rel:g}, "
+             f"controller masses ±{spec.model_mass_rel:g}, gains ±{spec.gain_rel:g}"
+             + (f", h ∈ [{spec.step_range[0] * 1e3:g}, {spec.step_range[1] * 1e3:g}] ms" if spec.step_range else
+                f", h = {spec.base.step * 1e3:g} ms") + ".</p>",
+             "<h2>Verdicts per check</h2><table><tr><th>check</th><th>runs</th><th>pass</th><th>pass fraction</th>"
+             "<th>failures</th><th>failure probability, 95 % upper bound (Clopper–Pearson)</th></tr>"]
+    for row in table:
+        cls = "pass" if row["failures"] == 0 else "fail"
+        parts.append(f"<tr><td>{row['check']}</td><td>{row['runs']}</td><td>{row['pass']}</td>"
+                     f"<td class='{cls}'>{row['pass_fraction']:.4f}</td><td>{row['failures']}</td>"
+                     f"<td>{row['failure_prob_upper_95']:.4g}</td></tr>")
+    parts.append("</table>")
+    for cap, p in figs:
+        parts.append(f"<figure><img alt='{html.escape(cap)}' src='{_png_data_uri(p)}'><figcaption>{html.escape(cap)}"
+                     "</figcaption></figure>")
+    parts.append(f"<h2>Failing runs ({len(failing)})</h2>")
+    if len(failing):
+        sm = smp.set_index("run_id") if len(smp) else None
+        parts.append("<table><tr><th>run</th><th>seed</th><th>failed checks</th><th>initial state q(0), q̇(0)</th>"
+                     "<th>replay</th></tr>")
+        for _, r in failing.head(200).iterrows():
+            rid = int(r["run_id"])
+            bad = "; ".join(f"{c}: {r.get(f'{c}.message', '')}" for c in CHECKS if not bool(r.get(f"{c}.pass", False)))
+            init = ""
+            if sm is not None and rid in sm.index:
+                s = sm.loc[rid]
+                init = ("q = [" + ", ".join(f"{s[f'q0_{j}']:.6f}" for j in range(1, 5)) + "], q̇ = ["
+                        + ", ".join(f"{s[f'qd0_{j}']:.4g}" for j in range(1, 5)) + "]")
+            cmd = f"python -m harness replay {shlex.quote(study_file)} {rid}"
+            parts.append(f"<tr><td>{rid}</td><td>{spec.seed}</td><td>{html.escape(bad[:600])}</td>"
+                         f"<td>{html.escape(init)}</td><td><code>{html.escape(cmd)}</code></td></tr>")
+        parts.append("</table>")
+    else:
+        parts.append("<p>None.</p>")
+    parts.append("<p class='small'>Data: <a href='samples.csv'>samples.csv</a> (one row per sample), "
+                 "<a href='results.csv'>results.csv</a>, <a href='summary.json'>summary.json</a>, "
+                 "<a href='junit.xml'>junit.xml</a>; all results are also in results.sqlite.</p></body></html>")
+    index = out / "index.html"
+    index.write_text("\n".join(parts), encoding="utf-8")
+    return index
+
+
+def _junit(name: str, res, path: Path) -> None:
+    suites = ET.Element("testsuites", name=name)
+    tests = fails = 0
+    suite = ET.SubElement(suites, "testsuite", name=name)
+    for _, r in res.iterrows():
+        for c in CHECKS:
+            if f"{c}.pass" not in r:
+                continue
+            tests += 1
+            tc = ET.SubElement(suite, "testcase", classname=f"{name}.run{int(r['run_id'])}", name=c, time="0")
+            metric = r.get(f"{c}.metric")
+            if metric is not None and not (isinstance(metric, float) and math.isnan(metric)):
+                props = ET.SubElement(tc, "properties")
+                ET.SubElement(props, "property", name="metric", value=repr(float(metric)))
+            if not bool(r[f"{c}.pass"]):
+                fails += 1
+                msg = str(r.get(f"{c}.message", ""))
+                f = ET.SubElement(tc, "failure", message=msg[:500], type="VerificationFailure")
+                f.text = msg
+    for el in (suites, suite):
+        el.set("tests", str(tests))
+        el.set("failures", str(fails))
+        el.set("errors", "0")
+    ET.indent(suites)
+    path.write_bytes(ET.tostring(suites, encoding="UTF-8", xml_declaration=True))

@@ -1,0 +1,475 @@
+"""Monte-Carlo robustness studies around the reference state (Theorem 1).
+
+Samples initial states in N_6(δ) ∩ N^8(r) that satisfy the constraint exactly, optionally
+perturbs plant and controller parameters, runs every sample in a worker process
+(:mod:`harness.sandbox`: a crash or hang costs one run), checks it, and writes each
+result to an SQLite file as it arrives. Running the same command again skips the runs
+already finished. Execution is a local pool of sandboxes (default: one per core) or a Dask
+cluster (``scheduler="tcp://host:port"``).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sqlite3
+import sys
+import threading
+import time
+import tomllib
+import queue as _queue
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ScenarioError
+from .scenario import Scenario, load_scenario, parse_scenario
+
+CHECKS = ("run", "lyapunov", "m1", "constraint", "contact", "nullspace", "stability")
+
+
+# --------------------------------------------------------------------------------------
+# the study specification
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class MonteCarloSpec:
+    """A Monte-Carlo study: a base scenario, a neighbourhood, perturbations and a seed."""
+
+    name: str
+    base: Scenario
+    runs: int = 100
+    seed: int = 0
+    r: float = 0.1                   #: joint-space radius of N^8(r) [rad] (Euclidean ball)
+    delta: float = 0.2               #: N_6(δ): E ≤ δ² [√J]; Table 2's ε0 = 0.20
+    plant_mass_rel: float = 0.0      #: plant masses × (1 + U(−a, a))
+    plant_length_rel: float = 0.0    #: plant lengths l2..l4 × (1 + U(−a, a))
+    model_mass_rel: float = 0.0      #: controller's nominal masses × (1 + U(−a, a))
+    gain_rel: float = 0.0            #: k and c × (1 + U(−a, a))
+    step_range: tuple[float, float] | None = None   #: communication step, log-uniform [s]
+    timeout_s: float = 300.0         #: wall-clock limit of one run
+    max_fail_fraction: float = 0.0   #: the study fails when more runs than this fail
+    description: str = ""
+    source: str = ""
+
+
+_SPEC_KEYS = {"name", "scenario", "runs", "seed", "description", "sampling", "perturb", "execution", "gate"}
+
+
+def load_study(path) -> MonteCarloSpec:
+    """Read a study file (TOML); the scenario path is relative to the study file."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ScenarioError(f"{path}: cannot read study: {exc}") from None
+    unknown = sorted(set(data) - _SPEC_KEYS)
+    if unknown:
+        raise ScenarioError(f"{path}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_SPEC_KEYS))}")
+    for key in ("name", "scenario"):
+        if key not in data:
+            raise ScenarioError(f"{path}: missing key {key!r}")
+    scen = data["scenario"]
+    base = load_scenario(path.parent / scen) if isinstance(scen, str) else parse_scenario(scen, str(path))
+    if base.sweep:
+        raise ScenarioError(f"{path}: the base scenario {base.source or base.name} has a [sweep]; "
+                            "a Monte-Carlo study needs a single run to perturb")
+    kw: dict = {"name": data["name"], "base": base, "source": str(path), "description": data.get("description", "")}
+    for key, typ in (("runs", int), ("seed", int)):
+        if key in data:
+            if isinstance(data[key], bool) or not isinstance(data[key], typ) or data[key] < 0:
+                raise ScenarioError(f"{path}: {key} must be a non-negative integer")
+            kw[key] = data[key]
+    allowed = {"sampling": {"r", "delta"},
+               "perturb": {"plant_mass_rel", "plant_length_rel", "model_mass_rel", "gain_rel", "step_range"},
+               "execution": {"timeout_s"}, "gate": {"max_fail_fraction"}}
+    for table, keys in allowed.items():
+        val = data.get(table, {})
+        if not isinstance(val, dict):
+            raise ScenarioError(f"{path}: [{table}] must be a table")
+        bad = sorted(set(val) - keys)
+        if bad:
+            raise ScenarioError(f"{path}: unknown key(s) in [{table}]: {', '.join(bad)}; allowed: {', '.join(sorted(keys))}")
+        for k, v in val.items():
+            if k == "step_range":
+                if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, (int, float)) and x > 0 for x in v)
+                        and v[0] < v[1]):
+                    raise ScenarioError(f"{path}: perturb.step_range must be [low, high] with 0 < low < high")
+                kw[k] = (float(v[0]), float(v[1]))
+            else:
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                    raise ScenarioError(f"{path}: {table}.{k} must be a non-negative number, got {v!r}")
+                if k.endswith("_rel") and v >= 1:
+                    raise ScenarioError(f"{path}: {table}.{k} must be below 1, got {v!r}")
+                kw[k] = float(v)
+    return MonteCarloSpec(**kw)
+
+
+# --------------------------------------------------------------------------------------
+# sampling
+# --------------------------------------------------------------------------------------
+def _plant(spec: MonteCarloSpec, rng):
+    from .reference.handwriting import ArmParameters
+
+    P = ArmParameters()
+    m = np.array(P.m) * (1 + rng.uniform(-spec.plant_mass_rel, spec.plant_mass_rel, 4)) if spec.plant_mass_rel else np.array(P.m)
+    l = np.array(P.l)
+    if spec.plant_length_rel:
+        l[1:] *= 1 + rng.uniform(-spec.plant_length_rel, spec.plant_length_rel, 3)
+    C0 = tuple(spec.base.plant.get(f"C0_{i}", 0.0) for i in range(1, 5))
+    return P.with_(m=tuple(m), l=tuple(l), C0=C0)
+
+
+def project_to_constraint(q, P, iters: int = 30) -> np.ndarray:
+    """Minimum-norm Newton steps onto φ(q) = 0."""
+    from .reference import handwriting as hw
+
+    q = np.array(q, dtype=float)
+    for _ in range(iters):
+        phi, J, _, _ = hw.constraint(q, np.zeros(4), P)
+        if abs(phi) < 1e-14:
+            break
+        q -= J * phi / (J @ J)
+    return q
+
+
+def sample(spec: MonteCarloSpec, i: int, max_tries: int = 100) -> dict:
+    """Sample ``i`` of the study: the same (seed, i) always gives the same row."""
+    from .reference import handwriting as hw
+
+    rng = np.random.default_rng([spec.seed, i])
+    base = spec.base
+    P = _plant(spec, rng)
+    model_m = (np.array(base.controller.m) * (1 + rng.uniform(-spec.model_mass_rel, spec.model_mass_rel, 4))
+               if spec.model_mass_rel else np.array(base.controller.m))
+    gk = 1 + rng.uniform(-spec.gain_rel, spec.gain_rel, 2) if spec.gain_rel else np.ones(2)
+    k, c = base.controller.k * gk[0], base.controller.c * gk[1]
+    h = (float(np.exp(rng.uniform(np.log(spec.step_range[0]), np.log(spec.step_range[1]))))
+         if spec.step_range else base.step)
+    xd = np.array(base.target())
+    q0 = np.asarray(base.q0, dtype=float)
+    for tries in range(1, max_tries + 1):
+        d = rng.normal(size=4)
+        d /= np.linalg.norm(d)
+        q = project_to_constraint(q0 + spec.r * rng.uniform() ** 0.25 * d, P)        # uniform in the ball
+        if np.linalg.norm(q - q0) > 2 * spec.r:
+            continue
+        dx = hw.tip(q, P)[:2] - xd
+        budget = spec.delta ** 2 - 0.5 * k * dx @ dx                                  # N_6(δ): E ≤ δ²
+        if budget <= 0:
+            continue
+        _, J, _, _ = hw.constraint(q, np.zeros(4), P)
+        v = rng.normal(size=4)
+        v -= J * (J @ v) / (J @ J)                                                   # J_φ q̇ = 0
+        ek = rng.uniform() * budget
+        H = hw.inertia(q, P)
+        qd = v * math.sqrt(2 * ek / (v @ H @ v))
+        break
+    else:
+        raise ValueError(f"sample {i}: no state in N_6({spec.delta}) ∩ N^8({spec.r}) after {max_tries} tries")
+    row = {"run_id": i, "seed": spec.seed, "tries": tries, "h": h, "k": k, "c": c,
+           "E0": float(0.5 * qd @ H @ qd + 0.5 * k * dx @ dx), "dq_norm": float(np.linalg.norm(q - q0))}
+    row.update({f"q0_{j + 1}": float(q[j]) for j in range(4)})
+    row.update({f"qd0_{j + 1}": float(qd[j]) for j in range(4)})
+    row.update({f"plant_m{j + 1}": float(P.m[j]) for j in range(4)})
+    row.update({f"plant_l{j + 1}": float(P.l[j]) for j in range(4)})
+    row.update({f"model_m{j + 1}": float(model_m[j]) for j in range(4)})
+    return row
+
+
+def scenario_of(spec: MonteCarloSpec, row: dict) -> Scenario:
+    """The scenario of one sample row."""
+    base = spec.base
+    plant = dict(base.plant)
+    plant.update({f"m{j}": row[f"plant_m{j}"] for j in range(1, 5)})
+    plant.update({f"l{j}": row[f"plant_l{j}"] for j in range(1, 5)})
+    ctl = replace(base.controller, k=row["k"], c=row["c"], m=tuple(row[f"model_m{j}"] for j in range(1, 5)),
+                  x_d=tuple(base.target()))
+    h = row["h"]
+    n = max(1, round(base.horizon / h))
+    return replace(base, name=f"{spec.name}#{row['run_id']}", controller=ctl, plant=plant, step=h,
+                   horizon=n * h, record_every=max(1, round(base.record_every * base.step / h)),
+                   q0=tuple(row[f"q0_{j}"] for j in range(1, 5)), qd0=tuple(row[f"qd0_{j}"] for j in range(1, 5)))
+
+
+# --------------------------------------------------------------------------------------
+# one run, executed inside a worker
+# --------------------------------------------------------------------------------------
+def run_sample(runner, spec: MonteCarloSpec, row: dict, overrides: dict | None = None) -> dict:
+    """Simulate and check one sample; returns a flat result row (no trajectories)."""
+    from .checks import handwriting_checks, thresholds_for
+
+    s = scenario_of(spec, row)
+    r = runner.run(s)
+    th = thresholds_for(s, overrides)
+    checks = handwriting_checks(r, s, th, runner.fmu(s.model, s.fmi_version))
+    out = {"run_id": row["run_id"], "status": r.status, "reason": r.reason, "wall_s": r.wall_time,
+           "t_end": float(r.t[-1]) if len(r.t) else 0.0, "pid": os.getpid()}
+    for c in checks:
+        out[f"{c.name}.pass"] = bool(c.passed)
+        out[f"{c.name}.metric"] = float(c.metric) if math.isfinite(c.metric) else None
+        out[f"{c.name}.message"] = c.message
+    by = {c.name: c for c in checks}
+    if "m1" in by and by["m1"].details:
+        d = by["m1"].details
+        for key in ("x_err", "y_err", "lambda_err", "qd_norm", "settle_2pct_s", "settle_5pct_s"):
+            v = d.get(key)
+            out[f"m1.{key}"] = float(v) if isinstance(v, (int, float)) and math.isfinite(v) else None
+    if "lyapunov" in by and by["lyapunov"].details:
+        out["lyapunov.identity_residual_rel"] = by["lyapunov"].details.get("identity_residual_rel")
+    if "nullspace" in by and by["nullspace"].details:
+        out["nullspace.range_ratio"] = by["nullspace"].details.get("range_ratio")
+    out["passed"] = all(c.passed for c in checks)
+    return out
+
+
+def _failed_row(row: dict, reason: str) -> dict:
+    out = {"run_id": row["run_id"], "status": "failed", "reason": reason, "wall_s": None, "t_end": None,
+           "passed": False}
+    for c in CHECKS:
+        out[f"{c}.pass"] = False
+        out[f"{c}.message"] = reason
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# the store: one SQLite file per study, a row per finished run
+# --------------------------------------------------------------------------------------
+class ResultStore:
+    """Results written run by run; a study started again skips the finished runs."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.db = sqlite3.connect(str(self.path), timeout=60, isolation_level=None, check_same_thread=False)
+        self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.execute("PRAGMA synchronous=FULL")
+        self.db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)")
+        self.db.execute("CREATE TABLE IF NOT EXISTS samples (run_id INTEGER PRIMARY KEY, row TEXT)")
+        self.db.execute("CREATE TABLE IF NOT EXISTS results (run_id INTEGER PRIMARY KEY, passed INTEGER, row TEXT)")
+
+    def check_meta(self, key: str, value: str) -> None:
+        cur = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        if cur is None:
+            self.db.execute("INSERT INTO meta VALUES (?, ?)", (key, value))
+        elif cur[0] != value:
+            raise ScenarioError(f"{self.path}: holds a study with a different {key}; use another --reports "
+                                f"folder or delete {self.path} to start over")
+
+    def done(self) -> set[int]:
+        return {r[0] for r in self.db.execute("SELECT run_id FROM results")}
+
+    def add_sample(self, row: dict) -> None:
+        self.db.execute("INSERT OR IGNORE INTO samples VALUES (?, ?)", (row["run_id"], json.dumps(row)))
+
+    def add_result(self, row: dict) -> None:
+        self.db.execute("INSERT OR REPLACE INTO results VALUES (?, ?, ?)",
+                        (row["run_id"], int(bool(row.get("passed"))), json.dumps(row)))
+
+    def samples(self):
+        import pandas as pd
+
+        rows = [json.loads(r[0]) for r in self.db.execute("SELECT row FROM samples ORDER BY run_id")]
+        return pd.DataFrame(rows)
+
+    def results(self):
+        import pandas as pd
+
+        rows = [json.loads(r[0]) for r in self.db.execute("SELECT row FROM results ORDER BY run_id")]
+        return pd.DataFrame(rows)
+
+    def counts(self) -> tuple[int, int]:
+        n, p = self.db.execute("SELECT COUNT(*), COALESCE(SUM(passed), 0) FROM results").fetchone()
+        return int(n), int(n - p)
+
+    def close(self):
+        self.db.close()
+
+
+# --------------------------------------------------------------------------------------
+# progress
+# --------------------------------------------------------------------------------------
+class Progress:
+    """A progress bar on a terminal, plain log lines otherwise."""
+
+    def __init__(self, total: int, already: int, stream=sys.stderr, every_s: float = 10.0):
+        self.total, self.done, self.failed = total, already, 0
+        self.start_done = already
+        self.stream = stream
+        self.tty = hasattr(stream, "isatty") and stream.isatty()
+        self.t0 = time.monotonic()
+        self.last = 0.0
+        self.every = every_s
+
+    def update(self, passed: bool) -> None:
+        self.done += 1
+        self.failed += 0 if passed else 1
+        now = time.monotonic()
+        if self.tty or now - self.last >= self.every or self.done == self.total:
+            self.last = now
+            self._print(now)
+
+    def _print(self, now):
+        el = now - self.t0
+        new = self.done - self.start_done
+        rate = new / el if el > 0 else 0.0
+        left = (self.total - self.done) / rate if rate > 0 else float("inf")
+        eta = f"{left / 60:.1f} min" if math.isfinite(left) else "?"
+        msg = (f"{self.done}/{self.total} runs, {self.failed} failed, {rate:.2f} runs/s, "
+               f"{eta} left")
+        if self.tty:
+            width = 30
+            fill = int(width * self.done / max(1, self.total))
+            self.stream.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {msg}   ")
+            if self.done == self.total:
+                self.stream.write("\n")
+        else:
+            self.stream.write(f"progress: {msg}\n")
+        self.stream.flush()
+
+
+# --------------------------------------------------------------------------------------
+# execution
+# --------------------------------------------------------------------------------------
+def _run_local(spec, rows, fmu_dir, workers, overrides, on_result):
+    from .sandbox import Sandbox
+
+    todo: _queue.Queue = _queue.Queue()
+    for row in rows:
+        todo.put(row)
+    results: _queue.Queue = _queue.Queue()
+    stop = threading.Event()
+
+    def work():
+        box = Sandbox(fmu_dir)
+        try:
+            while not stop.is_set():
+                try:
+                    row = todo.get_nowait()
+                except _queue.Empty:
+                    return
+                out = box.call(run_sample, (spec, row, overrides), spec.timeout_s)
+                results.put(out.value if out.ok else _failed_row(row, out.reason))
+        finally:
+            box.close()
+
+    threads = [threading.Thread(target=work, daemon=True) for _ in range(max(1, workers))]
+    for t in threads:
+        t.start()
+    try:
+        for _ in range(len(rows)):
+            on_result(results.get())
+    finally:
+        stop.set()
+        for t in threads:
+            t.join(timeout=30)
+
+
+_WORKER_SANDBOX = {}
+
+
+def _dask_task(spec, row, fmu_dir, overrides):
+    """Runs on a Dask worker: one sandbox per worker process, reused between tasks."""
+    from .sandbox import Sandbox
+
+    box = _WORKER_SANDBOX.get(fmu_dir)
+    if box is None:
+        box = _WORKER_SANDBOX[fmu_dir] = Sandbox(fmu_dir)
+    out = box.call(run_sample, (spec, row, overrides), spec.timeout_s)
+    return out.value if out.ok else _failed_row(row, out.reason)
+
+
+def _run_dask(spec, rows, fmu_dir, scheduler, overrides, on_result):
+    from distributed import Client, as_completed
+
+    with Client(scheduler, timeout="30s") as client:
+        futures = {client.submit(_dask_task, spec, row, str(fmu_dir), overrides, pure=False,
+                                 key=f"{spec.name}-{spec.seed}-{row['run_id']}-{time.time_ns()}"): row
+                   for row in rows}
+        for fut in as_completed(futures):
+            row = futures[fut]
+            try:
+                on_result(fut.result())
+            except Exception as exc:                  # e.g. KilledWorker after repeated worker loss
+                on_result(_failed_row(row, f"Dask task failed: {type(exc).__name__}: {exc}"))
+
+
+@dataclass(frozen=True)
+class StudyOutcome:
+    spec: MonteCarloSpec
+    folder: Path
+    n_runs: int
+    n_failed: int
+    wall_s: float
+
+    @property
+    def fail_fraction(self) -> float:
+        return self.n_failed / self.n_runs if self.n_runs else 0.0
+
+    @property
+    def passed(self) -> bool:
+        return self.fail_fraction <= self.spec.max_fail_fraction
+
+
+def run_study(spec: MonteCarloSpec, fmu_dir: Path, reports_dir: Path, *, workers: int | None = None,
+              scheduler: str | None = None, overrides: dict | None = None, stream=sys.stderr,
+              write_html: bool = True) -> StudyOutcome:
+    """Run (or resume) a study; results go to ``reports_dir/<name>/results.sqlite``."""
+    folder = Path(reports_dir) / spec.name
+    store = ResultStore(folder / "results.sqlite")
+    t0 = time.monotonic()
+    try:
+        key = json.dumps({k: v for k, v in asdict(spec).items() if k not in ("source", "description", "base")},
+                         sort_keys=True, default=str) + json.dumps(asdict(spec.base), sort_keys=True, default=str)
+        store.check_meta("spec", key)
+        done = store.done()
+        rows = []
+        for i in range(spec.runs):
+            if i in done:
+                continue
+            try:
+                row = sample(spec, i)
+            except ValueError as exc:
+                store.add_result(_failed_row({"run_id": i}, f"sampling failed: {exc}"))
+                continue
+            store.add_sample(row)
+            rows.append(row)
+        progress = Progress(spec.runs, len(done), stream)
+
+        def on_result(res: dict):
+            store.add_result(res)
+            progress.update(bool(res.get("passed")))
+
+        if rows:
+            if scheduler:
+                _run_dask(spec, rows, fmu_dir, scheduler, overrides, on_result)
+            else:
+                _run_local(spec, rows, fmu_dir, workers or os.cpu_count() or 1, overrides, on_result)
+        n, nf = store.counts()
+    finally:
+        store.close()
+    outcome = StudyOutcome(spec, folder, n, nf, time.monotonic() - t0)
+    if write_html:
+        from .mcreport import write_mc_report
+
+        write_mc_report(outcome)
+    return outcome
+
+
+def replay(folder: Path, run_id: int, fmu_dir: Path, spec: MonteCarloSpec):
+    """Re-run one sample of a finished study in this process, with its full trajectory."""
+    from .checks import handwriting_checks, thresholds_for
+    from .study import Runner
+
+    store = ResultStore(Path(folder) / "results.sqlite")
+    try:
+        rows = store.samples()
+    finally:
+        store.close()
+    sel = rows[rows["run_id"] == run_id]
+    row = sel.iloc[0].to_dict() if len(sel) else sample(spec, run_id)
+    s = scenario_of(spec, row)
+    with Runner(fmu_dir) as runner:
+        r = runner.run(s)
+        checks = handwriting_checks(r, s, thresholds_for(s), runner.fmu(s.model, s.fmi_version))
+    return s, r, checks

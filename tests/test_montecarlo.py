@@ -1,0 +1,201 @@
+"""Monte-Carlo studies: sampling on the manifold, local pool, Dask cluster, resume after kill -9."""
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import sqlite3
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from harness.mcreport import clopper_pearson_upper
+from harness.montecarlo import MonteCarloSpec, load_study, run_study, sample
+from harness.reference import handwriting as hw
+from harness.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"
+COMPARE = ["run_id", "status", "passed", "t_end", "m1.x_err", "m1.y_err", "lyapunov.metric", "contact.metric",
+           "nullspace.metric"]
+
+
+def small_spec(runs=6, horizon=0.3, seed=5, **kw) -> MonteCarloSpec:
+    base = replace(load_scenario(EQ5), horizon=horizon)
+    return MonteCarloSpec(name=kw.pop("name", "small"), base=base, runs=runs, seed=seed, r=0.1, delta=0.2,
+                          max_fail_fraction=1.0, **kw)
+
+
+def write_study(path: Path, runs=6, horizon=0.3, seed=5, name="small") -> Path:
+    scen = path.parent / f"{name}_scenario.toml"
+    scen.write_text(EQ5.read_text().replace("horizon = 5.0", f"horizon = {horizon}"))
+    path.write_text(f'name = "{name}"\nscenario = "{scen.name}"\nruns = {runs}\nseed = {seed}\n'
+                    "[sampling]\nr = 0.1\ndelta = 0.2\n[gate]\nmax_fail_fraction = 1.0\n")
+    return path
+
+
+def test_samples_lie_on_the_constraint_in_the_neighbourhood():
+    spec = small_spec(model_mass_rel=0.2, plant_mass_rel=0.1)
+    q0 = np.asarray(spec.base.q0)
+    xd = np.asarray(spec.base.target())
+    for i in range(40):
+        row = sample(spec, i)
+        P = hw.ArmParameters(m=tuple(row[f"plant_m{j}"] for j in range(1, 5)),
+                             l=tuple(row[f"plant_l{j}"] for j in range(1, 5)))
+        q = np.array([row[f"q0_{j}"] for j in range(1, 5)])
+        qd = np.array([row[f"qd0_{j}"] for j in range(1, 5)])
+        phi, J, _, _ = hw.constraint(q, qd, P)
+        assert abs(phi) < 1e-12 and abs(J @ qd) < 1e-12          # on M6: phi = 0, J_phi qd = 0
+        dx = hw.tip(q, P)[:2] - xd
+        E = 0.5 * qd @ hw.inertia(q, P) @ qd + 0.5 * row["k"] * dx @ dx
+        assert E <= spec.delta ** 2 * (1 + 1e-12) and np.isclose(E, row["E0"])   # in N_6(delta)
+        assert np.linalg.norm(q - q0) <= 2 * spec.r
+        assert 0.8 <= row["model_m1"] / 40.15e-3 <= 1.2
+
+
+def test_a_seed_fixes_every_sample():
+    a, b = small_spec(seed=1), small_spec(seed=2)
+    assert sample(a, 3) == sample(a, 3)                       # the same row, whatever came before
+    assert sample(a, 3) != sample(b, 3)
+    assert [sample(a, i)["q0_2"] for i in (2, 1, 0)][::-1] == [sample(a, i)["q0_2"] for i in range(3)]
+
+
+def test_clopper_pearson_upper_bound():
+    assert np.isclose(clopper_pearson_upper(0, 1000), 1 - 0.05 ** (1 / 1000))     # exact for x = 0
+    assert clopper_pearson_upper(3, 100) > 0.03
+    assert clopper_pearson_upper(10, 10) == 1.0
+
+
+@pytest.fixture(scope="module")
+def local_results(fmu_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("mc_local")
+    res = run_study(small_spec(), fmu_dir, out, workers=2)
+    return res, pd.read_csv(res.folder / "results.csv")
+
+
+def test_local_pool_runs_every_sample_and_reports(local_results):
+    res, df = local_results
+    assert res.n_runs == 6 and len(df) == 6 and sorted(df["run_id"]) == list(range(6))
+    assert set(df["status"]) == {"ok"}
+    assert df["pid"].nunique() == 2                            # two worker processes shared the runs
+    html = (res.folder / "index.html").read_text()
+    assert "Clopper" in html and "data:image/png;base64," in html
+    samples = pd.read_csv(res.folder / "samples.csv")
+    assert len(samples) == 6 and {"q0_1", "qd0_4", "E0", "k", "h"} <= set(samples.columns)
+    from lxml import etree
+
+    schema = etree.XMLSchema(etree.parse(str(ROOT / "tests" / "data" / "junit.xsd")))
+    assert schema.validate(etree.parse(str(res.folder / "junit.xml")))
+
+
+def test_same_seed_same_results_and_a_rerun_skips_finished_runs(fmu_dir, local_results, tmp_path):
+    _, df = local_results
+    res = run_study(small_spec(), fmu_dir, tmp_path, workers=1)
+    again = pd.read_csv(res.folder / "results.csv")
+    pd.testing.assert_frame_equal(df[COMPARE], again[COMPARE])
+    t0 = time.monotonic()
+    res2 = run_study(small_spec(), fmu_dir, tmp_path, workers=1, write_html=False)
+    assert res2.n_runs == 6 and time.monotonic() - t0 < 5          # nothing left to run
+
+
+def test_study_file_errors_name_the_file_and_key(tmp_path):
+    from harness.errors import ScenarioError
+
+    p = write_study(tmp_path / "s.toml")
+    p.write_text(p.read_text() + "[perturb]\nmass = 0.1\n")
+    with pytest.raises(ScenarioError, match="unknown key\\(s\\) in \\[perturb\\]: mass"):
+        load_study(p)
+    p.write_text(p.read_text().replace("mass = 0.1", "model_mass_rel = 1.5"))
+    with pytest.raises(ScenarioError, match="must be below 1"):
+        load_study(p)
+
+
+def _count(db: Path) -> int:
+    try:
+        with sqlite3.connect(str(db), timeout=5) as con:
+            return con.execute("SELECT COUNT(*) FROM results").fetchone()[0]
+    except sqlite3.Error:
+        return 0
+
+
+def test_kill_9_and_restart_loses_and_duplicates_nothing(fmu_dir, tmp_path):
+    study = write_study(tmp_path / "k.toml", runs=8, horizon=0.3, name="killme")
+    cmd = [sys.executable, "-m", "harness", "mc", str(study), "--no-build", "--out", str(fmu_dir),
+           "--reports", str(tmp_path / "r"), "--workers", "2"]
+    db = tmp_path / "r" / "killme" / "results.sqlite"
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 300
+    while _count(db) < 3 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert proc.poll() is None, "the study finished before it could be killed"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    partial = _count(db)
+    assert 3 <= partial < 8
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    got = pd.read_csv(tmp_path / "r" / "killme" / "results.csv")
+    assert sorted(got["run_id"]) == list(range(8))             # none lost, none twice
+    ref = run_study(small_spec(runs=8, name="killme"), fmu_dir, tmp_path / "ref", workers=2)
+    want = pd.read_csv(ref.folder / "results.csv")
+    pd.testing.assert_frame_equal(got[COMPARE], want[COMPARE])
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def dask_cluster(tmp_path_factory):
+    """A real dask-scheduler and two dask-worker processes on 127.0.0.1."""
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    logs = tmp_path_factory.mktemp("dask")
+    bindir = Path(sys.executable).parent
+    env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False")
+    dask = str(bindir / "dask")
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--no-dashboard"], stdout=open(logs / "s.log", "w"), stderr=subprocess.STDOUT, env=env)]
+    time.sleep(2)
+    for i in range(2):
+        procs.append(subprocess.Popen([dask, "worker", addr, "--nworkers", "1", "--nthreads", "1",
+                                       "--no-dashboard", "--name", f"w{i}"], stdout=open(logs / f"w{i}.log", "w"),
+                                      stderr=subprocess.STDOUT, env=env))
+    from distributed import Client
+
+    with Client(addr, timeout="60s") as c:
+        c.wait_for_workers(2, timeout=120)
+    yield addr
+    for p in procs[::-1]:
+        p.terminate()
+    for p in procs:
+        try:
+            p.wait(20)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
+def test_dask_cluster_gives_the_same_results(fmu_dir, dask_cluster, local_results, tmp_path):
+    _, local = local_results
+    res = run_study(small_spec(), fmu_dir, tmp_path, scheduler=dask_cluster)
+    got = pd.read_csv(res.folder / "results.csv")
+    pd.testing.assert_frame_equal(local[COMPARE], got[COMPARE])
+    assert got["pid"].nunique() == 2                            # one sandbox per Dask worker, both used
+
+
+def test_progress_lines_when_not_a_terminal(fmu_dir, tmp_path):
+    study = write_study(tmp_path / "p.toml", runs=2, horizon=0.05, name="prog")
+    proc = subprocess.run([sys.executable, "-m", "harness", "mc", str(study), "--no-build", "--out", str(fmu_dir),
+                           "--reports", str(tmp_path / "r"), "--workers", "1"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    lines = [l for l in proc.stderr.splitlines() if l.startswith("progress:")]
+    assert lines and "2/2 runs" in lines[-1] and "runs/s" in lines[-1] and "\r" not in proc.stderr
