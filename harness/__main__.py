@@ -69,7 +69,8 @@ def _cmd_verify(args) -> int:
     from .verify import load_all, verify
 
     scen = args.scenario or [str(Path(args.scenarios) / "handwriting_eq5.toml")]
-    rep = verify(args.study, load_all(scen), Path(args.out), Path(args.reports), _parse_thresholds(args.threshold))
+    rep = verify(args.study, load_all(scen), Path(args.out), Path(args.reports), _parse_thresholds(args.threshold),
+                 isolate=args.isolate)
     return _verdict(rep)
 
 
@@ -161,6 +162,8 @@ def main(argv: list[str] | None = None) -> int:
             sp.add_argument("scenario", nargs="*", help="scenario files (default: scenarios/handwriting_eq5.toml)")
             sp.add_argument("--study", default="default", help="study name: the report goes to reports/<study>")
             sp.add_argument("--no-build", action="store_true", help="use the FMUs already in --out")
+            sp.add_argument("--isolate", action="store_true",
+                            help="run every FMU in a separate process (untrusted FMUs: a crash fails one run)")
         sp.add_argument("--models", default="models", help="folder of .mo files (default: models)")
         sp.add_argument("--out", default="fmus", help="folder for the FMUs (default: fmus)")
         sp.add_argument("--reports", default="reports", help="folder for reports (default: reports)")

@@ -87,8 +87,8 @@ def _zip_dir(src: Path, dest: Path) -> None:
             zf.writestr(info, path.read_bytes())
 
 
-def _compile(cc: str, sources: list[Path], include: Path, out: Path) -> None:
-    cmd = [cc, *CFLAGS, f"-I{include}", *map(str, sources), "-o", str(out), "-lm"]
+def _compile(cc: str, sources: list[Path], include: Path, out: Path, extra: tuple[str, ...] = ()) -> None:
+    cmd = [cc, *CFLAGS, *extra, f"-I{include}", *map(str, sources), "-o", str(out), "-lm"]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     except FileNotFoundError:
@@ -98,8 +98,11 @@ def _compile(cc: str, sources: list[Path], include: Path, out: Path) -> None:
 
 
 def build_model(mo_file: Path, out_dir: Path, frontend: ModelicaFrontend | None = None,
-                fmi_versions: tuple[int, ...] = (2, 3)) -> BuildResult:
+                fmi_versions: tuple[int, ...] = (2, 3), extra_cflags: tuple[str, ...] = ()) -> BuildResult:
     """Compile one ``.mo`` file into FMUs ``out_dir/fmi<N>/<Model>.fmu``.
+
+    ``extra_cflags`` are passed to the compiler (the reliability tests use them to build
+    FMUs with injected faults, ``-DBENCH_FAULT_KIND=...``).
 
     Raises
     ------
@@ -137,7 +140,8 @@ def build_model(mo_file: Path, out_dir: Path, frontend: ModelicaFrontend | None 
             sources = sorted(p.name for p in src.iterdir())
             bin_dir = root / "binaries" / PLATFORM_DIR[version]
             bin_dir.mkdir(parents=True)
-            _compile(cc, [src / n for n in sources if n.endswith(".c")], src, bin_dir / f"{flat.name}.so")
+            _compile(cc, [src / n for n in sources if n.endswith(".c")], src, bin_dir / f"{flat.name}.so",
+                     tuple(extra_cflags))
             (root / "modelDescription.xml").write_bytes(
                 model_description(em, version, token, tool, sources))
             if version == 3:

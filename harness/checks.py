@@ -179,8 +179,12 @@ def nullspace(r: RunResult, s: Scenario, th: dict) -> CheckResult:
                                 "norm_q2_range": float(np.ptp(nq)), "norm_dq2_range": float(np.ptp(ndq))})
 
 
-def stability(r: RunResult, s: Scenario, th: dict, fmu) -> CheckResult:
-    """Poles of the closed loop linearised at the final state; zero modes along M1 allowed."""
+def stability(r: RunResult, s: Scenario, th: dict, linearizer) -> CheckResult:
+    """Poles of the closed loop linearised at the final state; zero modes along M1 allowed.
+
+    ``linearizer(scenario, controller, x)`` returns a :class:`~harness.linearize.Linearization`
+    (e.g. :meth:`harness.study.Runner.linearize`, or an :class:`~harness.fmu.FMU`).
+    """
     import control
 
     from .linearize import linearize
@@ -193,7 +197,11 @@ def stability(r: RunResult, s: Scenario, th: dict, fmu) -> CheckResult:
         th_end = tuple(float(r[f"theta_hat[{i}]"][-1]) for i in (1, 2, 3))
         s = replace(s, controller=replace(s.controller, theta_hat0=th_end))
         frozen = " (Θ̂ frozen at its final value)"
-    lin = linearize(fmu, s.make_controller(), np.r_[q[-1], qd[-1]], s.start_values())
+    x_end = np.r_[q[-1], qd[-1]]
+    if callable(linearizer):
+        lin = linearizer(s, s.make_controller(), x_end)
+    else:
+        lin = linearize(linearizer, s.make_controller(), x_end, s.start_values())
     sys_ = lin.state_space()
     poles = np.asarray(control.poles(sys_))
     wn, zeta, _ = control.damp(sys_, doprint=False)
@@ -219,24 +227,24 @@ def run_completed(r: RunResult, s: Scenario, th: dict) -> CheckResult:
                        message="completed" if r.ok else f"stopped at t = {end:.4g} s: {r.reason}")
 
 
-def handwriting_checks(r: RunResult, s: Scenario, th: dict, fmu=None) -> list[CheckResult]:
+def handwriting_checks(r: RunResult, s: Scenario, th: dict, linearizer=None) -> list[CheckResult]:
     """All handwriting checks of one run.
 
     A run that stopped early is still checked on the samples it recorded (so that, say, a
     rising E shows up in ``lyapunov``), and fails ``run`` and ``m1`` with its reason.
     """
     out = [run_completed(r, s, th)]
-    names = ["lyapunov", "m1", "constraint", "contact", "nullspace"] + (["stability"] if fmu is not None else [])
+    names = ["lyapunov", "m1", "constraint", "contact", "nullspace"] + (["stability"] if linearizer is not None else [])
     if len(r.t) < 2:
         return out + [_failed_run(n, r) for n in names]
     out += [lyapunov(r, s, th), constraint(r, s, th), contact(r, s, th), nullspace(r, s, th)]
     out.insert(2, m1(r, s, th) if r.ok else _failed_run("m1", r))
-    if fmu is not None:
+    if linearizer is not None:
         if not r.ok:
             out.append(_failed_run("stability", r))
         else:
             try:
-                out.append(stability(r, s, th, fmu))
+                out.append(stability(r, s, th, linearizer))
             except Exception as exc:
                 out.append(CheckResult("stability", False, float("nan"), th["stability.zero_mode_tol"],
                                        message=f"linearisation failed: {exc}"))

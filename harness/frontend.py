@@ -146,6 +146,19 @@ def _annotation_values(node: Any, wanted: str) -> dict[str, Any]:
     return out
 
 
+def read_source(path: Path) -> str:
+    """The text of a ``.mo`` file; bytes that are not UTF-8 are a syntax error at their position."""
+    data = Path(path).read_bytes()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        head = data[:exc.start]
+        line = head.count(b"\n") + 1
+        col = exc.start - (head.rfind(b"\n") + 1) + 1
+        raise ModelicaSyntaxError(f"not UTF-8 text (byte 0x{data[exc.start]:02x}); a Modelica file is text",
+                                  str(path), line, col) from None
+
+
 class PymocaFrontend(ModelicaFrontend):
     """Front end based on pymoca's parser and CasADi backend."""
 
@@ -160,7 +173,7 @@ class PymocaFrontend(ModelicaFrontend):
         """Parse ``path`` and return pymoca's tree; syntax errors name file, line, column."""
         import pymoca.parser
 
-        text = path.read_text(encoding="utf-8")
+        text = read_source(path)
         try:
             return pymoca.parser.parse(text)
         except SyntaxError as exc:  # pymoca.parser.ModelicaSyntaxError subclasses it
@@ -178,7 +191,7 @@ class PymocaFrontend(ModelicaFrontend):
         import pymoca.backends.casadi.generator as gen
 
         path = Path(path)
-        text = path.read_text(encoding="utf-8")
+        text = read_source(path)
         model_name = model_name or path.stem
         tree = self.parse(path)
         if model_name not in tree.classes:

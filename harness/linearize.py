@@ -52,8 +52,12 @@ class Linearization:
 
 
 def linearize(fmu: FMU, controller: Controller, x: np.ndarray, start_values: dict | None = None,
-              eps: float = 1e-7) -> Linearization:
-    """Linearise plant (FMU, by directional derivatives) and controller at state ``x``."""
+              eps: float = 1e-7, instance=None) -> Linearization:
+    """Linearise plant (FMU, by directional derivatives) and controller at state ``x``.
+
+    ``instance``: a Model Exchange instance to reuse (reset by the caller); otherwise one
+    is created and freed.
+    """
     md = fmu.model_description
     ders = [d.variable for d in md.derivatives]
     states = [d.derivative for d in ders]
@@ -62,7 +66,8 @@ def linearize(fmu: FMU, controller: Controller, x: np.ndarray, start_values: dic
     der_vr = [d.valueReference for d in ders]
     u_vr = fmu.vrs(controller.writes)
     y_vr = fmu.vrs(controller.reads)
-    inst = fmu.instantiate("ME", "linearize")
+    own = instance is None
+    inst = fmu.instantiate("ME", "linearize") if own else instance
     try:
         inst.setup(values=start_values)
         inst.set_states(np.asarray(x, dtype=float))
@@ -75,7 +80,8 @@ def linearize(fmu: FMU, controller: Controller, x: np.ndarray, start_values: dic
         B = np.column_stack([inst.directional_derivative(der_vr, [u_vr[j]], [1.0]) for j in range(m)])
         C = np.column_stack([inst.directional_derivative(y_vr, [x_vr[j]], [1.0]) for j in range(n)])
     finally:
-        inst.free()
+        if own:
+            inst.free()
     K = np.empty((m, p))
     for j in range(p):
         d = np.zeros(p)

@@ -202,9 +202,10 @@ def run_sample(runner, spec: MonteCarloSpec, row: dict, overrides: dict | None =
     s = scenario_of(spec, row)
     r = runner.run(s)
     th = thresholds_for(s, overrides)
-    checks = handwriting_checks(r, s, th, runner.fmu(s.model, s.fmi_version))
+    checks = handwriting_checks(r, s, th, runner.linearize)
     out = {"run_id": row["run_id"], "status": r.status, "reason": r.reason, "wall_s": r.wall_time,
-           "t_end": float(r.t[-1]) if len(r.t) else 0.0, "pid": os.getpid()}
+           "t_end": float(r.t[-1]) if len(r.t) else 0.0, "pid": os.getpid(), "rss_kb": _rss_kb(),
+           "open_fds": _open_fds(), "instantiations": runner.instantiations}
     for c in checks:
         out[f"{c.name}.pass"] = bool(c.passed)
         out[f"{c.name}.metric"] = float(c.metric) if math.isfinite(c.metric) else None
@@ -221,6 +222,23 @@ def run_sample(runner, spec: MonteCarloSpec, row: dict, overrides: dict | None =
         out["nullspace.range_ratio"] = by["nullspace"].details.get("range_ratio")
     out["passed"] = all(c.passed for c in checks)
     return out
+
+
+def _rss_kb() -> int | None:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return None
+
+
+def _open_fds() -> int | None:
+    try:
+        return len(os.listdir("/proc/self/fd"))
+    except OSError:
+        return None
 
 
 def _failed_row(row: dict, reason: str) -> dict:
@@ -471,5 +489,5 @@ def replay(folder: Path, run_id: int, fmu_dir: Path, spec: MonteCarloSpec):
     s = scenario_of(spec, row)
     with Runner(fmu_dir) as runner:
         r = runner.run(s)
-        checks = handwriting_checks(r, s, thresholds_for(s), runner.fmu(s.model, s.fmi_version))
+        checks = handwriting_checks(r, s, thresholds_for(s), runner.linearize)
     return s, r, checks

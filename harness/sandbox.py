@@ -23,9 +23,13 @@ class Outcome:
     reason: str = ""
 
 
-def _child(conn, fmu_dir: str):
+def _child(conn, fmu_dir: str, tmp: str):
     # the parent handles Ctrl-C; a worker must not die of it mid-run
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    import tempfile
+
+    os.environ["TMPDIR"] = tmp          # extracted FMUs land where the parent can clean up
+    tempfile.tempdir = tmp
     from .study import Runner
 
     runner = Runner(fmu_dir)
@@ -66,18 +70,24 @@ class Sandbox:
         self.restarts = 0
 
     def _start(self):
+        import tempfile
+
         parent, child = self.ctx.Pipe()
-        self.proc = self.ctx.Process(target=_child, args=(child, self.fmu_dir), daemon=True)
+        self.tmp = tempfile.mkdtemp(prefix="bench-sandbox-")
+        self.proc = self.ctx.Process(target=_child, args=(child, self.fmu_dir, self.tmp), daemon=True)
         self.proc.start()
         child.close()
         self.conn = parent
 
     def _kill(self):
+        import shutil
+
         if self.proc is not None:
             if self.proc.is_alive():
                 self.proc.kill()
             self.proc.join(5)
             self.conn.close()
+            shutil.rmtree(self.tmp, ignore_errors=True)     # a killed child cannot clean up itself
         self.proc = None
 
     def call(self, fn, args: tuple, timeout: float) -> Outcome:

@@ -24,6 +24,7 @@ class Runner:
         self.fmu_dir = Path(fmu_dir)
         self._fmus: dict[tuple, FMU] = {}
         self._instances: dict[tuple, Instance] = {}
+        self.instantiations = 0     #: FMU instances created so far (reused across runs)
 
     def fmu(self, model: str, version: int) -> FMU:
         key = (model, version)
@@ -35,6 +36,7 @@ class Runner:
         key = (s.model, s.fmi_version, s.interface)
         if key not in self._instances:
             self._instances[key] = self.fmu(s.model, s.fmi_version).instantiate(s.interface, s.name)
+            self.instantiations += 1
         return self._instances[key]
 
     def run(self, s: Scenario, record: tuple[str, ...] | None = None) -> RunResult:
@@ -44,6 +46,18 @@ class Runner:
         return simulate(self.instance(s), controller, binding, horizon=s.horizon, h=s.step,
                         start_values=s.start_values(), tolerance=s.tolerance,
                         record_every=s.record_every, bounds=s.bounds)
+
+    def linearize(self, s: Scenario, controller, x):
+        """Linearise the closed loop of ``s`` at state ``x`` on a cached ME instance."""
+        from .linearize import linearize
+
+        key = (s.model, s.fmi_version, "ME")
+        if key not in self._instances:
+            self._instances[key] = self.fmu(s.model, s.fmi_version).instantiate("ME", f"{s.model}-linearize")
+            self.instantiations += 1
+        inst = self._instances[key]
+        inst.reset()
+        return linearize(self.fmu(s.model, s.fmi_version), controller, x, s.start_values(), instance=inst)
 
     def run_all(self, scenario: Scenario) -> list[Run]:
         return [Run(s, self.run(s)) for s in scenario.expand()]

@@ -15,17 +15,50 @@ def check_runs(runs: list[Run], runner: Runner, overrides: dict | None = None,
     for run in runs:
         s = run.scenario
         th = thresholds_for(s, overrides)
-        fmu = runner.fmu(s.model, s.fmi_version) if stability else None
-        out.append(RunRecord(s, run.result, tuple(handwriting_checks(run.result, s, th, fmu))))
+        lin = runner.linearize if stability else None
+        out.append(RunRecord(s, run.result, tuple(handwriting_checks(run.result, s, th, lin))))
     return out
 
 
+def _isolated(runner: Runner, s: Scenario, overrides: dict | None) -> RunRecord:
+    return check_runs([Run(s, runner.run(s))], runner, overrides)[0]
+
+
+def _crashed(s: Scenario, reason: str, overrides) -> RunRecord:
+    import numpy as np
+
+    from .cosim import RunResult
+
+    r = RunResult(t=np.zeros(0), names=(), values=np.zeros((0, 0)), inputs=np.zeros((0, 0)), input_names=(),
+                  signals=np.zeros((0, 0)), signal_names=(), status="failed", reason=reason)
+    th = thresholds_for(s, overrides)
+    return RunRecord(s, r, tuple(handwriting_checks(r, s, th, linearizer=lambda *a: None)))
+
+
 def verify(name: str, scenarios: list[Scenario], fmu_dir: Path, out_dir: Path,
-           overrides: dict | None = None, description: str = "") -> StudyReport:
-    """Run every scenario (sweeps expanded), check each run and write ``out_dir/name``."""
-    with Runner(fmu_dir) as runner:
-        runs = [run for s in scenarios for run in runner.run_all(s)]
-        records = check_runs(runs, runner, overrides)
+           overrides: dict | None = None, description: str = "", isolate: bool = False,
+           timeout_s: float = 3600.0) -> StudyReport:
+    """Run every scenario (sweeps expanded), check each run and write ``out_dir/name``.
+
+    With ``isolate`` every run executes in a separate worker process
+    (:class:`~harness.sandbox.Sandbox`): an FMU that crashes or hangs fails its run only,
+    and its native code never runs inside this process.
+    """
+    if isolate:
+        from .sandbox import Sandbox
+
+        box = Sandbox(fmu_dir)
+        records = []
+        try:
+            for s in (r for sc in scenarios for r in sc.expand()):
+                out = box.call(_isolated, (s, overrides), timeout_s)
+                records.append(out.value if out.ok else _crashed(s, out.reason, overrides))
+        finally:
+            box.close()
+    else:
+        with Runner(fmu_dir) as runner:
+            runs = [run for s in scenarios for run in runner.run_all(s)]
+            records = check_runs(runs, runner, overrides)
     rep = StudyReport(name=name, description=description or "; ".join(s.description or s.name for s in scenarios),
                       runs=records, thresholds=thresholds_for(None, overrides))
     write_report(rep, Path(out_dir) / name)

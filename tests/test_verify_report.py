@@ -109,7 +109,7 @@ def test_report_reads_well_in_a_real_browser(default_report, tmp_path):
 
 def _checks(runner, s):
     r = runner.run(s)
-    return r, {c.name: c for c in handwriting_checks(r, s, thresholds_for(s), runner.fmu(s.model, 2))}
+    return r, {c.name: c for c in handwriting_checks(r, s, thresholds_for(s), runner.linearize)}
 
 
 def test_flipped_damping_fails_lyapunov(handwriting_fmus):

@@ -40,6 +40,9 @@ void core_reset(Core *m) {
     m->rtol = DEFAULT_TOLERANCE;
     m->h_next = 0.0;
     m->n_steps = m->n_rejected = m->n_f = m->n_jac = 0;
+#ifdef BENCH_FAULT_KIND
+    m->fault_x0_set = 0;
+#endif
 }
 
 void core_init(Core *m, const char *name, int is_cs, void *env, CoreLogger logger, int logging_on) {
@@ -205,10 +208,34 @@ static int limex_step(Core *m, double t, const double *y, double H, double *ynew
     return 0;
 }
 
+#ifdef BENCH_FAULT_KIND
+/* Fault injection for the bench's own reliability tests (never compiled into a normal
+ * build): from t >= BENCH_FAULT_TIME, in runs whose first state at the first doStep
+ * exceeds BENCH_FAULT_X0, 1 = segfault, 2 = hang, 3 = FMI error, 4 = NaN states. */
+static int inject_fault(Core *m, double t0) {
+    if (!m->fault_x0_set) { m->fault_x0 = m->v[OFF_X]; m->fault_x0_set = 1; }
+    if (!(t0 >= BENCH_FAULT_TIME && m->fault_x0 > BENCH_FAULT_X0)) return 0;
+    switch (BENCH_FAULT_KIND) {
+    case 1: { volatile int *p = 0; *p = 42; return 1; }
+    case 2: { volatile int spin = 1; while (spin) { } return 1; }
+    case 3: core_log(m, CORE_ERROR, "logStatusError", "injected FMI error at t = %g", t0); return -1;
+    case 4: { int i; for (i = 0; i < N_X; i++) m->v[OFF_X + i] = NAN; m->dirty = 1; return 1; }
+    }
+    return 0;
+}
+#endif
+
 CoreStatus core_do_step(Core *m, double t0, double H) {
     double *x = m->v + OFF_X;
     double t = t0, tend = t0 + H, h, ynew[N_X > 0 ? N_X : 1], err;
     long steps = 0;
+#ifdef BENCH_FAULT_KIND
+    {
+        int f = inject_fault(m, t0);
+        if (f < 0) return CORE_ERROR;
+        if (f > 0) { m->time = tend; return CORE_OK; }
+    }
+#endif
     if (H < 0) {
         core_log(m, CORE_ERROR, "logStatusError", "negative communication step %g", H);
         return CORE_ERROR;

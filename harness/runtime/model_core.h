@@ -29,6 +29,10 @@ typedef struct {
     double rtol;               /* relative tolerance of the embedded integrator */
     double h_next;             /* step size proposed for the next integrator step */
     long n_steps, n_rejected, n_f, n_jac;
+#ifdef BENCH_FAULT_KIND
+    double fault_x0;           /* first state at the first doStep (fault-injection builds only) */
+    int fault_x0_set;
+#endif
     char instance_name[256];
     int logging_on;
     void *log_env;
