@@ -48,6 +48,7 @@ class MonteCarloSpec:
     gain_rel: float = 0.0            #: k and c × (1 + U(−a, a))
     step_range: tuple[float, float] | None = None   #: communication step, log-uniform [s]
     timeout_s: float = 300.0         #: wall-clock limit of one run
+    batch_size: int = 1              #: eq (5) runs simulated in lockstep per task (harness.batch)
     max_fail_fraction: float = 0.0   #: the study fails when more runs than this fail
     description: str = ""
     source: str = ""
@@ -82,7 +83,7 @@ def load_study(path) -> MonteCarloSpec:
             kw[key] = data[key]
     allowed = {"sampling": {"r", "delta"},
                "perturb": {"plant_mass_rel", "plant_length_rel", "model_mass_rel", "gain_rel", "step_range"},
-               "execution": {"timeout_s"}, "gate": {"max_fail_fraction"}}
+               "execution": {"timeout_s", "batch_size"}, "gate": {"max_fail_fraction"}}
     for table, keys in allowed.items():
         val = data.get(table, {})
         if not isinstance(val, dict):
@@ -101,6 +102,11 @@ def load_study(path) -> MonteCarloSpec:
                     raise ScenarioError(f"{path}: {table}.{k} must be a non-negative number, got {v!r}")
                 if k.endswith("_rel") and v >= 1:
                     raise ScenarioError(f"{path}: {table}.{k} must be below 1, got {v!r}")
+                if k == "batch_size":
+                    if not isinstance(v, int) or v < 1:
+                        raise ScenarioError(f"{path}: execution.batch_size must be a positive integer")
+                    kw[k] = int(v)
+                    continue
                 kw[k] = float(v)
     return MonteCarloSpec(**kw)
 
@@ -197,10 +203,26 @@ def scenario_of(spec: MonteCarloSpec, row: dict) -> Scenario:
 # --------------------------------------------------------------------------------------
 def run_sample(runner, spec: MonteCarloSpec, row: dict, overrides: dict | None = None) -> dict:
     """Simulate and check one sample; returns a flat result row (no trajectories)."""
+    s = scenario_of(spec, row)
+    return _result_row(runner, s, row, runner.run(s), overrides)
+
+
+def batchable(spec: MonteCarloSpec) -> bool:
+    return spec.batch_size > 1 and spec.base.controller.law == "eq5" and spec.step_range is None
+
+
+def run_chunk(runner, spec: MonteCarloSpec, rows: list[dict], overrides: dict | None = None) -> list[dict]:
+    """Several samples: in lockstep when the law allows it, else one after the other."""
+    if len(rows) == 1 or not batchable(spec):
+        return [run_sample(runner, spec, row, overrides) for row in rows]
+    scen = [scenario_of(spec, row) for row in rows]
+    results = runner.run_batch(scen)
+    return [_result_row(runner, s, row, r, overrides) for s, row, r in zip(scen, rows, results)]
+
+
+def _result_row(runner, s: Scenario, row: dict, r, overrides) -> dict:
     from .checks import handwriting_checks, thresholds_for
 
-    s = scenario_of(spec, row)
-    r = runner.run(s)
     th = thresholds_for(s, overrides)
     checks = handwriting_checks(r, s, th, runner.linearize)
     out = {"run_id": row["run_id"], "status": r.status, "reason": r.reason, "wall_s": r.wall_time,
@@ -349,12 +371,32 @@ class Progress:
 # --------------------------------------------------------------------------------------
 # execution
 # --------------------------------------------------------------------------------------
+def _chunks(spec: MonteCarloSpec, rows: list[dict]) -> list[list[dict]]:
+    size = spec.batch_size if batchable(spec) else 1
+    return [rows[i:i + size] for i in range(0, len(rows), size)]
+
+
+def _call_chunk(box, spec, chunk, overrides) -> list[dict]:
+    """A chunk in the sandbox; if it crashes or hangs, each run again alone, so that only
+    the faulty runs fail (with their own reason)."""
+    out = box.call(run_chunk, (spec, chunk, overrides), spec.timeout_s * len(chunk))
+    if out.ok:
+        return out.value
+    if len(chunk) == 1:
+        return [_failed_row(chunk[0], out.reason)]
+    results = []
+    for row in chunk:
+        one = box.call(run_sample, (spec, row, overrides), spec.timeout_s)
+        results.append(one.value if one.ok else _failed_row(row, one.reason))
+    return results
+
+
 def _run_local(spec, rows, fmu_dir, workers, overrides, on_result):
     from .sandbox import Sandbox
 
     todo: _queue.Queue = _queue.Queue()
-    for row in rows:
-        todo.put(row)
+    for chunk in _chunks(spec, rows):
+        todo.put(chunk)
     results: _queue.Queue = _queue.Queue()
     stop = threading.Event()
 
@@ -363,11 +405,11 @@ def _run_local(spec, rows, fmu_dir, workers, overrides, on_result):
         try:
             while not stop.is_set():
                 try:
-                    row = todo.get_nowait()
+                    chunk = todo.get_nowait()
                 except _queue.Empty:
                     return
-                out = box.call(run_sample, (spec, row, overrides), spec.timeout_s)
-                results.put(out.value if out.ok else _failed_row(row, out.reason))
+                for res in _call_chunk(box, spec, chunk, overrides):
+                    results.put(res)
         finally:
             box.close()
 
@@ -386,30 +428,31 @@ def _run_local(spec, rows, fmu_dir, workers, overrides, on_result):
 _WORKER_SANDBOX = {}
 
 
-def _dask_task(spec, row, fmu_dir, overrides):
+def _dask_task(spec, chunk, fmu_dir, overrides):
     """Runs on a Dask worker: one sandbox per worker process, reused between tasks."""
     from .sandbox import Sandbox
 
     box = _WORKER_SANDBOX.get(fmu_dir)
     if box is None:
         box = _WORKER_SANDBOX[fmu_dir] = Sandbox(fmu_dir)
-    out = box.call(run_sample, (spec, row, overrides), spec.timeout_s)
-    return out.value if out.ok else _failed_row(row, out.reason)
+    return _call_chunk(box, spec, chunk, overrides)
 
 
 def _run_dask(spec, rows, fmu_dir, scheduler, overrides, on_result):
     from distributed import Client, as_completed
 
     with Client(scheduler, timeout="30s") as client:
-        futures = {client.submit(_dask_task, spec, row, str(fmu_dir), overrides, pure=False,
-                                 key=f"{spec.name}-{spec.seed}-{row['run_id']}-{time.time_ns()}"): row
-                   for row in rows}
+        futures = {client.submit(_dask_task, spec, chunk, str(fmu_dir), overrides, pure=False,
+                                 key=f"{spec.name}-{spec.seed}-{chunk[0]['run_id']}-{time.time_ns()}"): chunk
+                   for chunk in _chunks(spec, rows)}
         for fut in as_completed(futures):
-            row = futures[fut]
+            chunk = futures[fut]
             try:
-                on_result(fut.result())
+                for res in fut.result():
+                    on_result(res)
             except Exception as exc:                  # e.g. KilledWorker after repeated worker loss
-                on_result(_failed_row(row, f"Dask task failed: {type(exc).__name__}: {exc}"))
+                for row in chunk:
+                    on_result(_failed_row(row, f"Dask task failed: {type(exc).__name__}: {exc}"))
 
 
 @dataclass(frozen=True)

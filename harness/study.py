@@ -59,6 +59,25 @@ class Runner:
         inst.reset()
         return linearize(self.fmu(s.model, s.fmi_version), controller, x, s.start_values(), instance=inst)
 
+    def batch_instances(self, s: Scenario, n: int) -> list[Instance]:
+        """``n`` Co-Simulation instances of the scenario's FMU for lockstep runs (cached)."""
+        out = []
+        for i in range(n):
+            key = (s.model, s.fmi_version, "CS", "batch", i)
+            if key not in self._instances:
+                self._instances[key] = self.fmu(s.model, s.fmi_version).instantiate("CS", f"{s.model}-batch{i}")
+                self.instantiations += 1
+            out.append(self._instances[key])
+        return out
+
+    def run_batch(self, scenarios: list[Scenario]) -> list[RunResult]:
+        """Eq (5) runs of one FMU in lockstep (see :mod:`harness.batch`)."""
+        from .batch import simulate_batch
+
+        s0 = scenarios[0]
+        binding = bind(self.fmu(s0.model, s0.fmi_version), s0.make_controller())
+        return simulate_batch(self.batch_instances(s0, len(scenarios)), binding, scenarios)
+
     def run_all(self, scenario: Scenario) -> list[Run]:
         return [Run(s, self.run(s)) for s in scenario.expand()]
 

@@ -199,3 +199,17 @@ def test_progress_lines_when_not_a_terminal(fmu_dir, tmp_path):
     assert proc.returncode == 0, proc.stderr
     lines = [l for l in proc.stderr.splitlines() if l.startswith("progress:")]
     assert lines and "2/2 runs" in lines[-1] and "runs/s" in lines[-1] and "\r" not in proc.stderr
+
+
+def test_lockstep_batches_give_the_same_results(fmu_dir, local_results, tmp_path):
+    _, single = local_results
+    res = run_study(small_spec(batch_size=4), fmu_dir, tmp_path, workers=2, write_html=False)
+    from harness.montecarlo import ResultStore
+
+    st = ResultStore(res.folder / "results.sqlite")
+    try:
+        got = st.results()
+    finally:
+        st.close()
+    pd.testing.assert_frame_equal(single[COMPARE].reset_index(drop=True), got[COMPARE].reset_index(drop=True),
+                                  check_dtype=False, rtol=1e-6)

@@ -23,9 +23,9 @@ FAULTS = {1: "worker process died (killed by signal SIGSEGV)", 2: "timeout: no r
           3: "injected FMI error", 4: "non-finite"}
 
 
-def spec(runs=6, horizon=0.05, timeout_s=60.0, name="faults") -> MonteCarloSpec:
+def spec(runs=6, horizon=0.05, timeout_s=60.0, name="faults", batch_size=1) -> MonteCarloSpec:
     return MonteCarloSpec(name=name, base=replace(load_scenario(EQ5), horizon=horizon), runs=runs, seed=21,
-                          r=0.1, delta=0.2, timeout_s=timeout_s, max_fail_fraction=1.0)
+                          r=0.1, delta=0.2, timeout_s=timeout_s, max_fail_fraction=1.0, batch_size=batch_size)
 
 
 @pytest.fixture(scope="module")
@@ -44,13 +44,14 @@ def _results(res):
         st.close()
 
 
-@pytest.mark.parametrize("kind", sorted(FAULTS))
-def test_faulty_fmu_fails_its_runs_and_the_others_finish_correctly(kind, normal_results, tmp_path):
-    """FMUs built with an injected fault (segfault, hang, FMI error, NaN) in runs with q1(0) > 0."""
+@pytest.mark.parametrize("kind, batch", [(k, 1) for k in sorted(FAULTS)] + [(1, 3), (3, 3)])
+def test_faulty_fmu_fails_its_runs_and_the_others_finish_correctly(kind, batch, normal_results, tmp_path):
+    """FMUs built with an injected fault (segfault, hang, FMI error, NaN) in runs with q1(0) > 0;
+    also with lockstep batches, where a crashed batch is re-run one run at a time."""
     fmus = tmp_path / "fmus"
     build_model(ROOT / "models" / "HandwritingRobot.mo", fmus, fmi_versions=(2,),
                 extra_cflags=(f"-DBENCH_FAULT_KIND={kind}", "-DBENCH_FAULT_TIME=0.01", "-DBENCH_FAULT_X0=0.0"))
-    sp = spec(timeout_s=15.0)
+    sp = spec(timeout_s=15.0, batch_size=batch)
     q1 = np.array([sample(sp, i)["q0_1"] for i in range(sp.runs)])
     assert 0 < (q1 > 0).sum() < sp.runs                       # some runs are hit, some are not
     res = run_study(sp, fmus, tmp_path / "r", workers=2, write_html=False)
@@ -61,7 +62,7 @@ def test_faulty_fmu_fails_its_runs_and_the_others_finish_correctly(kind, normal_
     ok = [i for i in range(sp.runs) if q1[i] <= 0]
     want = normal_results.set_index("run_id").sort_index()
     cols = [c for c in COMPARE if c != "run_id"]
-    pd.testing.assert_frame_equal(got.loc[ok, cols], want.loc[ok, cols])
+    pd.testing.assert_frame_equal(got.loc[ok, cols], want.loc[ok, cols], check_dtype=False, rtol=1e-6)
     leftovers = [p for p in Path(os.environ.get("TMPDIR", "/tmp")).glob("bench-sandbox-*")]
     assert not any(str(os.getpid()) in p.name for p in leftovers)
 

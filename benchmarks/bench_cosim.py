@@ -1,0 +1,262 @@
+#!/usr/bin/env python3
+"""Cost of a closed-loop co-simulation, measured side by side in one process and sitting.
+
+    python benchmarks/bench_cosim.py [--fmus fmus] [--horizon 5] [--throughput-runs 200]
+
+1. the limit: the FMU's doStep driven from a small C program, inputs from a table;
+2. the harness: the full closed loop of eq (5) as a study runs it;
+3. a plain FMPy loop (FMU2Slave, numpy controller), as FMPy's examples do it;
+4. the continuous reference: scipy's solve_ivp (Radau) on the numpy model;
+5. throughput: runs per second with 1 and 2 local workers and a 2-worker Dask cluster,
+   and the peak memory of a 10,000-run study.
+
+Figures and ratios are printed and written to benchmarks/results.json.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import zipfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from harness.controller import Eq5Controller  # noqa: E402
+from harness.cosim import bind, simulate  # noqa: E402
+from harness.fmu import FMU  # noqa: E402
+from harness.kinematics import ArmModel  # noqa: E402
+from harness.scenario import load_scenario  # noqa: E402
+
+EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"
+
+
+def limit(fmu_path: Path, inputs: np.ndarray, h: float, tol: float, u_vrs) -> float:
+    """Seconds for len(inputs) doSteps from C."""
+    import fmpy
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench-limit-"))
+    try:
+        with zipfile.ZipFile(fmu_path) as zf:
+            zf.extractall(tmp)
+        md = fmpy.read_model_description(str(fmu_path))
+        exe = tmp / "limit_driver"
+        inc = Path(fmpy.__file__).parent / "c-code"
+        subprocess.run(["gcc", "-O2", f"-I{inc}", str(ROOT / "benchmarks" / "limit_driver.c"), "-o", str(exe), "-ldl"],
+                       check=True)
+        (tmp / "u.bin").write_bytes(np.ascontiguousarray(inputs, dtype=np.float64).tobytes())
+        so = tmp / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
+        out = subprocess.run([str(exe), str(so), md.guid, str(tmp / "u.bin"), str(len(inputs)), repr(h), repr(tol),
+                              str(len(u_vrs)), *map(str, u_vrs)], check=True, capture_output=True, text=True)
+        return float(out.stdout.strip())
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def plain_fmpy(fmu_path: Path, s, horizon: float) -> tuple[float, np.ndarray]:
+    """What a user writes without the bench: FMPy's FMU2Slave and a numpy controller."""
+    import fmpy
+    from fmpy.fmi2 import FMU2Slave
+
+    md = fmpy.read_model_description(str(fmu_path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    unzip = fmpy.extract(str(fmu_path))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="plain")
+    g = s.gains()
+    model = ArmModel()
+    vq = [vr[f"q[{i}]"] for i in range(1, 5)] + [vr[f"qd[{i}]"] for i in range(1, 5)] + [vr["x"], vr["y"]]
+    vu = [vr[f"u[{i}]"] for i in range(1, 5)]
+    vrec = [vr["x"], vr["y"], vr["lambda"]]
+    h = s.step
+    n = int(round(horizon / h))
+    t0 = time.perf_counter()
+    fmu.instantiate()
+    fmu.setupExperiment(tolerance=s.tolerance, startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    rec = []
+    for k in range(n):
+        y = np.array(fmu.getReal(vq))
+        q, qd, pos = y[:4], y[4:8], y[8:10]
+        Jx, Jphi = model.jacobians(q)
+        u = model.gravity(q) - g.c * qd - g.k * Jx.T @ (pos - np.array(g.x_d)) - Jphi * g.lambda_d
+        fmu.setReal(vu, list(u))
+        if k % s.record_every == 0:
+            rec.append(fmu.getReal(vrec))
+        fmu.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
+    rec.append(fmu.getReal(vrec))
+    dt = time.perf_counter() - t0
+    fmu.terminate()
+    fmu.freeInstance()
+    shutil.rmtree(unzip, ignore_errors=True)
+    return dt, np.array(rec)
+
+
+def _free_port() -> int:
+    with socket.socket() as so:
+        so.bind(("127.0.0.1", 0))
+        return so.getsockname()[1]
+
+
+def throughput(fmu_dir: Path, runs: int, horizon: float) -> dict:
+    from harness.montecarlo import MonteCarloSpec, run_study
+
+    base = replace(load_scenario(EQ5), horizon=horizon)
+    out = {}
+    tmp = Path(tempfile.mkdtemp(prefix="bench-tp-"))
+    try:
+        for label, kw in (("1 worker", {"workers": 1}), ("2 workers", {"workers": 2})):
+            spec = MonteCarloSpec(name=label.replace(" ", "_"), base=base, runs=runs, seed=1, max_fail_fraction=1.0)
+            t0 = time.perf_counter()
+            run_study(spec, fmu_dir, tmp, write_html=False, stream=open(os.devnull, "w"), **kw)
+            out[label] = runs / (time.perf_counter() - t0)
+        port = _free_port()
+        addr = f"tcp://127.0.0.1:{port}"
+        dask = str(Path(sys.executable).parent / "dask")
+        procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+        time.sleep(2)
+        for i in range(2):
+            procs.append(subprocess.Popen([dask, "worker", addr, "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        try:
+            from distributed import Client
+
+            with Client(addr, timeout="60s") as c:
+                c.wait_for_workers(2, timeout=120)
+            spec = MonteCarloSpec(name="dask", base=base, runs=runs, seed=1, max_fail_fraction=1.0)
+            t0 = time.perf_counter()
+            run_study(spec, fmu_dir, tmp, scheduler=addr, write_html=False, stream=open(os.devnull, "w"))
+            out["Dask, 2 workers"] = runs / (time.perf_counter() - t0)
+        finally:
+            for p in procs[::-1]:
+                p.terminate()
+            for p in procs:
+                p.wait(30)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return out
+
+
+def peak_memory(fmu_dir: Path, runs: int) -> dict:
+    """Peak RSS of a study (master and workers), sampled from /proc while it runs."""
+    code = (f"import sys; sys.path.insert(0, {str(ROOT)!r});"
+            "from dataclasses import replace; from pathlib import Path;"
+            "from harness.montecarlo import MonteCarloSpec, run_study; from harness.scenario import load_scenario;"
+            f"b = replace(load_scenario({str(EQ5)!r}), horizon=0.002);"
+            f"s = MonteCarloSpec(name='mem', base=b, runs={runs}, seed=3, max_fail_fraction=1.0);"
+            f"run_study(s, Path({str(fmu_dir)!r}), Path(sys.argv[1]), workers=2, write_html=False)")
+    tmp = tempfile.mkdtemp(prefix="bench-mem-")
+    proc = subprocess.Popen([sys.executable, "-c", code, tmp], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    peak, samples, t0 = 0, [], time.perf_counter()
+
+    def tree_rss(pid):
+        total = 0
+        try:
+            kids = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True).stdout.split()
+        except OSError:
+            kids = []
+        for p in [pid, *map(int, kids)]:
+            try:
+                for line in Path(f"/proc/{p}/status").read_text().splitlines():
+                    if line.startswith("VmRSS:"):
+                        total += int(line.split()[1])
+            except OSError:
+                pass
+        return total / 1024
+
+    while proc.poll() is None:
+        m = tree_rss(proc.pid)
+        peak = max(peak, m)
+        samples.append((time.perf_counter() - t0, m))
+        time.sleep(1.0)
+    shutil.rmtree(tmp, ignore_errors=True)
+    n = len(samples)
+    first = np.median([m for _, m in samples[n // 10: n // 5]]) if n > 10 else float("nan")
+    last = np.median([m for _, m in samples[-n // 10:]]) if n > 10 else float("nan")
+    return {"runs": runs, "peak_mb": peak, "rss_mb_at_10_20pct": float(first), "rss_mb_last_10pct": float(last),
+            "wall_s": time.perf_counter() - t0}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--fmus", default=str(ROOT / "fmus"))
+    ap.add_argument("--horizon", type=float, default=5.0)
+    ap.add_argument("--throughput-runs", type=int, default=200)
+    ap.add_argument("--throughput-horizon", type=float, default=0.5)
+    ap.add_argument("--memory-runs", type=int, default=10_000)
+    ap.add_argument("--skip-reference", action="store_true")
+    args = ap.parse_args()
+    fmu_dir = Path(args.fmus)
+    fmu_path = fmu_dir / "fmi2" / "HandwritingRobot.fmu"
+    s = replace(load_scenario(EQ5), horizon=args.horizon)
+    n = int(round(s.horizon / s.step))
+    res: dict = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
+                 "scenario": {"horizon_s": s.horizon, "h_s": s.step, "steps": n, "tolerance": s.tolerance}}
+
+    # 2. the harness (also gives the input table for the limit)
+    with FMU(fmu_path) as fmu:
+        inst = fmu.instantiate("CS")
+        ctl = s.make_controller()
+        b = bind(fmu, ctl)
+        simulate(inst, ctl, b, horizon=0.01, h=s.step, start_values=s.start_values(), tolerance=s.tolerance)  # warm
+        t0 = time.perf_counter()
+        r = simulate(inst, ctl, b, horizon=s.horizon, h=s.step, start_values=s.start_values(),
+                     tolerance=s.tolerance, record_every=1)
+        t_harness = time.perf_counter() - t0
+        u_vrs = fmu.vrs(ctl.writes)
+        inst.free()
+    inputs = r.inputs[:n]
+    # 1. the limit
+    t_limit = min(limit(fmu_path, inputs, s.step, s.tolerance, u_vrs) for _ in range(3))
+    # 3. plain FMPy loop
+    t_plain, rec = plain_fmpy(fmu_path, s, s.horizon)
+    xd, yd = s.target()
+    plain_err = float(max(abs(rec[-1][0] - r["x"][-1]), abs(rec[-1][1] - r["y"][-1])))
+    res["per_step_us"] = {"limit (C driver)": 1e6 * t_limit / n, "harness": 1e6 * t_harness / n,
+                          "plain FMPy loop": 1e6 * t_plain / n}
+    res["wall_s"] = {"limit (C driver)": t_limit, "harness": t_harness, "plain FMPy loop": t_plain}
+    res["plain_vs_harness_final_xy_diff_m"] = plain_err
+    # 4. continuous reference
+    if not args.skip_reference:
+        from harness.reference import handwriting as hw
+
+        g = s.gains()
+        t0 = time.perf_counter()
+        tr = hw.simulate_eq5(np.linspace(0, s.horizon, 501), k=g.k, c=g.c, lambda_d=g.lambda_d, x_d=g.x_d)
+        t_ref = time.perf_counter() - t0
+        res["wall_s"]["scipy solve_ivp (Radau) reference"] = t_ref
+        tip = hw.tip(tr.q[-1])
+        res["reference_vs_harness_final_xy_diff_m"] = float(max(abs(tip[0] - r["x"][-1]), abs(tip[1] - r["y"][-1])))
+    w = res["wall_s"]
+    res["ratios"] = {"harness / limit": w["harness"] / w["limit (C driver)"],
+                     "plain FMPy / harness": w["plain FMPy loop"] / w["harness"]}
+    if "scipy solve_ivp (Radau) reference" in w:
+        res["ratios"]["scipy reference / harness"] = w["scipy solve_ivp (Radau) reference"] / w["harness"]
+    # 5. throughput and memory
+    if args.throughput_runs:
+        tp = throughput(fmu_dir, args.throughput_runs, args.throughput_horizon)
+        res["throughput_runs_per_s"] = {"horizon_s": args.throughput_horizon, "runs": args.throughput_runs, **tp}
+        res["ratios"]["2 workers / 1 worker"] = tp["2 workers"] / tp["1 worker"]
+        res["ratios"]["Dask 2 workers / 1 worker"] = tp["Dask, 2 workers"] / tp["1 worker"]
+    if args.memory_runs:
+        res["memory"] = peak_memory(fmu_dir, args.memory_runs)
+    print(json.dumps(res, indent=2))
+    (ROOT / "benchmarks" / "results.json").write_text(json.dumps(res, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

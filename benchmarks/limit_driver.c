@@ -1,0 +1,56 @@
+/* The cost floor of a co-simulation step: the FMU's own doStep driven from C, inputs
+ * replayed from a precomputed table, no Python in the loop. Built by bench_cosim.py.
+ * usage: limit_driver <fmu.so> <guid> <inputs.bin> <n_steps> <h> <tolerance> <n_in> <vr_in...> */
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+
+#include "fmi2Functions.h"
+
+static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String cat,
+                   fmi2String msg, ...) {
+    (void)env; (void)cat;
+    if (status > fmi2Warning) fprintf(stderr, "[%s] %s\n", name, msg);
+}
+
+#define LOAD(T, name) T *name = (T *)dlsym(lib, #name); if (!name) { fprintf(stderr, "missing %s\n", #name); return 2; }
+
+int main(int argc, char **argv) {
+    if (argc < 8) { fprintf(stderr, "usage\n"); return 2; }
+    void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
+    if (!lib) { fprintf(stderr, "%s\n", dlerror()); return 2; }
+    LOAD(fmi2InstantiateTYPE, fmi2Instantiate)
+    LOAD(fmi2SetupExperimentTYPE, fmi2SetupExperiment)
+    LOAD(fmi2EnterInitializationModeTYPE, fmi2EnterInitializationMode)
+    LOAD(fmi2ExitInitializationModeTYPE, fmi2ExitInitializationMode)
+    LOAD(fmi2SetRealTYPE, fmi2SetReal)
+    LOAD(fmi2DoStepTYPE, fmi2DoStep)
+    LOAD(fmi2FreeInstanceTYPE, fmi2FreeInstance)
+    long n = atol(argv[4]);
+    double h = atof(argv[5]), tol = atof(argv[6]);
+    int nin = atoi(argv[7]), i;
+    fmi2ValueReference vr[16];
+    for (i = 0; i < nin; i++) vr[i] = (fmi2ValueReference)atoi(argv[8 + i]);
+    double *u = malloc(sizeof(double) * n * nin);
+    FILE *f = fopen(argv[3], "rb");
+    if (!f || fread(u, sizeof(double), (size_t)(n * nin), f) != (size_t)(n * nin)) { fprintf(stderr, "inputs\n"); return 2; }
+    fclose(f);
+    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    fmi2Component c = fmi2Instantiate("limit", fmi2CoSimulation, argv[2], "", &cb, fmi2False, fmi2False);
+    if (!c) return 3;
+    fmi2SetupExperiment(c, fmi2True, tol, 0.0, fmi2False, 0.0);
+    fmi2EnterInitializationMode(c);
+    fmi2ExitInitializationMode(c);
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (long k = 0; k < n; k++) {
+        fmi2SetReal(c, vr, (size_t)nin, u + k * nin);
+        if (fmi2DoStep(c, k * h, h, fmi2True) > fmi2Warning) { fprintf(stderr, "doStep failed at %ld\n", k); return 4; }
+    }
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    printf("%.9f\n", (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec));
+    fmi2FreeInstance(c);
+    return 0;
+}

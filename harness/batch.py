@@ -1,0 +1,210 @@
+"""Lockstep co-simulation of many runs of one FMU with a vectorised controller.
+
+The per-step cost of a single Python-driven run is dominated by the interpreter, not by
+the FMU. Running B instances in lockstep lets one vectorised evaluation of eq (5) serve all
+of them, so the Python cost per run and step shrinks roughly as 1/B while every instance
+still takes its own ``doStep``. Results are the same :class:`~harness.cosim.RunResult`
+records as :func:`harness.cosim.simulate` gives; a run that fails (FMU error, NaN, bound)
+stops alone and the others go on.
+"""
+from __future__ import annotations
+
+import time as _time
+
+import numpy as np
+
+from .controller import Eq5Controller
+from .cosim import Binding, RunResult
+from .errors import FMUError
+from .fmu import Instance
+from .scenario import Scenario
+
+
+_HELPER = None
+
+
+def _helper():
+    """The compiled lockstep loop (built with the C compiler on first use, then cached)."""
+    global _HELPER
+    if _HELPER is not None:
+        return _HELPER
+    import ctypes
+    import hashlib
+    import os
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    from .build import RUNTIME, find_compiler
+
+    src = RUNTIME / "batch_helper.c"
+    digest = hashlib.sha256(src.read_bytes()).hexdigest()[:16]
+    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "manifold-bench"
+    cache.mkdir(parents=True, exist_ok=True)
+    lib = cache / f"batch_helper-{digest}.so"
+    if not lib.exists():
+        fd, tmp = tempfile.mkstemp(dir=cache, suffix=".so")
+        os.close(fd)
+        subprocess.run([find_compiler(), "-O2", "-shared", "-fPIC", str(src), "-o", tmp], check=True)
+        os.replace(tmp, lib)
+    _HELPER = ctypes.CDLL(str(lib))
+    return _HELPER
+
+
+class _Lockstep:
+    """Set inputs, doStep and get measurements of every active instance in one C call."""
+
+    def __init__(self, instances: list[Instance], binding: Binding):
+        import ctypes
+
+        lib = _helper()
+        f = instances[0]._f
+        v2 = instances[0].fmu.fmi_version == 2
+        names = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal") if v2 else ("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64")
+        self.fns = [ctypes.cast(f._functions[n], ctypes.c_void_p) for n in names]
+        self.call = lib.batch_step2 if v2 else lib.batch_step3
+        B = len(instances)
+        self.comps = (ctypes.c_void_p * B)(*[inst._f.component for inst in instances])
+        self.wvr = (ctypes.c_uint * len(binding.write_vrs))(*binding.write_vrs)
+        self.rvr = (ctypes.c_uint * len(binding.read_vrs))(*binding.read_vrs)
+        self.nw, self.nr = len(binding.write_vrs), len(binding.read_vrs)
+        self.status = np.zeros(B, dtype=np.int32)
+        self.B = B
+        self.ct = ctypes
+
+    def __call__(self, active: np.ndarray, U: np.ndarray, t: float, h: float, Y: np.ndarray) -> np.ndarray:
+        ct = self.ct
+        act = np.ascontiguousarray(active, dtype=np.int32)
+        U = np.ascontiguousarray(U, dtype=np.float64)
+        self.status[:] = 0
+        self.call(ct.c_int(self.B), self.comps, act.ctypes.data_as(ct.c_void_p), self.fns[0], self.fns[1],
+                  self.fns[2], self.wvr, ct.c_int(self.nw), U.ctypes.data_as(ct.c_void_p), ct.c_double(t),
+                  ct.c_double(h), self.rvr, ct.c_int(self.nr), Y.ctypes.data_as(ct.c_void_p),
+                  self.status.ctypes.data_as(ct.c_void_p))
+        return self.status
+
+
+class BatchEq5:
+    """Eq (5) for B runs at once; per-run gains, targets and nominal models."""
+
+    def __init__(self, scenarios: list[Scenario]):
+        ctls = [s.make_controller() for s in scenarios]
+        if not all(type(c) is Eq5Controller for c in ctls):
+            raise ValueError("BatchEq5 handles the eq (5) law only")
+        self.B = len(ctls)
+        self.k = np.array([c.gains.k for c in ctls])
+        self.c_fb = np.array([(-1 if c.fault == "flip_damping" else 1) * c.gains.c for c in ctls])
+        self.c = np.array([c.gains.c for c in ctls])
+        self.lam = np.array([c.gains.lambda_d for c in ctls])
+        self.xd = np.array([c.gains.x_d for c in ctls])
+        self.l = np.array([c.model.l for c in ctls])
+        self.theta = np.array([c.theta_for_gravity() for c in ctls])
+        self.g0 = np.array([c.model.g0 for c in ctls])
+        self.reads, self.writes, self.signal_names = ctls[0].reads, ctls[0].writes, ctls[0].signal_names
+        self.w = np.zeros(self.B)
+        self.p_last = None
+
+    def __call__(self, Y: np.ndarray) -> np.ndarray:
+        q, qd, pos = Y[:, 0:4], Y[:, 4:8], Y[:, 8:10]
+        if self.p_last is None:
+            self.p_last = self.c * (qd * qd).sum(1)
+        p = np.cumsum(q[:, 1:], axis=1)
+        s, c = np.sin(p), np.cos(p)
+        ls, lc = self.l[:, 1:] * s, self.l[:, 1:] * c
+        S = ls.sum(1)
+        dS = np.cumsum(lc[:, ::-1], axis=1)[:, ::-1]          # dS/dq_j = sum_{i>=j} l_i cos p_i
+        dz = -np.cumsum(ls[:, ::-1], axis=1)[:, ::-1]         # dz/dq_j
+        s1, c1 = np.sin(q[:, 0]), np.cos(q[:, 0])
+        e = self.k[:, None] * (pos - self.xd)
+        gz = -self.g0[:, None] * self.theta * s                 # -g0 Θ_i sin p_i
+        grav = np.cumsum(gz[:, ::-1], axis=1)[:, ::-1]          # g(q) = Z(q) Θ, joints 2..4
+        U = np.empty((self.B, 4))
+        U[:, 0] = -self.c_fb * qd[:, 0] - S * (c1 * e[:, 0] + s1 * e[:, 1])
+        proj = (s1 * e[:, 0] - c1 * e[:, 1])[:, None]
+        U[:, 1:] = grav - self.c_fb[:, None] * qd[:, 1:] - proj * dS - dz * self.lam[:, None]   # eq (5)
+        return U
+
+    def observe(self, Y: np.ndarray, h: float) -> None:
+        p = self.c * (Y[:, 4:8] ** 2).sum(1)
+        self.w += 0.5 * h * (p + self.p_last)
+        self.p_last = p
+
+
+def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list[Scenario]) -> list[RunResult]:
+    """Run ``scenarios`` (same FMU, horizon, step, tolerance, recording) in lockstep."""
+    s0 = scenarios[0]
+    if any((s.horizon, s.step, s.record_every, s.tolerance, s.model, s.fmi_version) !=
+           (s0.horizon, s0.step, s0.record_every, s0.tolerance, s0.model, s0.fmi_version) for s in scenarios):
+        raise ValueError("a batch needs one horizon, step, tolerance and recording interval")
+    B = len(scenarios)
+    h, n, every = s0.step, int(round(s0.horizon / s0.step)), max(1, s0.record_every)
+    ctl = BatchEq5(scenarios)
+    bounds = [(binding.record_names.index(nm), nm, lo, hi) for nm, (lo, hi) in s0.bounds.items()]
+    wall = _time.perf_counter()
+    nrec = n // every + 1
+    T = np.arange(nrec) * every * h
+    T[-1] = n * h
+    Y = np.empty((B, nrec, len(binding.record_vrs)))
+    Ui = np.empty((B, nrec, 4))
+    S = np.empty((B, nrec, 1))
+    status = ["ok"] * B
+    reason = [""] * B
+    k_rec = np.zeros(B, dtype=int)
+    active = np.ones(B, dtype=bool)
+    gets, recs, sets, steps = [], [], [], []
+    for i, (inst, s) in enumerate(zip(instances, scenarios)):
+        inst.reset()
+        try:
+            inst.setup(start_time=0.0, tolerance=s.tolerance, values=s.start_values())
+        except FMUError as exc:
+            active[i], status[i], reason[i] = False, "failed", f"FMU error: {exc}"
+        gets.append(inst.getter(binding.read_vrs))
+        recs.append(inst.getter(binding.record_vrs))
+        sets.append(inst.setter(binding.write_vrs))
+        steps.append(inst.stepper())
+    Yr = np.zeros((B, len(binding.read_vrs)))
+
+    def fail(i, why):
+        active[i] = False
+        status[i], reason[i] = "failed", why
+
+    for i in range(B):
+        if active[i]:
+            Yr[i] = gets[i]()
+    lock = _Lockstep(instances, binding)
+    for k in range(n + 1):
+        t = k * h
+        bad = ~np.isfinite(Yr).all(1) & active
+        for i in np.nonzero(bad)[0]:
+            fail(i, f"non-finite measurement at t = {t:.6g} s")
+        U = ctl(Yr)
+        if k % every == 0 or k == n:
+            for i in np.nonzero(active)[0]:
+                try:
+                    sets[i](U[i])                    # outputs at t see u(t), as in simulate()
+                    vals = recs[i]()
+                except FMUError as exc:
+                    fail(i, f"FMU error: {exc}")
+                    continue
+                j = k_rec[i]
+                Y[i, j], Ui[i, j], S[i, j, 0] = vals, U[i], ctl.w[i]
+                k_rec[i] += 1
+                if not np.isfinite(vals).all():
+                    fail(i, f"non-finite recorded value at t = {t:.6g} s")
+                    continue
+                for col, nm, lo, hi in bounds:
+                    if not lo <= vals[col] <= hi:
+                        fail(i, f"{nm} = {vals[col]:.6g} left its bound [{lo:g}, {hi:g}] at t = {t:.6g} s")
+                        break
+        if k == n or not active.any():
+            break
+        st = lock(active, U, t, h, Yr)           # set u, doStep, get y for every active run
+        for i in np.nonzero(active & (st > 1))[0]:
+            fail(i, f"FMU error: doStep at t = {t:.9g} s returned status {st[i]}"
+                    f"{instances[i]._log_tail()}")
+        ctl.observe(Yr, h)
+    wall = _time.perf_counter() - wall
+    return [RunResult(t=T[:k_rec[i]].copy(), names=binding.record_names, values=Y[i, :k_rec[i]].copy(),
+                      inputs=Ui[i, :k_rec[i]].copy(), input_names=tuple(ctl.writes), signals=S[i, :k_rec[i]].copy(),
+                      signal_names=tuple(ctl.signal_names), status=status[i], reason=reason[i], wall_time=wall / B)
+            for i in range(B)]
