@@ -118,7 +118,8 @@ def throughput(fmu_dir: Path, runs: int, horizon: float) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="bench-tp-"))
     try:
         for label, kw in (("1 worker", {"workers": 1}), ("2 workers", {"workers": 2})):
-            spec = MonteCarloSpec(name=label.replace(" ", "_"), base=base, runs=runs, seed=1, max_fail_fraction=1.0)
+            spec = MonteCarloSpec(name=label.replace(" ", "_"), base=base, runs=runs, seed=1, max_fail_fraction=1.0,
+                                  batch_size=16)
             t0 = time.perf_counter()
             run_study(spec, fmu_dir, tmp, write_html=False, stream=open(os.devnull, "w"), **kw)
             out[label] = runs / (time.perf_counter() - t0)
@@ -136,7 +137,7 @@ def throughput(fmu_dir: Path, runs: int, horizon: float) -> dict:
 
             with Client(addr, timeout="60s") as c:
                 c.wait_for_workers(2, timeout=120)
-            spec = MonteCarloSpec(name="dask", base=base, runs=runs, seed=1, max_fail_fraction=1.0)
+            spec = MonteCarloSpec(name="dask", base=base, runs=runs, seed=1, max_fail_fraction=1.0, batch_size=16)
             t0 = time.perf_counter()
             run_study(spec, fmu_dir, tmp, scheduler=addr, write_html=False, stream=open(os.devnull, "w"))
             out["Dask, 2 workers"] = runs / (time.perf_counter() - t0)
@@ -218,6 +219,17 @@ def main() -> int:
         t_harness = time.perf_counter() - t0
         u_vrs = fmu.vrs(ctl.writes)
         inst.free()
+        # 2b. the harness in lockstep: B copies of the run, one vectorised controller, one C loop
+        from harness.batch import simulate_batch
+
+        B = 32
+        insts = [fmu.instantiate("CS", f"lock{i}") for i in range(B)]
+        t0 = time.perf_counter()
+        rb = simulate_batch(insts, b, [s] * B)
+        t_batch = time.perf_counter() - t0
+        for i in insts:
+            i.free()
+        batch_dev = float(max(abs(rb[0]["x"][-1] - r["x"][-1]), abs(rb[-1]["y"][-1] - r["y"][-1])))
     inputs = r.inputs[:n]
     # 1. the limit
     t_limit = min(limit(fmu_path, inputs, s.step, s.tolerance, u_vrs) for _ in range(3))
@@ -226,8 +238,11 @@ def main() -> int:
     xd, yd = s.target()
     plain_err = float(max(abs(rec[-1][0] - r["x"][-1]), abs(rec[-1][1] - r["y"][-1])))
     res["per_step_us"] = {"limit (C driver)": 1e6 * t_limit / n, "harness": 1e6 * t_harness / n,
+                          f"harness, lockstep B={B} (per run)": 1e6 * t_batch / (B * n),
                           "plain FMPy loop": 1e6 * t_plain / n}
-    res["wall_s"] = {"limit (C driver)": t_limit, "harness": t_harness, "plain FMPy loop": t_plain}
+    res["wall_s"] = {"limit (C driver)": t_limit, "harness": t_harness,
+                     f"harness, lockstep B={B} (per run)": t_batch / B, "plain FMPy loop": t_plain}
+    res["lockstep_vs_single_final_xy_diff_m"] = batch_dev
     res["plain_vs_harness_final_xy_diff_m"] = plain_err
     # 4. continuous reference
     if not args.skip_reference:
@@ -241,10 +256,14 @@ def main() -> int:
         tip = hw.tip(tr.q[-1])
         res["reference_vs_harness_final_xy_diff_m"] = float(max(abs(tip[0] - r["x"][-1]), abs(tip[1] - r["y"][-1])))
     w = res["wall_s"]
+    lk = f"harness, lockstep B={B} (per run)"
     res["ratios"] = {"harness / limit": w["harness"] / w["limit (C driver)"],
-                     "plain FMPy / harness": w["plain FMPy loop"] / w["harness"]}
+                     "harness lockstep / limit": w[lk] / w["limit (C driver)"],
+                     "plain FMPy / harness": w["plain FMPy loop"] / w["harness"],
+                     "plain FMPy / harness lockstep": w["plain FMPy loop"] / w[lk]}
     if "scipy solve_ivp (Radau) reference" in w:
         res["ratios"]["scipy reference / harness"] = w["scipy solve_ivp (Radau) reference"] / w["harness"]
+        res["ratios"]["scipy reference / harness lockstep"] = w["scipy solve_ivp (Radau) reference"] / w[lk]
     # 5. throughput and memory
     if args.throughput_runs:
         tp = throughput(fmu_dir, args.throughput_runs, args.throughput_horizon)

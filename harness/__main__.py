@@ -45,23 +45,14 @@ def _parse_thresholds(items) -> dict[str, float]:
     return out
 
 
-def _verdict(rep) -> int:
+def _verdict(rep, reports: str) -> int:
     fails = sum(not r.passed for r in rep.runs)
     print(f"{rep.name}: {'PASS' if rep.passed else 'FAIL'} ({len(rep.runs) - fails}/{len(rep.runs)} runs pass); "
-          f"report: {Path(rep_dir(rep)) / 'index.html'}", file=sys.stderr)
+          f"report: {Path(reports) / rep.name / 'index.html'}", file=sys.stderr)
     return 0 if rep.passed else 1
 
 
-def rep_dir(rep) -> Path:
-    return Path(_REPORTS) / rep.name
-
-
-_REPORTS = "reports"
-
-
 def _cmd_verify(args) -> int:
-    global _REPORTS
-    _REPORTS = args.reports
     if not args.no_build:
         rc = _cmd_build(args)
         if rc:
@@ -71,13 +62,11 @@ def _cmd_verify(args) -> int:
     scen = args.scenario or [str(Path(args.scenarios) / "handwriting_eq5.toml")]
     rep = verify(args.study, load_all(scen), Path(args.out), Path(args.reports), _parse_thresholds(args.threshold),
                  isolate=args.isolate)
-    return _verdict(rep)
+    return _verdict(rep, args.reports)
 
 
 def _cmd_run(args) -> int:
     """Main job: build, reproduce the paper's figures (a report of its own), verify the default study."""
-    global _REPORTS
-    _REPORTS = args.reports
     rc = _cmd_build(args)
     if rc:
         return rc
@@ -109,10 +98,10 @@ def _cmd_run(args) -> int:
                "Verdicts of this study do not gate the main job; k = 5 and 10 have not settled at 5 s and "
                "k = 30 makes λ dip below zero, which the contact check reports."])
     write_report(paper, paper_dir)
-    _verdict(paper)
+    _verdict(paper, args.reports)
     rep = verify("default", load_all([Path(args.scenarios) / "handwriting_eq5.toml"]), Path(args.out),
                  Path(args.reports), overrides)
-    return _verdict(rep)
+    return _verdict(rep, args.reports)
 
 
 def _cmd_mc(args) -> int:

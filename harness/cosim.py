@@ -45,22 +45,17 @@ def bind(fmu: FMU, controller: Controller, record: tuple[str, ...] | None = None
     where = f"FMU {fmu.name!r} ({fmu.path.name})"
     readable = {n for n, v in fmu.variables.items() if v.causality in ("output", "local", "parameter",
                                                                         "calculatedParameter", "input")}
-    for name in controller.reads:
-        if name not in fmu.variables:
-            raise BindingError(f"controller {type(controller).__name__} reads {name!r}, which {where} "
-                               f"does not have{_closest(name, fmu.outputs or fmu.variables)}")
-        v = fmu.variables[name]
-        if v.causality != "output":
-            raise BindingError(f"controller reads {name!r}, but in {where} it has causality "
-                               f"{v.causality!r}, not 'output'{_closest(name, fmu.outputs)}")
-    for name in controller.writes:
-        if name not in fmu.variables:
-            raise BindingError(f"controller {type(controller).__name__} writes {name!r}, which {where} "
-                               f"does not have{_closest(name, fmu.inputs or fmu.variables)}")
-        v = fmu.variables[name]
-        if v.causality != "input":
-            raise BindingError(f"controller writes {name!r}, but in {where} it has causality "
-                               f"{v.causality!r}, not 'input'{_closest(name, fmu.inputs)}")
+    ctl = type(controller).__name__
+    for verb, names, causality, pool in (("reads", controller.reads, "output", fmu.outputs),
+                                         ("writes", controller.writes, "input", fmu.inputs)):
+        for name in names:
+            if name not in fmu.variables:
+                raise BindingError(f"controller {ctl} {verb} {name!r}, which {where} "
+                                   f"does not have{_closest(name, pool or fmu.variables)}")
+            v = fmu.variables[name]
+            if v.causality != causality:
+                raise BindingError(f"controller {verb} {name!r}, but in {where} it has causality "
+                                   f"{v.causality!r}, not {causality!r}{_closest(name, pool)}")
     for name, unit in controller.units.items():
         if name in fmu.variables and unit is not None:
             have = fmu.variables[name].unit

@@ -131,13 +131,18 @@ def test_kill_9_and_restart_loses_and_duplicates_nothing(fmu_dir, tmp_path):
     db = tmp_path / "r" / "killme" / "results.sqlite"
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.monotonic() + 300
-    while _count(db) < 3 and time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.2)
+    rng = np.random.default_rng()
+    kill_after = int(rng.integers(1, 6))                     # a random point of the study
+    pause = float(rng.uniform(0.0, 0.3))
+    print(f"killing after {kill_after} results + {pause:.2f} s")
+    while _count(db) < kill_after and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    time.sleep(pause)
     assert proc.poll() is None, "the study finished before it could be killed"
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     partial = _count(db)
-    assert 3 <= partial < 8
+    assert kill_after <= partial < 8
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     got = pd.read_csv(tmp_path / "r" / "killme" / "results.csv")
