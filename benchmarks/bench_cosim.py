@@ -110,6 +110,16 @@ def _free_port() -> int:
         return so.getsockname()[1]
 
 
+def _completed(outcome) -> int:
+    from harness.montecarlo import ResultStore
+
+    st = ResultStore(outcome.folder / "results.sqlite")
+    try:
+        return int((st.results()["status"] == "ok").sum())
+    finally:
+        st.close()
+
+
 def throughput(fmu_dir: Path, runs: int, horizon: float) -> dict:
     from harness.montecarlo import MonteCarloSpec, run_study
 
@@ -121,8 +131,9 @@ def throughput(fmu_dir: Path, runs: int, horizon: float) -> dict:
             spec = MonteCarloSpec(name=label.replace(" ", "_"), base=base, runs=runs, seed=1, max_fail_fraction=1.0,
                                   batch_size=16)
             t0 = time.perf_counter()
-            run_study(spec, fmu_dir, tmp, write_html=False, stream=open(os.devnull, "w"), **kw)
+            o = run_study(spec, fmu_dir, tmp, write_html=False, stream=open(os.devnull, "w"), **kw)
             out[label] = runs / (time.perf_counter() - t0)
+            out[f"{label} runs completed"] = _completed(o)
         port = _free_port()
         addr = f"tcp://127.0.0.1:{port}"
         dask = str(Path(sys.executable).parent / "dask")
@@ -139,8 +150,9 @@ def throughput(fmu_dir: Path, runs: int, horizon: float) -> dict:
                 c.wait_for_workers(2, timeout=120)
             spec = MonteCarloSpec(name="dask", base=base, runs=runs, seed=1, max_fail_fraction=1.0, batch_size=16)
             t0 = time.perf_counter()
-            run_study(spec, fmu_dir, tmp, scheduler=addr, write_html=False, stream=open(os.devnull, "w"))
+            o = run_study(spec, fmu_dir, tmp, scheduler=addr, write_html=False, stream=open(os.devnull, "w"))
             out["Dask, 2 workers"] = runs / (time.perf_counter() - t0)
+            out["Dask runs completed"] = _completed(o)
         finally:
             for p in procs[::-1]:
                 p.terminate()
@@ -164,7 +176,7 @@ def peak_memory(fmu_dir: Path, runs: int) -> dict:
     peak, samples, t0 = 0, [], time.perf_counter()
 
     def tree_rss(pid):
-        total = 0
+        total, count = 0, 0
         try:
             kids = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True).stdout.split()
         except OSError:
@@ -174,21 +186,23 @@ def peak_memory(fmu_dir: Path, runs: int) -> dict:
                 for line in Path(f"/proc/{p}/status").read_text().splitlines():
                     if line.startswith("VmRSS:"):
                         total += int(line.split()[1])
+                        count += 1
             except OSError:
                 pass
-        return total / 1024
+        return total / 1024, count
 
     while proc.poll() is None:
-        m = tree_rss(proc.pid)
+        m, count = tree_rss(proc.pid)
         peak = max(peak, m)
-        samples.append((time.perf_counter() - t0, m))
+        if count >= 3:                      # master + both workers up (sampling comes first)
+            samples.append((time.perf_counter() - t0, m))
         time.sleep(1.0)
     shutil.rmtree(tmp, ignore_errors=True)
     n = len(samples)
     first = np.median([m for _, m in samples[n // 10: n // 5]]) if n > 10 else float("nan")
     last = np.median([m for _, m in samples[-n // 10:]]) if n > 10 else float("nan")
-    return {"runs": runs, "peak_mb": peak, "rss_mb_at_10_20pct": float(first), "rss_mb_last_10pct": float(last),
-            "wall_s": time.perf_counter() - t0}
+    return {"runs": runs, "peak_mb_master_and_workers": peak, "rss_mb_10_20pct_of_running": float(first),
+            "rss_mb_last_10pct": float(last), "wall_s": time.perf_counter() - t0}
 
 
 def main() -> int:

@@ -1,19 +1,31 @@
 """A child process that hosts FMU instances, so that a crashing or hanging FMU costs one
 run, not the study.
 
-``Sandbox.call(task, timeout)`` sends a picklable task to the child and waits; when the
-child dies (segfault, abort) or does not answer in time it is killed, the task is reported
-as failed with the reason, and a fresh child is started for the next task. The child keeps
-its FMU instances between tasks (they are reset per run).
+``Sandbox.call(fn, args, timeout)`` sends a picklable call to the child and waits; when the
+child dies (segfault, abort) or does not answer in time it is killed, the call is reported
+as failed with the reason, and a fresh child is started for the next call. The child keeps
+its FMU instances between calls (they are reset per run).
+
+The child is a plain ``python -m harness.sandbox`` subprocess talking length-prefixed
+pickles over its stdin and stdout, so a sandbox can be started from daemonic processes too
+(Dask workers run as daemons and may not use ``multiprocessing``).
 """
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
+import pickle
+import select
+import shutil
 import signal
+import struct
+import subprocess
+import sys
+import tempfile
 import time
 import traceback
 from dataclasses import dataclass
+
+_HEADER = struct.Struct("<Q")
 
 
 @dataclass(frozen=True)
@@ -23,29 +35,25 @@ class Outcome:
     reason: str = ""
 
 
-def _child(conn, fmu_dir: str, tmp: str):
-    # the parent handles Ctrl-C; a worker must not die of it mid-run
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    import tempfile
+def _write(f, obj) -> None:
+    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    f.write(_HEADER.pack(len(data)) + data)
+    f.flush()
 
-    os.environ["TMPDIR"] = tmp          # extracted FMUs land where the parent can clean up
-    tempfile.tempdir = tmp
-    from .study import Runner
 
-    runner = Runner(fmu_dir)
-    while True:
-        try:
-            msg = conn.recv()
-        except (EOFError, OSError):
-            break
-        if msg is None:
-            break
-        fn, args = msg
-        try:
-            conn.send(("ok", fn(runner, *args)))
-        except Exception as exc:
-            conn.send(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}"))
-    runner.close()
+def _read_exact(f, n: int) -> bytes:
+    buf = b""
+    while len(buf) < n:
+        chunk = f.read(n - len(buf))
+        if not chunk:
+            raise EOFError
+        buf += chunk
+    return buf
+
+
+def _read(f):
+    (n,) = _HEADER.unpack(_read_exact(f, _HEADER.size))
+    return pickle.loads(_read_exact(f, n))
 
 
 def _signal_name(code: int | None) -> str:
@@ -62,73 +70,73 @@ def _signal_name(code: int | None) -> str:
 class Sandbox:
     """One worker process; restarted after a crash or a timeout."""
 
-    def __init__(self, fmu_dir, start_method: str = "spawn"):
+    def __init__(self, fmu_dir):
         self.fmu_dir = str(fmu_dir)
-        self.ctx = mp.get_context(start_method)
-        self.proc = None
-        self.conn = None
+        self.proc: subprocess.Popen | None = None
+        self.tmp = None
         self.restarts = 0
 
     def _start(self):
-        import tempfile
-
-        parent, child = self.ctx.Pipe()
         self.tmp = tempfile.mkdtemp(prefix="bench-sandbox-")
-        self.proc = self.ctx.Process(target=_child, args=(child, self.fmu_dir, self.tmp), daemon=True)
-        self.proc.start()
-        child.close()
-        self.conn = parent
+        env = dict(os.environ, TMPDIR=self.tmp)
+        self.proc = subprocess.Popen([sys.executable, "-m", "harness.sandbox", self.fmu_dir], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, env=env, start_new_session=True)
 
     def _kill(self):
-        import shutil
-
         if self.proc is not None:
-            if self.proc.is_alive():
+            if self.proc.poll() is None:
                 self.proc.kill()
-            self.proc.join(5)
-            self.conn.close()
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                pass
+            for f in (self.proc.stdin, self.proc.stdout):
+                try:
+                    f.close()
+                except OSError:
+                    pass
             shutil.rmtree(self.tmp, ignore_errors=True)     # a killed child cannot clean up itself
         self.proc = None
 
+    def _died(self) -> Outcome:
+        code = self.proc.wait(5) if self.proc.poll() is None else self.proc.returncode
+        self._kill()
+        return Outcome(False, reason=f"worker process died ({_signal_name(code)})")
+
     def call(self, fn, args: tuple, timeout: float) -> Outcome:
         """Run ``fn(runner, *args)`` in the child; never raises for the child's failures."""
-        if self.proc is None or not self.proc.is_alive():
+        if self.proc is None or self.proc.poll() is not None:
             if self.proc is not None:
                 self.restarts += 1
+                self._kill()
             self._start()
         try:
-            self.conn.send((fn, args))
+            _write(self.proc.stdin, (fn, args))
         except (BrokenPipeError, OSError):
-            self._kill()
-            self._start()
-            self.restarts += 1
-            self.conn.send((fn, args))
+            return self._died()
         deadline = time.monotonic() + timeout
+        out = self.proc.stdout
         while True:
             left = deadline - time.monotonic()
             if left <= 0:
                 self._kill()
                 return Outcome(False, reason=f"timeout: no result after {timeout:g} s (worker killed)")
-            if self.conn.poll(min(left, 0.5)):
+            ready, _, _ = select.select([out], [], [], min(left, 0.5))
+            if ready:
                 try:
-                    kind, value = self.conn.recv()
-                except (EOFError, OSError):
-                    self.proc.join(5)
-                    code = self.proc.exitcode
-                    self._kill()
-                    return Outcome(False, reason=f"worker process died ({_signal_name(code)})")
+                    kind, value = _read(out)
+                except (EOFError, OSError, pickle.UnpicklingError):
+                    return self._died()
                 return Outcome(True, value) if kind == "ok" else Outcome(False, reason=value)
-            if not self.proc.is_alive():
-                code = self.proc.exitcode
-                self._kill()
-                return Outcome(False, reason=f"worker process died ({_signal_name(code)})")
+            if self.proc.poll() is not None:
+                return self._died()
 
     def close(self):
-        if self.proc is not None and self.proc.is_alive():
+        if self.proc is not None and self.proc.poll() is None:
             try:
-                self.conn.send(None)
-                self.proc.join(5)
-            except (BrokenPipeError, OSError):
+                _write(self.proc.stdin, None)
+                self.proc.wait(5)
+            except (BrokenPipeError, OSError, subprocess.TimeoutExpired):
                 pass
         self._kill()
 
@@ -139,5 +147,33 @@ class Sandbox:
             pass
 
 
-def worker_pid() -> int:
-    return os.getpid()
+def _main(fmu_dir: str) -> None:
+    """The child: protocol on the original stdout, anything else printed goes to stderr."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)     # the parent handles Ctrl-C
+    proto_out = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)                                     # stray prints from FMUs or libraries
+    sys.stdout = sys.stderr
+    proto_in = sys.stdin.buffer
+    tempfile.tempdir = os.environ.get("TMPDIR") or None
+    from .study import Runner
+
+    runner = Runner(fmu_dir)
+    try:
+        while True:
+            try:
+                msg = _read(proto_in)
+            except EOFError:
+                break
+            if msg is None:
+                break
+            fn, args = msg
+            try:
+                _write(proto_out, ("ok", fn(runner, *args)))
+            except Exception as exc:
+                _write(proto_out, ("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}"))
+    finally:
+        runner.close()
+
+
+if __name__ == "__main__":
+    _main(sys.argv[1])

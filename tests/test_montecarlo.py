@@ -165,7 +165,7 @@ def dask_cluster(tmp_path_factory):
     addr = f"tcp://127.0.0.1:{port}"
     logs = tmp_path_factory.mktemp("dask")
     bindir = Path(sys.executable).parent
-    env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False")
+    env = dict(os.environ)              # default Dask settings: workers run as daemons
     dask = str(bindir / "dask")
     procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
                                "--no-dashboard"], stdout=open(logs / "s.log", "w"), stderr=subprocess.STDOUT, env=env)]
