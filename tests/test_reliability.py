@@ -31,7 +31,7 @@ def spec(runs=6, horizon=0.05, timeout_s=60.0, name="faults", batch_size=1) -> M
 @pytest.fixture(scope="module")
 def normal_results(fmu_dir, tmp_path_factory):
     res = run_study(spec(), fmu_dir, tmp_path_factory.mktemp("normal"), workers=2, write_html=False)
-    return pd.read_csv(res.folder / "results.csv") if (res.folder / "results.csv").exists() else _results(res)
+    return _results(res)
 
 
 def _results(res):
@@ -80,7 +80,7 @@ def test_zip_slip_archive_is_refused_and_writes_nothing(handwriting_fmus, tmp_pa
     with zipfile.ZipFile(handwriting_fmus[2]) as zf:
         members = {n: zf.read(n) for n in zf.namelist()}
     members[member] = b"owned"
-    bad = _zip(tmp_path / "inner" / "bad.fmu" if False else tmp_path / "bad.fmu", members)
+    bad = _zip(tmp_path / "bad.fmu", members)
     before = set(Path("/tmp").glob("evil*")) | set(tmp_path.parent.glob("evil*"))
     with pytest.raises(FMUError) as info:
         FMU(bad)
