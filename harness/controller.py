@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .kinematics import ArmModel, eq5_scalar
+from .kinematics import ArmModel, adaptive_rate_scalar, eq5_scalar
 
 Q = tuple(f"q[{i}]" for i in range(1, 5))
 QD = tuple(f"qd[{i}]" for i in range(1, 5))
@@ -136,20 +136,20 @@ class AdaptiveController(Eq5Controller):
         th0 = self.gains.theta_hat0
         self.theta_hat = np.array(self.model.theta if th0 is None else th0, dtype=float)
         self._rate = None
+        self._rate_y = None
 
     def _rate_of(self, y: np.ndarray) -> np.ndarray:
-        q, qd, pos = y[0:4], y[4:8], y[8:10]
         g = self.gains
-        Jx, _ = self.model.jacobians(q)
-        Z = self.model.regressor(q)
-        dx = pos - np.asarray(g.x_d)
-        return -(Z.T @ (qd + g.alpha * self.model.P_phi(q) @ (Jx.T @ (g.k * dx)))) / g.gamma   # eq (37)
+        v = y.tolist()
+        return np.array(adaptive_rate_scalar(self.model, v[0:4], v[4:8], v[8:10], g.k, g.x_d, g.alpha,
+                                             g.gamma))   # eq (37)
 
     def theta_for_gravity(self):
         return (0.0, 0.0, 0.0) if self.fault == "drop_gravity" else tuple(self.theta_hat)   # Z(q) Θ̂, eq (36)
 
     def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
-        self._rate = self._rate_of(y)
+        if self._rate is None or self._rate_y is None or not np.array_equal(y, self._rate_y):
+            self._rate = self._rate_of(y)      # else: observe() already evaluated it at this y
         return super().__call__(t, y)
 
     def observe(self, t: float, y: np.ndarray, h: float) -> None:
@@ -157,6 +157,7 @@ class AdaptiveController(Eq5Controller):
         new = self._rate_of(y)
         self.theta_hat = self.theta_hat + 0.5 * h * (self._rate + new)
         self._rate = new
+        self._rate_y = np.array(y)
 
     def signals(self) -> np.ndarray:
         return np.r_[self._w, self.theta_hat]

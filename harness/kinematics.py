@@ -136,3 +136,37 @@ def eq5_scalar(model: ArmModel, q, qd, pos, k: float, c: float, lambda_d: float,
         g3 - c * qd[2] - (sn1 * ex - cs1 * ey) * dS3 - dz3 * lambda_d,
         g4 - c * qd[3] - (sn1 * ex - cs1 * ey) * dS4 - dz4 * lambda_d,
     ]
+
+
+def adaptive_rate_scalar(model: ArmModel, q, qd, pos, k: float, x_d, alpha: float, gamma: float) -> list[float]:
+    """dΘ̂/dt = −Γ⁻¹ Zᵀ(q) {q̇ + α P_φ J_xᵀ K Δx} (eq 37), Γ = γ I3, in plain floats.
+
+    The same quantities as :meth:`ArmModel.regressor`, :meth:`ArmModel.jacobians` and
+    :meth:`ArmModel.P_phi`; the tests hold it against those.
+    """
+    l1, l2, l3, l4 = model.l
+    q1, q2, q3, q4 = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+    p3 = q2 + q3
+    p4 = p3 + q4
+    s2, s3, s4 = math.sin(q2), math.sin(p3), math.sin(p4)
+    c2, c3, c4 = math.cos(q2), math.cos(p3), math.cos(p4)
+    S = l2 * s2 + l3 * s3 + l4 * s4
+    dS4 = l4 * c4
+    dS3 = l3 * c3 + dS4
+    dS2 = l2 * c2 + dS3
+    dz4 = -l4 * s4
+    dz3 = -l3 * s3 + dz4
+    dz2 = -l2 * s2 + dz3
+    sn1, cs1 = math.sin(q1), math.cos(q1)
+    ex = k * (float(pos[0]) - x_d[0])
+    ey = k * (float(pos[1]) - x_d[1])
+    proj = sn1 * ex - cs1 * ey
+    v = (S * cs1 * ex + S * sn1 * ey, proj * dS2, proj * dS3, proj * dS4)          # J_xᵀ K Δx
+    jj = dz2 * dz2 + dz3 * dz3 + dz4 * dz4
+    a = (dz2 * v[1] + dz3 * v[2] + dz4 * v[3]) / jj
+    w1 = float(qd[1]) + alpha * (v[1] - a * dz2)                                   # q̇ + α P_φ v
+    w2 = float(qd[2]) + alpha * (v[2] - a * dz3)
+    w3 = float(qd[3]) + alpha * (v[3] - a * dz4)
+    g0 = model.g0
+    # Zᵀ w with Z = -g0 [[0,0,0],[s2,s3,s4],[0,s3,s4],[0,0,s4]]
+    return [g0 * s2 * w1 / gamma, g0 * s3 * (w1 + w2) / gamma, g0 * s4 * (w1 + w2 + w3) / gamma]
