@@ -101,27 +101,30 @@ class ArmModel:
         return np.eye(4) - Jphi[..., :, None] * Jphi[..., None, :] / (Jphi ** 2).sum(-1)[..., None, None]
 
 
-def eq5_scalar(model: ArmModel, q, qd, pos, k: float, c: float, lambda_d: float, x_d, theta) -> list[float]:
-    """Eq (5) with gravity Z(q) Θ, for one state, in plain floats (the master loop's fast path).
-
-    Same formulas as :meth:`ArmModel.jacobians` and :meth:`ArmModel.regressor`; the tests
-    hold both against the independent reference model.
-    """
+def _pen_terms(model: ArmModel, q):
+    """Sines of the absolute angles, S, dS/dq_j, dz/dq_j (j = 2..4), sin q1, cos q1 (eq 3, 4)."""
     l1, l2, l3, l4 = model.l
     q1, q2, q3, q4 = float(q[0]), float(q[1]), float(q[2]), float(q[3])
-    p2 = q2
-    p3 = p2 + q3
+    p3 = q2 + q3
     p4 = p3 + q4
-    s2, s3, s4 = math.sin(p2), math.sin(p3), math.sin(p4)
-    c2, c3, c4 = math.cos(p2), math.cos(p3), math.cos(p4)
-    S = l2 * s2 + l3 * s3 + l4 * s4
+    s2, s3, s4 = math.sin(q2), math.sin(p3), math.sin(p4)
+    c2, c3, c4 = math.cos(q2), math.cos(p3), math.cos(p4)
     dS4 = l4 * c4
     dS3 = l3 * c3 + dS4
     dS2 = l2 * c2 + dS3
     dz4 = -l4 * s4
     dz3 = -l3 * s3 + dz4
     dz2 = -l2 * s2 + dz3
-    sn1, cs1 = math.sin(q1), math.cos(q1)
+    return (s2, s3, s4), l2 * s2 + l3 * s3 + l4 * s4, (dS2, dS3, dS4), (dz2, dz3, dz4), math.sin(q1), math.cos(q1)
+
+
+def eq5_scalar(model: ArmModel, q, qd, pos, k: float, c: float, lambda_d: float, x_d, theta) -> list[float]:
+    """Eq (5) with gravity Z(q) Θ, for one state, in plain floats (the master loop's fast path).
+
+    Same formulas as :meth:`ArmModel.jacobians` and :meth:`ArmModel.regressor`; the tests
+    hold both against the independent reference model.
+    """
+    (s2, s3, s4), S, (dS2, dS3, dS4), (dz2, dz3, dz4), sn1, cs1 = _pen_terms(model, q)
     ex = k * (float(pos[0]) - x_d[0])
     ey = k * (float(pos[1]) - x_d[1])
     g0 = model.g0
@@ -144,20 +147,7 @@ def adaptive_rate_scalar(model: ArmModel, q, qd, pos, k: float, x_d, alpha: floa
     The same quantities as :meth:`ArmModel.regressor`, :meth:`ArmModel.jacobians` and
     :meth:`ArmModel.P_phi`; the tests hold it against those.
     """
-    l1, l2, l3, l4 = model.l
-    q1, q2, q3, q4 = float(q[0]), float(q[1]), float(q[2]), float(q[3])
-    p3 = q2 + q3
-    p4 = p3 + q4
-    s2, s3, s4 = math.sin(q2), math.sin(p3), math.sin(p4)
-    c2, c3, c4 = math.cos(q2), math.cos(p3), math.cos(p4)
-    S = l2 * s2 + l3 * s3 + l4 * s4
-    dS4 = l4 * c4
-    dS3 = l3 * c3 + dS4
-    dS2 = l2 * c2 + dS3
-    dz4 = -l4 * s4
-    dz3 = -l3 * s3 + dz4
-    dz2 = -l2 * s2 + dz3
-    sn1, cs1 = math.sin(q1), math.cos(q1)
+    (s2, s3, s4), S, (dS2, dS3, dS4), (dz2, dz3, dz4), sn1, cs1 = _pen_terms(model, q)
     ex = k * (float(pos[0]) - x_d[0])
     ey = k * (float(pos[1]) - x_d[1])
     proj = sn1 * ex - cs1 * ey
