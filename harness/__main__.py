@@ -118,8 +118,9 @@ def _cmd_mc(args) -> int:
             return rc
     out = run_study(spec, Path(args.out), Path(args.reports), workers=args.workers, scheduler=args.scheduler,
                     overrides=_parse_thresholds(args.threshold))
-    print(f"{spec.name}: {'PASS' if out.passed else 'FAIL'} ({out.n_runs - out.n_failed}/{out.n_runs} runs pass, "
-          f"{out.wall_s:.1f} s); report: {out.folder / 'index.html'}", file=sys.stderr)
+    print(f"{spec.name}: {'PASS' if out.passed else 'FAIL'} ({out.n_runs - out.n_failed}/{out.n_runs} runs pass every "
+          f"check; the gate allows a failure fraction of {spec.max_fail_fraction:g}; {out.wall_s:.1f} s); "
+          f"report: {out.folder / 'index.html'}", file=sys.stderr)
     return 0 if out.passed else 1
 
 
