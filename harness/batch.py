@@ -14,7 +14,7 @@ import time as _time
 import numpy as np
 
 from .controller import Eq5Controller
-from .cosim import Binding, RunResult
+from .cosim import Binding, RunResult, bound_index, sample_problem
 from .errors import FMUError
 from .fmu import Instance
 from .scenario import Scenario
@@ -139,7 +139,7 @@ def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list[
     B = len(scenarios)
     h, n, every = s0.step, int(round(s0.horizon / s0.step)), max(1, s0.record_every)
     ctl = BatchEq5(scenarios)
-    bounds = [(binding.record_names.index(nm), nm, lo, hi) for nm, (lo, hi) in s0.bounds.items()]
+    bounds = bound_index(binding, s0.bounds)
     wall = _time.perf_counter()
     nrec = n // every + 1
     T = np.arange(nrec) * every * h
@@ -189,13 +189,9 @@ def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list[
                 j = k_rec[i]
                 Y[i, j], Ui[i, j], S[i, j, 0] = vals, U[i], ctl.w[i]
                 k_rec[i] += 1
-                if not np.isfinite(vals).all():
-                    fail(i, f"non-finite recorded value at t = {t:.6g} s")
-                    continue
-                for col, nm, lo, hi in bounds:
-                    if not lo <= vals[col] <= hi:
-                        fail(i, f"{nm} = {vals[col]:.6g} left its bound [{lo:g}, {hi:g}] at t = {t:.6g} s")
-                        break
+                problem = sample_problem(binding, vals, bounds, t)
+                if problem:
+                    fail(i, problem)
         if k == n or not active.any():
             break
         st = lock(active, U, t, h, Yr)           # set u, doStep, get y for every active run

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .controller import QD, Q
 from .cosim import RunResult
 from .scenario import Scenario
 
@@ -75,10 +76,9 @@ def _failed_run(name: str, r: RunResult) -> CheckResult:
     return CheckResult(name, False, float("nan"), float("nan"), message=f"run failed: {r.reason}")
 
 
-def _joints(r: RunResult):
-    q = np.column_stack([r[f"q[{i}]"] for i in range(1, 5)])
-    qd = np.column_stack([r[f"qd[{i}]"] for i in range(1, 5)])
-    return q, qd
+def joints(r: RunResult) -> tuple[np.ndarray, np.ndarray]:
+    """q and qd of a handwriting run, shape (len(t), 4) each."""
+    return r.stack(Q), r.stack(QD)
 
 
 def lyapunov(r: RunResult, s: Scenario, th: dict) -> CheckResult:
@@ -91,7 +91,7 @@ def lyapunov(r: RunResult, s: Scenario, th: dict) -> CheckResult:
     rise = E - np.minimum.accumulate(E)
     k = int(np.argmax(rise))
     # eq (7): E(t) - E(0) + ∫ qd'(C0 + C1) qd dt = 0; C1 part integrated by the controller every step
-    _, qd = _joints(r)
+    _, qd = joints(r)
     c0 = np.array([s.plant.get(f"C0_{i}", 0.0) for i in range(1, 5)])
     p0 = (qd ** 2 * c0).sum(1)
     w0 = np.concatenate([[0.0], np.cumsum(0.5 * (p0[1:] + p0[:-1]) * np.diff(r.t))])
@@ -121,7 +121,7 @@ def _settle(t, err, frac):
 def m1(r: RunResult, s: Scenario, th: dict) -> CheckResult:
     """Convergence to M1 = {φ = 0, x = x_d, y = y_d, q̇ = 0} (eq 10), λ → λ_d."""
     g = s.gains()
-    _, qd = _joints(r)
+    _, qd = joints(r)
     vals = {"x_err": abs(r["x"][-1] - g.x_d[0]), "y_err": abs(r["y"][-1] - g.x_d[1]),
             "phi": abs(r["z"][-1]), "phid": abs(r["phid"][-1]), "qd_norm": float(np.linalg.norm(qd[-1])),
             "lambda_err": abs(r["lambda"][-1] - g.lambda_d)}
@@ -163,7 +163,7 @@ def contact(r: RunResult, s: Scenario, th: dict) -> CheckResult:
 def nullspace(r: RunResult, s: Scenario, th: dict) -> CheckResult:
     """∫‖(I − J⁺J) q̇‖dt / ∫‖q̇‖dt and range(‖Δq‖²)/range(‖q‖²) (eq 32, Fig 8)."""
     model = s.arm_model()
-    q, qd = _joints(r)
+    q, qd = joints(r)
     N = model.nullspace_projector(q)
     vn = np.linalg.norm(np.einsum("nij,nj->ni", N, qd), axis=1)
     va = np.linalg.norm(qd, axis=1)
@@ -191,7 +191,7 @@ def stability(r: RunResult, s: Scenario, th: dict, linearizer) -> CheckResult:
 
     from dataclasses import replace
 
-    q, qd = _joints(r)
+    q, qd = joints(r)
     frozen = ""
     if "theta_hat[1]" in r.signal_names:      # adaptive law: linearise with the final estimate held
         th_end = tuple(float(r[f"theta_hat[{i}]"][-1]) for i in (1, 2, 3))

@@ -67,6 +67,22 @@ def layout_of(em: ExplicitModel) -> Layout:
     return Layout(f.p.numel(), f.x.numel(), f.u.numel(), f.z.numel(), f.calculated.numel())
 
 
+def variables(em: ExplicitModel):
+    """``(value reference, Variable, kind)`` of every FMU variable, in value-reference order.
+
+    kind: parameter, state, derivative (the Variable is its state), input, algebraic,
+    calculated_parameter. The runtime's arrays and the modelDescription both follow it.
+    """
+    f = em.flat
+    lay = layout_of(em)
+    groups = ((lay.off_p, f.parameters, "parameter"), (lay.off_x, f.states, "state"),
+              (lay.off_dx, f.states, "derivative"), (lay.off_u, f.inputs, "input"),
+              (lay.off_z, f.algebraics, "algebraic"), (lay.off_cp, f.calculated_parameters, "calculated_parameter"))
+    for off, vars_, kind in groups:
+        for i, v in enumerate(vars_):
+            yield off + i, v, kind
+
+
 def _c_double(v: float) -> str:
     return repr(float(v)) if np.isfinite(v) else "0.0"
 
@@ -102,11 +118,9 @@ def generate_sources(em: ExplicitModel, token: str, out_dir: Path) -> list[str]:
     out_dir.mkdir(parents=True, exist_ok=True)
     gen.generate(str(out_dir) + "/")
 
-    starts = ([v.start or 0.0 for v in f.parameters] + [v.start or 0.0 for v in f.states]
-              + [0.0] * lay.n_x + [v.start or 0.0 for v in f.inputs] + [0.0] * lay.n_z + [0.0] * lay.n_cp)
-    names = ([v.name for v in f.parameters] + [v.name for v in f.states]
-             + [f"der({v.name})" for v in f.states] + [v.name for v in f.inputs]
-             + [v.name for v in f.algebraics] + [v.name for v in f.calculated_parameters])
+    all_vars = list(variables(em))
+    starts = [(v.start or 0.0) if kind in ("parameter", "state", "input") else 0.0 for _, v, kind in all_vars]
+    names = [f"der({v.name})" if kind == "derivative" else v.name for _, v, kind in all_vars]
     nominals = [abs(v.nominal) if v.nominal else 1.0 for v in f.states]
     exp = f.experiment
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import difflib
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -88,7 +88,6 @@ class RunResult:
     status: str                          #: "ok" or "failed"
     reason: str = ""                     #: why a failed run stopped
     wall_time: float = 0.0
-    meta: dict = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -105,6 +104,10 @@ class RunResult:
             return self.t
         raise KeyError(f"run has no signal {name!r}{_closest(name, self.names + self.input_names + self.signal_names)}")
 
+    def stack(self, names) -> np.ndarray:
+        """The signals ``names`` as columns, shape (len(t), len(names))."""
+        return np.column_stack([self[n] for n in names])
+
     def to_dataframe(self):
         """All signals as a pandas DataFrame indexed by time."""
         import pandas as pd
@@ -114,6 +117,27 @@ class RunResult:
         df = pd.DataFrame(data, columns=cols)
         df.insert(0, "time", self.t)
         return df
+
+
+def bound_index(binding: Binding, bounds: dict[str, tuple[float, float]] | None) -> list[tuple]:
+    """``(column, name, low, high)`` of each bound; a bound must be on a recorded variable."""
+    out = []
+    for name, (lo, hi) in (bounds or {}).items():
+        if name not in binding.record_names:
+            raise BindingError(f"bound on {name!r}, which is not recorded")
+        out.append((binding.record_names.index(name), name, lo, hi))
+    return out
+
+
+def sample_problem(binding: Binding, vals: np.ndarray, bounds: list[tuple], t: float) -> str:
+    """Why a recorded sample ends its run (non-finite value, bound left), or ``""``."""
+    if not np.all(np.isfinite(vals)):
+        bad = [nm for nm, v in zip(binding.record_names, vals) if not np.isfinite(v)]
+        return f"non-finite value of {', '.join(bad)} at t = {t:.6g} s"
+    for col, nm, lo, hi in bounds:
+        if not lo <= vals[col] <= hi:
+            return f"{nm} = {vals[col]:.6g} left its bound [{lo:g}, {hi:g}] at t = {t:.6g} s"
+    return ""
 
 
 def simulate(instance: Instance, controller: Controller, binding: Binding, *, horizon: float, h: float,
@@ -130,12 +154,7 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
     if abs(n * h - horizon) > 1e-9 * horizon:
         raise ValueError(f"horizon {horizon} is not a multiple of the step {h}")
     record_every = max(1, int(record_every))
-    bounds = bounds or {}
-    bound_idx = []
-    for name, (lo, hi) in bounds.items():
-        if name not in binding.record_names:
-            raise BindingError(f"bound on {name!r}, which is not recorded")
-        bound_idx.append((binding.record_names.index(name), name, lo, hi))
+    bound_idx = bound_index(binding, bounds)
 
     wall = _time.perf_counter()
     controller.reset()
@@ -172,14 +191,9 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
                 vals = get_rec()
                 T[k_rec], Y[k_rec], Ui[k_rec], S[k_rec] = t, vals, u, controller.signals()
                 k_rec += 1
-                if not np.all(np.isfinite(vals)):
-                    bad = [nm for nm, v in zip(binding.record_names, vals) if not np.isfinite(v)]
-                    status, reason = "failed", f"non-finite value of {', '.join(bad)} at t = {t:.6g} s"
-                    break
-                out = [(nm, v, lo, hi) for i, nm, lo, hi in bound_idx if not lo <= (v := vals[i]) <= hi]
-                if out:
-                    nm, v, lo, hi = out[0]
-                    status, reason = "failed", f"{nm} = {v:.6g} left its bound [{lo:g}, {hi:g}] at t = {t:.6g} s"
+                problem = sample_problem(binding, vals, bound_idx, t)
+                if problem:
+                    status, reason = "failed", problem
                     break
             if k == n:
                 break

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
-from .codegen import Layout, dependencies, layout_of
+from .codegen import Layout, dependencies, layout_of, variables
 from .symbolic import ExplicitModel
 from .units import BASE, base_units
 
@@ -24,24 +24,6 @@ def _units_element(units: set[str]) -> ET.Element | None:
             attrs["factor"] = _fmt(factor)
         ET.SubElement(el, "BaseUnit", attrs)
     return ud
-
-
-def _variables(em: ExplicitModel):
-    """Yield ``(vr, name, description, unit, kind, start, extra)`` in value-reference order."""
-    f = em.flat
-    lay = layout_of(em)
-    for i, v in enumerate(f.parameters):
-        yield lay.off_p + i, v, "parameter"
-    for i, v in enumerate(f.states):
-        yield lay.off_x + i, v, "state"
-    for i, v in enumerate(f.states):
-        yield lay.off_dx + i, v, "derivative"
-    for i, v in enumerate(f.inputs):
-        yield lay.off_u + i, v, "input"
-    for i, v in enumerate(f.algebraics):
-        yield lay.off_z + i, v, "algebraic"
-    for i, v in enumerate(f.calculated_parameters):
-        yield lay.off_cp + i, v, "calculated_parameter"
 
 
 def _derivative_unit(unit: str) -> str:
@@ -91,7 +73,7 @@ def model_description(em: ExplicitModel, fmi_version: int, token: str, tool: str
     known_vr = [lay.off_x + i for i in range(lay.n_x)] + [lay.off_u + i for i in range(lay.n_u)]
     records = []
     units: set[str] = {"s"} if fmi_version == 3 else set()
-    for vr, v, kind in _variables(em):
+    for vr, v, kind in variables(em):
         name, desc, unit, start, a = _attrs(em, vr, v, kind, lay)
         if unit:
             units.add(unit)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .checks import joints
 from .kinematics import ArmModel
 from .linearize import critical_step, linearize, spectral_radius
 from .scenario import Scenario, load_scenario
@@ -26,12 +27,6 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def joint_series(res) -> tuple[np.ndarray, np.ndarray]:
-    q = np.column_stack([res[f"q[{i}]"] for i in range(1, 5)])
-    qd = np.column_stack([res[f"qd[{i}]"] for i in range(1, 5)])
-    return q, qd
 
 
 def nullspace_norms(q: np.ndarray, model: ArmModel = ArmModel()) -> tuple[np.ndarray, np.ndarray]:
@@ -83,7 +78,7 @@ def k_sweep(runner: Runner, scenario: Scenario, out: Path) -> dict:
     # Fig 8 and the pen path, for every k
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
     for run, row in zip(runs, rows):
-        q, _ = joint_series(run.result)
+        q, _ = joints(run.result)
         nq, ndq = nullspace_norms(q, run.scenario.arm_model())
         a1.plot(run.result.t, nq, label=f"‖q‖² {_label(run.scenario)}")
         a1.plot(run.result.t, ndq, ls="--", label=f"‖Δq‖² {_label(run.scenario)}")
@@ -177,7 +172,7 @@ def step_study(runner: Runner, base: Scenario, out: Path, horizon: float = 1.0) 
         rows.append(row)
     # linearised sampled loop at the final equilibrium of the default run
     r_end = runner.run(replace(base, record_every=100, sweep={}))
-    q, qd = joint_series(r_end)
+    q, qd = joints(r_end)
     fmu = runner.fmu(base.model, base.fmi_version)
     lin = linearize(fmu, base.make_controller(), np.r_[q[-1], qd[-1]], base.start_values())
     poles = np.linalg.eigvals(lin.A_cl)

@@ -45,12 +45,6 @@ class ExplicitModel:
         f = self.flat
         return [f.t, f.x, f.u, f.p]
 
-    def function(self, name: str = "ode") -> ca.Function:
-        """``(t, x, u, p) -> (xdot, z, calculated parameters)`` as a CasADi function."""
-        f = self.flat
-        return ca.Function(name, self.args, [self.xdot, self.z, f.calculated],
-                           ["t", "x", "u", "p"], ["xdot", "z", "cp"])
-
 
 def causalize(flat: FlatModel) -> ExplicitModel:
     """Solve the residual of ``flat`` for ``der(x)`` and the algebraic variables.
