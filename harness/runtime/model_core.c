@@ -153,10 +153,13 @@ static int lu_factor(double *A, int *piv, int n) {
 
 static void lu_solve(const double *A, const int *piv, int n, double *b) {
     int i, k;
-    for (k = 0; k < n; k++) {
+    /* all row interchanges first: lu_factor swapped whole rows, so the stored L belongs
+     * to the fully permuted system (interleaving the swaps with the forward sweep is wrong
+     * as soon as a later pivot moves a row) */
+    for (k = 0; k < n; k++)
         if (piv[k] != k) { double t = b[k]; b[k] = b[piv[k]]; b[piv[k]] = t; }
+    for (k = 0; k < n; k++)
         for (i = k + 1; i < n; i++) b[i] -= A[i + k * n] * b[k];
-    }
     for (k = n - 1; k >= 0; k--) {
         b[k] /= A[k + k * n];
         for (i = 0; i < k; i++) b[i] -= A[i + k * n] * b[k];
