@@ -7,8 +7,9 @@ build
 verify
     Run scenario files, check every run, write ``reports/<study>/``; exit 1 if a check fails.
 run
-    The main job: build, reproduce the paper's figures (``reports/paper``) and verify the
-    default study (``reports/default``); the exit code is the default study's verdict.
+    The main job: build, reproduce the paper's figures (``reports/paper``), verify the
+    default handwriting study (``reports/default``) and the finger study of Section 3
+    (``reports/finger``); the exit code is 1 when either of the two fails.
 """
 from __future__ import annotations
 
@@ -101,7 +102,12 @@ def _cmd_run(args) -> int:
     _verdict(paper, args.reports)
     rep = verify("default", load_all([Path(args.scenarios) / "handwriting_eq5.toml"]), Path(args.out),
                  Path(args.reports), overrides)
-    return _verdict(rep, args.reports)
+    rc = _verdict(rep, args.reports)
+    finger = verify("finger", load_all([Path(args.scenarios) / f for f in ("finger_eq24.toml", "finger_eq29.toml")]),
+                    Path(args.out), Path(args.reports), overrides,
+                    description="Section 3: posture control of the pivoted object, eq (24) with beta in {0.5, 2} "
+                                "N/rad and theta_d = +-0.2 rad, and the stopping control of eq (29)")
+    return max(rc, _verdict(finger, args.reports))
 
 
 def _cmd_mc(args) -> int:

@@ -9,6 +9,18 @@ Checks of the handwriting robot (Sections 2, 4, 5):
 ``nullspace``     share of joint motion in the null space of J = [J_x; J_φ] (eq 32, Fig 8).
 ``stability``     poles of the closed loop linearised at the final state (python-control).
 
+Checks of the finger and the pivoted object (Section 3):
+
+``lyapunov``      V of eq (27) (eq 24) or V0 of eq (30) (eq 29) non-increasing, dV/dt = −q̇ᵀCq̇.
+``posture``       eq (24): θ → θ_d, Y → 0, f → f_d, at rest, at the end of the horizon.
+``rest``          eq (29): finger and object at rest at the end of the horizon.
+``constraint``    max |Q|, |R| over the run.
+``rolling``       the contact-point velocities of finger and object agree (no slip),
+                  computed from the kinematics, independently of R.
+``contact``       f stays positive (the finger only pushes); time and depth of lift-off.
+``friction``      the friction coefficient the rolling contact needs, max |λ| / f.
+``stability``     as above.
+
 Thresholds come from ``thresholds.toml`` next to this module, overridden by a scenario's
 ``[thresholds]`` and then by the command line.
 """
@@ -23,7 +35,8 @@ import numpy as np
 
 from .controller import QD, Q
 from .cosim import RunResult
-from .scenario import Scenario
+from .finger import QD3
+from .scenario import FingerScenario, Scenario
 
 DEFAULTS_FILE = Path(__file__).with_name("thresholds.toml")
 
@@ -180,7 +193,8 @@ def nullspace(r: RunResult, s: Scenario, th: dict) -> CheckResult:
 
 
 def stability(r: RunResult, s: Scenario, th: dict, linearizer) -> CheckResult:
-    """Poles of the closed loop linearised at the final state; zero modes along M1 allowed.
+    """Poles of the closed loop linearised at the final state; zero modes (along M1, or the
+    family of rest states of eq 29) allowed.
 
     ``linearizer(scenario, controller, x)`` returns a :class:`~harness.linearize.Linearization`
     (e.g. :meth:`harness.study.Runner.linearize`, or an :class:`~harness.fmu.FMU`).
@@ -191,13 +205,12 @@ def stability(r: RunResult, s: Scenario, th: dict, linearizer) -> CheckResult:
 
     from dataclasses import replace
 
-    q, qd = joints(r)
     frozen = ""
     if "theta_hat[1]" in r.signal_names:      # adaptive law: linearise with the final estimate held
         th_end = tuple(float(r[f"theta_hat[{i}]"][-1]) for i in (1, 2, 3))
         s = replace(s, controller=replace(s.controller, theta_hat0=th_end))
         frozen = " (Θ̂ frozen at its final value)"
-    x_end = np.r_[q[-1], qd[-1]]
+    x_end = np.array([r[n][-1] for n in s.state_names()])
     if callable(linearizer):
         lin = linearizer(s, s.make_controller(), x_end)
     else:
@@ -240,12 +253,167 @@ def handwriting_checks(r: RunResult, s: Scenario, th: dict, linearizer=None) -> 
     out += [lyapunov(r, s, th), constraint(r, s, th), contact(r, s, th), nullspace(r, s, th)]
     out.insert(2, m1(r, s, th) if r.ok else _failed_run("m1", r))
     if linearizer is not None:
-        if not r.ok:
-            out.append(_failed_run("stability", r))
-        else:
-            try:
-                out.append(stability(r, s, th, linearizer))
-            except Exception as exc:
-                out.append(CheckResult("stability", False, float("nan"), th["stability.zero_mode_tol"],
-                                       message=f"linearisation failed: {exc}"))
+        out.append(_stability_or_failure(r, s, th, linearizer))
     return out
+
+
+# --------------------------------------------------------------------------------------
+# finger and pivoted object (Section 3)
+# --------------------------------------------------------------------------------------
+def _trap(t, f) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(t))])
+
+
+def finger_V(r: RunResult, s: FingerScenario) -> np.ndarray:
+    """V = ½{q̇ᵀHq̇ + Iθ̇² + βlΔθ² + (f_d/r)Y²} (eq 27); with β = 0 it is V0 of eq (30)."""
+    g, pm = s.gains(), s.plant_model()
+    return (r["Ekin"] + 0.5 * g.beta * pm.l_obj * (r["theta"] - g.theta_d) ** 2
+            + 0.5 * g.f_d / pm.r * r["Y"] ** 2)
+
+
+def finger_lyapunov(r: RunResult, s: FingerScenario, th: dict) -> CheckResult:
+    """V (eq 27) or V0 (eq 30) non-increasing; identity V(t) − V(0) + ∫q̇ᵀ(C + C0)q̇ dt = 0."""
+    V = finger_V(r, s)
+    name = "V0 (eq 30)" if s.gains().beta == 0 else "V (eq 27)"
+    V0 = float(V[0]) if V[0] > 0 else float(np.abs(V).max() or 1.0)
+    rise = V - np.minimum.accumulate(V)
+    k = int(np.argmax(rise))
+    qd = r.stack(QD3)
+    c0 = np.array([s.plant.get(f"C0_{i}", 0.0) for i in (1, 2, 3)])
+    wc = r["W_c"] if "W_c" in r.signal_names else 0.0
+    resid = V - V[0] + wc + _trap(r.t, (qd ** 2 * c0).sum(1))
+    j = int(np.argmax(np.abs(resid)))
+    res_rel, rise_rel = float(abs(resid[j]) / V0), float(rise[k] / V0)
+    ok = rise_rel <= th["lyapunov.max_rise_rel"] and res_rel <= th["lyapunov.identity_residual_rel"]
+    msg = f"max rise of {name} {rise_rel:.3g} V(0), identity residual {res_rel:.3g} V(0)"
+    if s.gains().beta == 0:
+        msg += "; V0 is not positive definite on M4 (no term in theta), so it shows the object stops, not where"
+    return CheckResult("lyapunov", ok, rise_rel, th["lyapunov.max_rise_rel"], where=float(r.t[k]), message=msg,
+                       details={"V0": V0, "V_end": float(V[-1]), "function": name, "identity_residual_rel": res_rel,
+                                "identity_residual_where": float(r.t[j]),
+                                "identity_threshold": th["lyapunov.identity_residual_rel"]})
+
+
+def _final(r: RunResult, s: FingerScenario, names: dict, prefix: str, th: dict, check: str) -> CheckResult:
+    ratios = {k: float(v) / th[f"{prefix}.{k}"] for k, v in names.items()}
+    worst = max(ratios, key=ratios.get)
+    bad = [k for k, v in ratios.items() if v > 1.0]
+    msg = ("converged" if not bad else "not converged: " + ", ".join(
+        f"{k} = {names[k]:.3g} > {th[prefix + '.' + k]:g}" for k in bad))
+    return CheckResult(check, not bad, float(names[worst]), th[f"{prefix}.{worst}"], where=float(r.t[-1]),
+                       message=msg, details={**{k: float(v) for k, v in names.items()}, "worst": worst})
+
+
+def posture(r: RunResult, s: FingerScenario, th: dict) -> CheckResult:
+    """Eq (24): θ → θ_d, Y → 0, f → f_d and rest at the end of the horizon (LaSalle on M4)."""
+    g = s.gains()
+    qd = r.stack(QD3)
+    vals = {"theta_err": abs(r["theta"][-1] - g.theta_d), "Y": abs(r["Y"][-1]), "f_err": abs(r["f"][-1] - g.f_d),
+            "qd_norm": float(np.linalg.norm(qd[-1])), "thetad": abs(r["thetad"][-1])}
+    out = _final(r, s, vals, "posture", th, "posture")
+    err = np.abs(r["theta"] - g.theta_d)
+    out.details.update({"theta_end": float(r["theta"][-1]), "settle_2pct_s": _settle(r.t, err, 0.02),
+                        "settle_5pct_s": _settle(r.t, err, 0.05)})
+    return out
+
+
+def rest(r: RunResult, s: FingerScenario, th: dict) -> CheckResult:
+    """Eq (29): the finger and the object come to rest (wherever θ ends)."""
+    qd = r.stack(QD3)
+    out = _final(r, s, {"qd_norm": float(np.linalg.norm(qd[-1])), "thetad": abs(r["thetad"][-1])}, "rest", th, "rest")
+    out.details.update({"theta_end": float(r["theta"][-1]), "Y_end": float(r["Y"][-1])})
+    return out
+
+
+def finger_constraint(r: RunResult, s: FingerScenario, th: dict) -> CheckResult:
+    qr = np.maximum(np.abs(r["Q"]), np.abs(r["R"]))
+    k = int(np.argmax(qr))
+    lim = th["constraint.max_QR"]
+    return CheckResult("constraint", bool(qr[k] <= lim), float(qr[k]), lim, where=float(r.t[k]),
+                       message=f"max |Q| = {np.abs(r['Q']).max():.3g} m, max |R| = {np.abs(r['R']).max():.3g} m",
+                       details={"max_Q": float(np.abs(r["Q"]).max()), "max_R": float(np.abs(r["R"]).max())})
+
+
+def slip_velocities(r: RunResult, s: FingerScenario) -> tuple[np.ndarray, np.ndarray]:
+    """Relative velocity of the finger's and the object's material points at the contact,
+    tangential and normal, from q, q̇, θ, θ̇ and Ȯ0 (not from R)."""
+    pm = s.plant_model()
+    q, qd = r.stack(("q[1]", "q[2]", "q[3]")), r.stack(QD3)
+    th_, thd, xd, yd = r["theta"], r["thetad"], r["x0d"], r["y0d"]
+    out = np.array([pm.slip(q[i], qd[i], th_[i], thd[i], (xd[i], yd[i])) for i in range(len(r.t))])
+    return out[:, 0], out[:, 1]
+
+
+def rolling(r: RunResult, s: FingerScenario, th: dict) -> CheckResult:
+    """Rolling without slipping: the tangential relative velocity at the contact stays ~0."""
+    vt, vn = slip_velocities(r, s)
+    k = int(np.argmax(np.abs(vt)))
+    lim = th["rolling.max_slip_speed"]
+    dist = float(_trap(r.t, np.abs(vt))[-1])
+    return CheckResult("rolling", bool(abs(vt[k]) <= lim), float(abs(vt[k])), lim, where=float(r.t[k]),
+                       message=f"max slip speed {abs(vt[k]):.3g} m/s, slip distance {dist:.3g} m, "
+                               f"max normal relative speed {np.abs(vn).max():.3g} m/s",
+                       details={"slip_distance_m": dist, "max_normal_speed": float(np.abs(vn).max())})
+
+
+def finger_contact(r: RunResult, s: FingerScenario, th: dict) -> CheckResult:
+    f = r["f"]
+    k = int(np.argmin(f))
+    lim = th["contact.min_f"]
+    below = f <= lim
+    t_below = float(np.diff(r.t, append=r.t[-1])[below].sum())
+    ok = bool(f[k] > lim)
+    msg = (f"f stays above {lim:g} N (min {f[k]:.4g} N)" if ok else
+           f"f <= {lim:g} N for {t_below * 1e3:.3g} ms (min {f[k]:.4g} N at t = {r.t[k]:.4g} s): "
+           "the finger would lift off the object")
+    return CheckResult("contact", ok, float(f[k]), lim, where=float(r.t[k]), message=msg,
+                       details={"time_below_s": t_below,
+                                "first_below_s": float(r.t[np.argmax(below)]) if below.any() else None})
+
+
+def friction(r: RunResult, s: FingerScenario, th: dict) -> CheckResult:
+    """The friction coefficient the rolling contact needs, max |λ| / f (where f > 0)."""
+    f, lam = r["f"], r["lambda"]
+    pos = f > 0
+    if not pos.any():
+        return CheckResult("friction", False, float("inf"), th["friction.mu_max"], message="f is never positive")
+    mu = np.where(pos, np.abs(lam) / np.where(pos, f, 1.0), 0.0)
+    k = int(np.argmax(mu))
+    lim = th["friction.mu_max"]
+    return CheckResult("friction", bool(mu[k] <= lim), float(mu[k]), lim, where=float(r.t[k]),
+                       message=f"rolling needs a friction coefficient of at least {mu[k]:.3g} (max |lambda|/f at "
+                               f"t = {r.t[k]:.4g} s); final |lambda|/f = {mu[-1]:.3g}",
+                       details={"mu_end": float(mu[-1])})
+
+
+def finger_checks(r: RunResult, s: FingerScenario, th: dict, linearizer=None) -> list[CheckResult]:
+    """All checks of one finger run (the same rules for early stops as :func:`handwriting_checks`)."""
+    final = "rest" if s.gains().beta == 0 else "posture"
+    out = [run_completed(r, s, th)]
+    names = ["lyapunov", final, "constraint", "rolling", "contact", "friction"] + (
+        ["stability"] if linearizer is not None else [])
+    if len(r.t) < 2:
+        return out + [_failed_run(n, r) for n in names]
+    out.append(finger_lyapunov(r, s, th))
+    out.append((rest if final == "rest" else posture)(r, s, th) if r.ok else _failed_run(final, r))
+    out += [finger_constraint(r, s, th), rolling(r, s, th), finger_contact(r, s, th), friction(r, s, th)]
+    if linearizer is not None:
+        out.append(_stability_or_failure(r, s, th, linearizer))
+    return out
+
+
+def _stability_or_failure(r, s, th, linearizer) -> CheckResult:
+    if not r.ok:
+        return _failed_run("stability", r)
+    try:
+        return stability(r, s, th, linearizer)
+    except Exception as exc:
+        return CheckResult("stability", False, float("nan"), th["stability.zero_mode_tol"],
+                           message=f"linearisation failed: {exc}")
+
+
+def run_checks(r: RunResult, s, th: dict, linearizer=None) -> list[CheckResult]:
+    """The checks of the scenario's system (handwriting robot or finger)."""
+    if isinstance(s, FingerScenario):
+        return finger_checks(r, s, th, linearizer)
+    return handwriting_checks(r, s, th, linearizer)

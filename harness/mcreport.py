@@ -35,11 +35,18 @@ def _plots(res, smp, out: Path) -> list[tuple[str, Path]]:
     figs = []
     col = lambda name: np.asarray(res[name], dtype=float) if name in res else np.full(len(res), np.nan)
     fig, axes = plt.subplots(2, 2, figsize=(11, 7))
-    final_err = np.hypot(col("m1.x_err"), col("m1.y_err"))
-    series = [("m1.settle_2pct_s", col("m1.settle_2pct_s"), "settle time (2 %) [s]", False),
-              ("final position error", final_err, "final |x − x_d| [m]", True),
-              ("energy identity residual", col("lyapunov.identity_residual_rel"), "|E − E(0) + ∫q̇ᵀCq̇| / E(0)", True),
-              ("null-space share", col("nullspace.metric"), "∫‖(I − J⁺J)q̇‖ / ∫‖q̇‖", False)]
+    finger = "theta0" in smp
+    if finger:
+        series = [("posture settle time (2 %)", col("posture.settle_2pct_s"), "settle time of θ (2 %) [s]", False),
+                  ("final angle error", col("posture.theta_err"), "final |θ − θ_d| [rad]", True),
+                  ("energy identity residual", col("lyapunov.identity_residual_rel"), "|V − V(0) + ∫q̇ᵀCq̇| / V(0)", True),
+                  ("friction needed", col("friction.metric"), "max |λ| / f", False)]
+    else:
+        final_err = np.hypot(col("m1.x_err"), col("m1.y_err"))
+        series = [("m1.settle_2pct_s", col("m1.settle_2pct_s"), "settle time (2 %) [s]", False),
+                  ("final position error", final_err, "final |x − x_d| [m]", True),
+                  ("energy identity residual", col("lyapunov.identity_residual_rel"), "|E − E(0) + ∫q̇ᵀCq̇| / E(0)", True),
+                  ("null-space share", col("nullspace.metric"), "∫‖(I − J⁺J)q̇‖ / ∫‖q̇‖", False)]
     for ax, (title, data, xlabel, logx) in zip(axes.ravel(), series):
         if data is None:
             ax.set_visible(False)
@@ -61,21 +68,33 @@ def _plots(res, smp, out: Path) -> list[tuple[str, Path]]:
     p = out / "mc_distributions.png"
     fig.savefig(p, dpi=100)
     plt.close(fig)
-    figs.append(("Distributions over the runs: settle time, final error, energy residual, null-space share", p))
+    figs.append(("Distributions over the runs: " + ", ".join(t for t, *_ in series), p))
 
     m = smp.merge(res[["run_id", "passed"]], on="run_id", how="inner")
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
     for flag, color, label in ((True, "#228833", "pass"), (False, "#cc3311", "fail")):
         sel = m["passed"].astype(bool) == flag
-        a1.scatter(m.loc[sel, "dq_norm"], m.loc[sel, "E0"], s=10, c=color, label=f"{label} ({int(sel.sum())})")
-        a2.scatter(m.loc[sel, "q0_2"], m.loc[sel, "q0_3"], s=10, c=color, label=label)
-    a1.set_xlabel("‖q(0) − q⁰‖ [rad]")
-    a1.set_ylabel("E(0) [J]")
-    a1.set_title("initial states in N_6(δ) ∩ N^8(r)")
+        if finger:
+            a1.scatter(m.loc[sel, "dz_norm"], m.loc[sel, "V0"], s=10, c=color, label=f"{label} ({int(sel.sum())})")
+            a2.scatter(m.loc[sel, "theta0"], m.loc[sel, "Y0"] * 1e3, s=10, c=color, label=label)
+        else:
+            a1.scatter(m.loc[sel, "dq_norm"], m.loc[sel, "E0"], s=10, c=color, label=f"{label} ({int(sel.sum())})")
+            a2.scatter(m.loc[sel, "q0_2"], m.loc[sel, "q0_3"], s=10, c=color, label=label)
+    if finger:
+        a1.set_xlabel("‖(q, θ)(0) − (q⁰, θ⁰)‖ [rad]")
+        a1.set_ylabel("V(0) of eq (27) [J]")
+        a1.set_title("initial states with V(0) ≤ δ², on Q = R = 0")
+        a2.set_xlabel("θ(0) [rad]")
+        a2.set_ylabel("Y(0) [mm]")
+        a2.set_title("initial object angle and contact position")
+    else:
+        a1.set_xlabel("‖q(0) − q⁰‖ [rad]")
+        a1.set_ylabel("E(0) [J]")
+        a1.set_title("initial states in N_6(δ) ∩ N^8(r)")
+        a2.set_xlabel("q2(0) [rad]")
+        a2.set_ylabel("q3(0) [rad]")
+        a2.set_title("initial joint angles (projected on φ = 0)")
     a1.legend()
-    a2.set_xlabel("q2(0) [rad]")
-    a2.set_ylabel("q3(0) [rad]")
-    a2.set_title("initial joint angles (projected on φ = 0)")
     for ax in (a1, a2):
         ax.grid(True, alpha=0.3)
     fig.tight_layout()
@@ -87,10 +106,11 @@ def _plots(res, smp, out: Path) -> list[tuple[str, Path]]:
         fig, ax = plt.subplots(figsize=(6.5, 4))
         for flag, color in ((True, "#228833"), (False, "#cc3311")):
             sel = m["passed"].astype(bool) == flag
-            ax.scatter(m.loc[sel, "h"] * 1e3, m.loc[sel, "E0"], s=10, c=color, label="pass" if flag else "fail")
+            ax.scatter(m.loc[sel, "h"] * 1e3, m.loc[sel, "V0" if finger else "E0"], s=10, c=color,
+                       label="pass" if flag else "fail")
         ax.set_xscale("log")
         ax.set_xlabel("communication step h [ms]")
-        ax.set_ylabel("E(0) [J]")
+        ax.set_ylabel("V(0) [J]" if finger else "E(0) [J]")
         ax.legend()
         ax.grid(True, which="both", alpha=0.3)
         ax.set_title("verdict against the communication step")
@@ -138,8 +158,11 @@ def write_mc_report(outcome) -> Path:
              f"<p class='sub'>{html.escape(spec.description)}</p>",
              f"<div class='banner {'pass' if outcome.passed else 'fail'}'>{'PASS' if outcome.passed else 'FAIL'}: "
              f"{n - n_fail} of {n} runs pass every check (allowed failure fraction {spec.max_fail_fraction:g})</div>",
-             f"<p>Seed {spec.seed}; initial states in N_6(δ = {spec.delta:g}) ∩ N^8(r = {spec.r:g} rad) on φ = 0; "
-             f"perturbations: plant masses ±{spec.plant_mass_rel:g}, plant lengths ±{spec.plant_length_rel:g}, "
+             (f"<p>Seed {spec.seed}; initial states (q, θ) within r = {spec.r:g} rad of the base state, projected on "
+              f"Q = R = 0 (eqs 15, 18), velocities with Q̇ = Ṙ = 0, V(0) of eq (27) ≤ δ² = {spec.delta ** 2:g} J; "
+              if getattr(spec.base, "system", "") == "finger" else
+              f"<p>Seed {spec.seed}; initial states in N_6(δ = {spec.delta:g}) ∩ N^8(r = {spec.r:g} rad) on φ = 0; ")
+             + f"perturbations: plant masses ±{spec.plant_mass_rel:g}, plant lengths ±{spec.plant_length_rel:g}, "
              f"controller masses ±{spec.model_mass_rel:g}, gains ±{spec.gain_rel:g}"
              + (f", h ∈ [{spec.step_range[0] * 1e3:g}, {spec.step_range[1] * 1e3:g}] ms" if spec.step_range else
                 f", h = {spec.base.step * 1e3:g} ms") + ".</p>",

@@ -26,7 +26,17 @@ import numpy as np
 from .errors import ScenarioError
 from .scenario import Scenario, load_scenario, parse_scenario
 
-CHECKS = ("run", "lyapunov", "m1", "constraint", "contact", "nullspace", "stability")
+HANDWRITING_CHECKS = ("run", "lyapunov", "m1", "constraint", "contact", "nullspace", "stability")
+FINGER_CHECKS = ("run", "lyapunov", "posture", "rest", "constraint", "rolling", "contact", "friction", "stability")
+#: every check name a study can report, in report order
+CHECKS = tuple(dict.fromkeys(HANDWRITING_CHECKS + FINGER_CHECKS))
+
+
+def checks_of(spec: "MonteCarloSpec") -> tuple[str, ...]:
+    """Names of the checks a run of this study gets."""
+    if getattr(spec.base, "system", "") != "finger":
+        return HANDWRITING_CHECKS
+    return tuple(c for c in FINGER_CHECKS if c != ("posture" if spec.base.gains().beta == 0 else "rest"))
 
 
 # --------------------------------------------------------------------------------------
@@ -141,6 +151,8 @@ def project_to_constraint(q, P, iters: int = 30) -> np.ndarray:
 
 def sample(spec: MonteCarloSpec, i: int, max_tries: int = 100) -> dict:
     """Sample ``i`` of the study: the same (seed, i) always gives the same row."""
+    if getattr(spec.base, "system", "") == "finger":
+        return sample_finger(spec, i, max_tries)
     from .reference import handwriting as hw
 
     rng = np.random.default_rng([spec.seed, i])
@@ -186,6 +198,8 @@ def sample(spec: MonteCarloSpec, i: int, max_tries: int = 100) -> dict:
 def scenario_of(spec: MonteCarloSpec, row: dict) -> Scenario:
     """The scenario of one sample row."""
     base = spec.base
+    if getattr(base, "system", "") == "finger":
+        return _finger_scenario_of(spec, row)
     plant = dict(base.plant)
     plant.update({f"m{j}": row[f"plant_m{j}"] for j in range(1, 5)})
     plant.update({f"l{j}": row[f"plant_l{j}"] for j in range(1, 5)})
@@ -196,6 +210,98 @@ def scenario_of(spec: MonteCarloSpec, row: dict) -> Scenario:
     return replace(base, name=f"{spec.name}#{row['run_id']}", controller=ctl, plant=plant, step=h,
                    horizon=n * h, record_every=max(1, round(base.record_every * base.step / h)),
                    q0=tuple(row[f"q0_{j}"] for j in range(1, 5)), qd0=tuple(row[f"qd0_{j}"] for j in range(1, 5)))
+
+
+def _finger_parameters(spec: MonteCarloSpec, rng):
+    from .reference.finger import FingerParameters
+
+    base = spec.base
+    pm = base.plant_model()
+    P = FingerParameters(l=pm.l, r=pm.r, l_obj=pm.l_obj, O_m=pm.O_m,
+                         c0=pm.rolling_constant(base.q0, base.theta0),
+                         C0=tuple(base.plant.get(f"C0_{i}", 0.0) for i in (1, 2, 3)))
+    if spec.plant_mass_rel:
+        a = spec.plant_mass_rel
+        P = P.with_(m=tuple(np.array(P.m) * (1 + rng.uniform(-a, a, 3))), I_obj=P.I_obj * (1 + rng.uniform(-a, a)))
+    if spec.plant_length_rel:
+        P = P.with_(l=tuple(np.array(P.l) * (1 + rng.uniform(-spec.plant_length_rel, spec.plant_length_rel, 3))))
+    return P
+
+
+def project_to_contact(z, P, iters: int = 30) -> np.ndarray:
+    """Minimum-norm Newton steps in z = (q, θ) onto Q = 0 and R = 0 (eqs 15, 18), c0 fixed."""
+    from .reference import finger as fr
+
+    z = np.array(z, dtype=float)
+    for _ in range(iters):
+        g, _ = fr.constraints(z, P)
+        if np.abs(g).max() < 1e-15:
+            break
+        G = fr.constraint_gradient(z, P)
+        z -= G.T @ np.linalg.solve(G @ G.T, g)
+    return z
+
+
+def sample_finger(spec: MonteCarloSpec, i: int, max_tries: int = 100) -> dict:
+    """Finger sample: (q, θ) in a ball of radius r around the base state, projected onto
+    Q = R = 0 with the base's c0; (q̇, θ̇) tangent to both constraints (Q̇ = Ṙ = 0); V(0) of
+    eq (27) at most δ² (the kinetic share drawn uniformly from what the position leaves)."""
+    from .reference import finger as fr
+
+    rng = np.random.default_rng([spec.seed, i])
+    base = spec.base
+    P = _finger_parameters(spec, rng)
+    g0 = base.gains()
+    gk = 1 + rng.uniform(-spec.gain_rel, spec.gain_rel, 2) if spec.gain_rel else np.ones(2)
+    c, beta = base.controller.c * gk[0], base.controller.beta * gk[1]
+    beta_eff = 0.0 if base.controller.law == "eq29" else beta
+    h = (float(np.exp(rng.uniform(np.log(spec.step_range[0]), np.log(spec.step_range[1]))))
+         if spec.step_range else base.step)
+    z0 = np.r_[base.q0, base.theta0]
+    for tries in range(1, max_tries + 1):
+        d = rng.normal(size=4)
+        d /= np.linalg.norm(d)
+        z = project_to_contact(z0 + spec.r * rng.uniform() ** 0.25 * d, P)
+        if np.linalg.norm(z - z0) > 2 * spec.r or np.abs(fr.constraints(z, P)[0]).max() > 1e-12:
+            continue
+        _, Y = fr.constraints(z, P)
+        Y = float(np.real(Y))
+        pot = 0.5 * beta_eff * P.l_obj * (z[3] - g0.theta_d) ** 2 + 0.5 * g0.f_d / P.r * Y ** 2
+        budget = spec.delta ** 2 - pot
+        if budget <= 0:
+            continue
+        G = fr.constraint_gradient(z, P)
+        v = rng.normal(size=4)
+        v -= G.T @ np.linalg.solve(G @ G.T, G @ v)                  # Q̇ = Ṙ = 0
+        ek = rng.uniform() * budget
+        zd = v * math.sqrt(2 * ek / (2 * fr.kinetic_energy(z, v, P)))
+        break
+    else:
+        raise ValueError(f"sample {i}: no state with V(0) <= {spec.delta}^2 within r = {spec.r} after {max_tries} tries")
+    row = {"run_id": i, "seed": spec.seed, "tries": tries, "h": h, "c": c, "beta": beta,
+           "V0": float(fr.kinetic_energy(z, zd, P) + pot), "dz_norm": float(np.linalg.norm(z - z0)),
+           "theta0": float(z[3]), "thetad0": float(zd[3]), "Y0": Y}
+    row.update({f"q0_{j + 1}": float(z[j]) for j in range(3)})
+    row.update({f"qd0_{j + 1}": float(zd[j]) for j in range(3)})
+    row.update({f"plant_m{j + 1}": float(P.m[j]) for j in range(3)})
+    row.update({f"plant_l{j + 1}": float(P.l[j]) for j in range(3)})
+    row["plant_I"] = float(P.I_obj)
+    return row
+
+
+def _finger_scenario_of(spec: MonteCarloSpec, row: dict):
+    base = spec.base
+    plant = dict(base.plant)
+    plant.update({f"m{j}": row[f"plant_m{j}"] for j in (1, 2, 3)})
+    plant.update({f"l{j}": row[f"plant_l{j}"] for j in (1, 2, 3)})
+    plant["I"] = row["plant_I"]
+    ctl = replace(base.controller, c=row["c"], beta=row["beta"])
+    h = row["h"]
+    n = max(1, round(base.horizon / h))
+    return replace(base, name=f"{spec.name}#{row['run_id']}", controller=ctl, plant=plant, step=h,
+                   horizon=n * h, record_every=max(1, round(base.record_every * base.step / h)),
+                   q0=tuple(row[f"q0_{j}"] for j in (1, 2, 3)), qd0=tuple(row[f"qd0_{j}"] for j in (1, 2, 3)),
+                   theta0=row["theta0"], thetad0=row["thetad0"])
 
 
 # --------------------------------------------------------------------------------------
@@ -221,10 +327,10 @@ def run_chunk(runner, spec: MonteCarloSpec, rows: list[dict], overrides: dict | 
 
 
 def _result_row(runner, s: Scenario, row: dict, r, overrides) -> dict:
-    from .checks import handwriting_checks, thresholds_for
+    from .checks import run_checks, thresholds_for
 
     th = thresholds_for(s, overrides)
-    checks = handwriting_checks(r, s, th, runner.linearize)
+    checks = run_checks(r, s, th, runner.linearize)
     out = {"run_id": row["run_id"], "status": r.status, "reason": r.reason, "wall_s": r.wall_time,
            "t_end": float(r.t[-1]) if len(r.t) else 0.0, "pid": os.getpid(), "rss_kb": _rss_kb(),
            "open_fds": _open_fds(), "instantiations": runner.instantiations}
@@ -232,16 +338,10 @@ def _result_row(runner, s: Scenario, row: dict, r, overrides) -> dict:
         out[f"{c.name}.pass"] = bool(c.passed)
         out[f"{c.name}.metric"] = float(c.metric) if math.isfinite(c.metric) else None
         out[f"{c.name}.message"] = c.message
-    by = {c.name: c for c in checks}
-    if "m1" in by and by["m1"].details:
-        d = by["m1"].details
-        for key in ("x_err", "y_err", "lambda_err", "qd_norm", "settle_2pct_s", "settle_5pct_s"):
-            v = d.get(key)
-            out[f"m1.{key}"] = float(v) if isinstance(v, (int, float)) and math.isfinite(v) else None
-    if "lyapunov" in by and by["lyapunov"].details:
-        out["lyapunov.identity_residual_rel"] = by["lyapunov"].details.get("identity_residual_rel")
-    if "nullspace" in by and by["nullspace"].details:
-        out["nullspace.range_ratio"] = by["nullspace"].details.get("range_ratio")
+    for c in checks:          # every scalar detail (m1.x_err, posture.theta_err, ...) as its own column
+        for key, v in c.details.items():
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                out[f"{c.name}.{key}"] = float(v) if math.isfinite(v) else None
     out["passed"] = all(c.passed for c in checks)
     return out
 
@@ -263,10 +363,10 @@ def _open_fds() -> int | None:
         return None
 
 
-def _failed_row(row: dict, reason: str) -> dict:
+def _failed_row(row: dict, reason: str, checks: tuple[str, ...] = HANDWRITING_CHECKS) -> dict:
     out = {"run_id": row["run_id"], "status": "failed", "reason": reason, "wall_s": None, "t_end": None,
            "passed": False}
-    for c in CHECKS:
+    for c in checks:
         out[f"{c}.pass"] = False
         out[f"{c}.message"] = reason
     return out
@@ -383,11 +483,11 @@ def _call_chunk(box, spec, chunk, overrides) -> list[dict]:
     if out.ok:
         return out.value
     if len(chunk) == 1:
-        return [_failed_row(chunk[0], out.reason)]
+        return [_failed_row(chunk[0], out.reason, checks_of(spec))]
     results = []
     for row in chunk:
         one = box.call(run_sample, (spec, row, overrides), spec.timeout_s)
-        results.append(one.value if one.ok else _failed_row(row, one.reason))
+        results.append(one.value if one.ok else _failed_row(row, one.reason, checks_of(spec)))
     return results
 
 
@@ -452,7 +552,7 @@ def _run_dask(spec, rows, fmu_dir, scheduler, overrides, on_result):
                     on_result(res)
             except Exception as exc:                  # e.g. KilledWorker after repeated worker loss
                 for row in chunk:
-                    on_result(_failed_row(row, f"Dask task failed: {type(exc).__name__}: {exc}"))
+                    on_result(_failed_row(row, f"Dask task failed: {type(exc).__name__}: {exc}", checks_of(spec)))
 
 
 @dataclass(frozen=True)
@@ -491,7 +591,7 @@ def run_study(spec: MonteCarloSpec, fmu_dir: Path, reports_dir: Path, *, workers
             try:
                 row = sample(spec, i)
             except ValueError as exc:
-                store.add_result(_failed_row({"run_id": i}, f"sampling failed: {exc}"))
+                store.add_result(_failed_row({"run_id": i}, f"sampling failed: {exc}", checks_of(spec)))
                 continue
             store.add_sample(row)
             rows.append(row)
@@ -519,7 +619,7 @@ def run_study(spec: MonteCarloSpec, fmu_dir: Path, reports_dir: Path, *, workers
 
 def replay(folder: Path, run_id: int, fmu_dir: Path, spec: MonteCarloSpec):
     """Re-run one sample of a finished study in this process, with its full trajectory."""
-    from .checks import handwriting_checks, thresholds_for
+    from .checks import run_checks, thresholds_for
     from .study import Runner
 
     store = ResultStore(Path(folder) / "results.sqlite")
@@ -532,5 +632,5 @@ def replay(folder: Path, run_id: int, fmu_dir: Path, spec: MonteCarloSpec):
     s = scenario_of(spec, row)
     with Runner(fmu_dir) as runner:
         r = runner.run(s)
-        checks = handwriting_checks(r, s, thresholds_for(s), runner.linearize)
+        checks = run_checks(r, s, thresholds_for(s), runner.linearize)
     return s, r, checks

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .checks import CheckResult
+from .checks import CheckResult, _num
 from .cosim import RunResult
 from .scenario import Scenario
 
@@ -84,6 +84,13 @@ def study_plots(rep: StudyReport, out: Path, max_runs: int = 12) -> list[tuple[s
     runs = [r for r in rep.runs if len(r.result.t) > 1][:max_runs]
     if not runs:
         return []
+    out_plots = []
+    fingers = [r for r in runs if getattr(r.scenario, "system", "") == "finger"]
+    if fingers:
+        out_plots.append(_finger_plots(plt, fingers, out))
+    runs = [r for r in runs if getattr(r.scenario, "system", "") != "finger"]
+    if not runs:
+        return out_plots
     fig, axes = plt.subplots(2, 2, figsize=(11, 7))
     for rec in runs:
         r, s = rec.result, rec.scenario
@@ -103,7 +110,36 @@ def study_plots(rep: StudyReport, out: Path, max_runs: int = 12) -> list[tuple[s
     fig.tight_layout()
     path = _fig_to_file(fig, out / "study_signals.png")
     plt.close(fig)
-    return [("Pen position error, constraint force and the Lyapunov-like function E of each run", path)]
+    return [("Pen position error, constraint force and the Lyapunov-like function E of each run", path)] + out_plots
+
+
+def _finger_plots(plt, runs, out: Path) -> tuple[str, Path]:
+    """θ, Y, f (with λ dashed) and V (eq 27) / V0 (eq 30) of the finger runs."""
+    from .checks import finger_V
+
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+    for rec in runs:
+        r, s = rec.result, rec.scenario
+        lab = s.name
+        line, = axes[0, 0].plot(r.t, r["theta"], label=lab)
+        if s.gains().beta:
+            axes[0, 0].axhline(s.gains().theta_d, color=line.get_color(), lw=0.6, ls=":")
+        axes[0, 1].plot(r.t, r["Y"] * 1e3, label=lab)
+        axes[1, 0].plot(r.t, r["f"], color=line.get_color(), label=lab)
+        axes[1, 0].plot(r.t, r["lambda"], color=line.get_color(), ls="--", lw=0.8)
+        axes[1, 1].semilogy(r.t, np.maximum(finger_V(r, s), 1e-16), label=lab)
+    for ax, t in zip(axes.ravel(), ("θ [rad] (dotted: θ_d)", "Y [mm]", "f [N] (dashed: λ [N])",
+                                    "V of eq (27) / V0 of eq (30) [J]")):
+        ax.set_title(t)
+        ax.set_xlabel("t [s]")
+        ax.grid(True, alpha=0.3)
+    axes[1, 0].axhline(0.0, color="r", lw=0.7)
+    axes[0, 0].legend(fontsize=6)
+    fig.tight_layout()
+    path = _fig_to_file(fig, out / "finger_signals.png")
+    plt.close(fig)
+    return ("Finger: object angle, contact position, contact forces and the Lyapunov-like function of each run",
+            path)
 
 
 CSS = """
@@ -145,7 +181,7 @@ def write_report(rep: StudyReport, out: Path) -> Path:
     summary = {
         "study": rep.name, "description": rep.description, "passed": rep.passed,
         "n_runs": len(rep.runs), "n_failed_runs": sum(not r.passed for r in rep.runs),
-        "thresholds": rep.thresholds,
+        "thresholds": {k: _num(v) for k, v in rep.thresholds.items()},
         "runs": [{"name": r.scenario.name, "status": r.result.status, "reason": r.result.reason,
                   "passed": r.passed, "wall_time_s": r.result.wall_time, "data": links[r.scenario.name],
                   "checks": [c.to_dict() for c in r.checks]} for r in rep.runs],
@@ -178,7 +214,17 @@ def write_report(rep: StudyReport, out: Path) -> Path:
                  "where the worst value occurred. Checks: <b>run</b> reached the horizon; <b>lyapunov</b> E of eq (8) "
                  "non-increasing (max rise / E(0)) and the identity of eq (7); <b>m1</b> convergence to M1 (eq 10); "
                  "<b>constraint</b> max |φ|; <b>contact</b> min λ &gt; 0; <b>nullspace</b> share of joint motion in "
-                 "the null space of [J_x; J_φ]; <b>stability</b> poles of the loop linearised at the final state.</p>")
+                 "the null space of [J_x; J_φ]; <b>stability</b> poles of the loop linearised at the final state. "
+                 "Finger runs (Section 3): <b>lyapunov</b> V of eq (27), or V0 of eq (30) under eq (29), "
+                 "non-increasing with dV/dt = −q̇ᵀCq̇; <b>posture</b> θ → θ_d, Y → 0, f → f_d (eq 24); "
+                 "<b>rest</b> the object stops (eq 29); <b>constraint</b> max |Q|, |R|; <b>rolling</b> slip speed "
+                 "of the contact points, computed from the kinematics, not from R; <b>contact</b> min f &gt; 0 "
+                 "(the finger would lift off otherwise); <b>friction</b> the friction coefficient max |λ|/f the "
+                 "rolling contact needs.</p>")
+    if any(getattr(r.scenario, "system", "") == "finger" and r.scenario.gains().beta == 0 for r in rep.runs):
+        parts.append("<p class='small'>Under the stopping control of eq (29), V0 of eq (30) has no term in θ: it is "
+                     "not positive definite on the constraint manifold M4 of eq (28), so its decrease shows that "
+                     "the object comes to rest, not that it reaches any particular angle.</p>")
     if rep.notes:
         parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in rep.notes) + "</ul>")
     for caption, path in figures:

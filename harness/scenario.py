@@ -22,20 +22,31 @@ import math
 import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from .controller import AdaptiveController, Controller, Eq5Controller, HandwritingGains
 from .errors import ScenarioError
+from .finger import Eq24Controller, FingerGains, FingerModel
 from .kinematics import ArmModel
 
 #: CONVENTIONS.md initial posture (pen at (0, 0.0912, 0) m, pen link vertical)
 Q0 = (0.0, -1.221719190373, -1.593618307854, -0.326255155362)
 LAWS = ("eq5", "adaptive")
 FAULTS = ("none", "flip_damping", "drop_gravity")
+#: CONVENTIONS.md finger posture: θ = 0, tip on the surface at Y = 0.005 m, ψ3 = π/2
+FINGER_Q0 = (-0.28244608, 0.98468568, 0.86855672)
+FINGER_LAWS = ("eq24", "eq29")
+FINGER_FAULTS = ("none", "flip_damping")
 
 
 @dataclass(frozen=True)
 class ControllerSpec:
+    """Controller of the handwriting robot: eq (5) or the adaptive law (36), (37)."""
+
+    SIZES: ClassVar[dict] = {"x_d": 2, "target_offset": 2, "l": 4, "m": 4, "theta_hat0": 3}
+    LAWS: ClassVar[tuple] = LAWS
+    FAULTS: ClassVar[tuple] = FAULTS
+
     law: str = "eq5"
     k: float = 15.0
     c: float = 0.02
@@ -55,9 +66,30 @@ class ControllerSpec:
     fault: str = "none"
 
 
+class _Sweepable:
+    def expand(self) -> list:
+        """The runs of a sweep (the scenario itself when there is none)."""
+        if not self.sweep:
+            return [self]
+        keys = list(self.sweep)
+        runs = []
+        for combo in itertools.product(*(self.sweep[k] for k in keys)):
+            s = replace(self, sweep={})
+            label = []
+            for key, val in zip(keys, combo):
+                s = _set_path(s, key, val, self.source)
+                label.append(f"{key.split('.')[-1]}={val:g}" if isinstance(val, (int, float)) else f"{key}={val}")
+            runs.append(replace(s, name=f"{self.name}[{','.join(label)}]"))
+        return runs
+
+
 @dataclass(frozen=True)
-class Scenario:
-    """One closed-loop run (or, with ``sweep``, a family of runs)."""
+class Scenario(_Sweepable):
+    """One closed-loop run of the handwriting robot (or, with ``sweep``, a family of runs)."""
+
+    SIZES: ClassVar[dict] = {"q0": 4, "qd0": 4}
+    INITIAL: ClassVar[dict] = {"q": "q0", "qd": "qd0"}
+    system: ClassVar[str] = "handwriting"
 
     name: str
     model: str = "HandwritingRobot"
@@ -107,32 +139,119 @@ class Scenario:
         vals.update(self.plant)
         return vals
 
-    def expand(self) -> list["Scenario"]:
-        """The runs of a sweep (the scenario itself when there is none)."""
-        if not self.sweep:
-            return [self]
-        keys = list(self.sweep)
-        runs = []
-        for combo in itertools.product(*(self.sweep[k] for k in keys)):
-            s = replace(self, sweep={})
-            label = []
-            for key, val in zip(keys, combo):
-                s = _set_path(s, key, val, self.source)
-                label.append(f"{key.split('.')[-1]}={val:g}" if isinstance(val, (int, float)) else f"{key}={val}")
-            runs.append(replace(s, name=f"{self.name}[{','.join(label)}]"))
-        return runs
+    def state_names(self) -> tuple[str, ...]:
+        from .controller import QD, Q
+
+        return Q + QD
+
+    def validate(self) -> None:
+        """Raise :class:`ScenarioError` when the run cannot be meaningful (nothing to check here)."""
+
+
+@dataclass(frozen=True)
+class FingerControllerSpec:
+    """Controller of the finger: eq (24), or eq (29) (the same with β = 0)."""
+
+    SIZES: ClassVar[dict] = {"l": 3}
+    LAWS: ClassVar[tuple] = FINGER_LAWS
+    FAULTS: ClassVar[tuple] = FINGER_FAULTS
+
+    law: str = "eq24"
+    c: float = 0.005
+    f_d: float = 0.5
+    beta: float = 0.5
+    theta_d: float = 0.2
+    #: nominal model of the controller (CONVENTIONS.md unless given)
+    l: tuple[float, float, float] = FingerModel.l
+    r: float = FingerModel.r
+    #: deliberate fault for self-tests of the checks: "none", "flip_damping"
+    fault: str = "none"
+
+
+@dataclass(frozen=True)
+class FingerScenario(_Sweepable):
+    """One closed-loop run of the finger and the pivoted object (Section 3).
+
+    The plant's c0 (eq 18) is set from the initial state so that R = 0 at t = 0, unless the
+    ``[plant]`` table gives it.
+    """
+
+    SIZES: ClassVar[dict] = {"q0": 3, "qd0": 3}
+    INITIAL: ClassVar[dict] = {"q": "q0", "qd": "qd0", "theta": "theta0", "thetad": "thetad0"}
+    system: ClassVar[str] = "finger"
+
+    name: str
+    model: str = "FingerObject"
+    description: str = ""
+    fmi_version: int = 2
+    interface: str = "CS"
+    horizon: float = 60.0
+    step: float = 1e-3
+    tolerance: float | None = None
+    record_every: int = 10
+    controller: FingerControllerSpec = field(default_factory=FingerControllerSpec)
+    q0: tuple[float, ...] = FINGER_Q0
+    qd0: tuple[float, ...] = (0.0, 0.0, 0.0)
+    theta0: float = 0.0
+    thetad0: float = 0.0
+    plant: dict[str, float] = field(default_factory=dict)
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    thresholds: dict[str, float] = field(default_factory=dict)
+    sweep: dict[str, tuple] = field(default_factory=dict)
+    source: str = ""
+
+    def gains(self) -> FingerGains:
+        cs = self.controller
+        return FingerGains(c=cs.c, f_d=cs.f_d, beta=0.0 if cs.law == "eq29" else cs.beta, theta_d=cs.theta_d)
+
+    def controller_model(self) -> FingerModel:
+        return FingerModel(l=tuple(self.controller.l), r=self.controller.r)
+
+    def plant_model(self) -> FingerModel:
+        """The plant's geometry (FMU defaults = CONVENTIONS.md, overridden by ``[plant]``)."""
+        p, d = self.plant, FingerModel()
+        return FingerModel(l=tuple(p.get(f"l{i}", d.l[i - 1]) for i in (1, 2, 3)), r=p.get("r", d.r),
+                           l_obj=p.get("l", d.l_obj), O_m=(p.get("xm", d.O_m[0]), p.get("ym", d.O_m[1])))
+
+    def make_controller(self) -> Controller:
+        return Eq24Controller(gains=self.gains(), model=self.controller_model(), fault=self.controller.fault)
+
+    def start_values(self) -> dict[str, float]:
+        vals = {f"q[{i + 1}]": float(v) for i, v in enumerate(self.q0)}
+        vals.update({f"qd[{i + 1}]": float(v) for i, v in enumerate(self.qd0)})
+        vals.update({"theta": float(self.theta0), "thetad": float(self.thetad0),
+                     "c0": self.plant_model().rolling_constant(self.q0, self.theta0)})   # R(0) = 0, eq (18)
+        vals.update(self.plant)
+        return vals
+
+    def state_names(self) -> tuple[str, ...]:
+        from .finger import STATES
+
+        return STATES
+
+    def validate(self) -> None:
+        """The initial state must put the tip on the surface: |Q(q0, θ0)| ≤ 1e-6 m (eq 15)."""
+        Qv, _, _ = self.plant_model().contact(self.q0, self.theta0)
+        if not abs(Qv) <= 1e-6:
+            raise ScenarioError(f"{self.source}: {self.name}: the initial state is not on the contact: "
+                                f"Q(q0, theta0) = {Qv:.3g} m (eq 15 needs Q = 0)")
+
+
+#: scenario class of each plant model
+SYSTEMS = {"HandwritingRobot": Scenario, "FingerObject": FingerScenario}
 
 
 def _set_path(s: Scenario, key: str, val, src: str) -> Scenario:
     if key.startswith("controller."):
         sub = key.split(".", 1)[1]
-        if sub not in {f.name for f in fields(ControllerSpec)}:
-            raise ScenarioError(f"{src}: sweep key {key!r}: ControllerSpec has no field {sub!r}")
-        return replace(s, controller=replace(s.controller, **{sub: _check_field(ControllerSpec, sub, val, src, key)}))
+        ccls = type(s.controller)
+        if sub not in {f.name for f in fields(ccls)}:
+            raise ScenarioError(f"{src}: sweep key {key!r}: {ccls.__name__} has no field {sub!r}")
+        return replace(s, controller=replace(s.controller, **{sub: _check_field(ccls, sub, val, src, key)}))
     if key.startswith("plant."):
         return replace(s, plant={**s.plant, key.split(".", 1)[1]: _number(val, src, key)})
-    if key in {f.name for f in fields(Scenario)} - {"controller", "plant", "sweep", "bounds", "thresholds"}:
-        return replace(s, **{key: _check_field(Scenario, key, val, src, key)})
+    if key in {f.name for f in fields(type(s))} - {"controller", "plant", "sweep", "bounds", "thresholds"}:
+        return replace(s, **{key: _check_field(type(s), key, val, src, key)})
     raise ScenarioError(f"{src}: unknown sweep key {key!r}")
 
 
@@ -142,22 +261,23 @@ def _number(v, src, key) -> float:
     return float(v)
 
 
-_POSITIVE = {"horizon", "step", "tolerance", "k", "c", "gamma", "alpha", "g0"}
-_NONNEG = {"lambda_d"}
+_POSITIVE = {"horizon", "step", "tolerance", "k", "c", "gamma", "alpha", "g0", "f_d", "r"}
+_NONNEG = {"lambda_d", "beta"}
 
 
 def _check_field(cls, name: str, v: Any, src: str, key: str):
     """Type-check one value against the dataclass field ``name`` of ``cls``."""
     f = {f.name: f for f in fields(cls)}[name]
     typ = str(f.type)
-    if typ.startswith("tuple") or name in ("x_d", "target_offset", "l", "m", "q0", "qd0"):
+    sizes = getattr(cls, "SIZES", {})
+    if typ.startswith("tuple") or name in sizes:
         if name == "theta_hat0" and not isinstance(v, list):
             return _number(v, src, key)
         if v is None and "None" in typ:
             return None
         if not isinstance(v, list):
             raise ScenarioError(f"{src}: {key} must be a list of numbers, got {v!r}")
-        n = {"x_d": 2, "target_offset": 2, "l": 4, "m": 4, "q0": 4, "qd0": 4, "theta_hat0": 3}.get(name)
+        n = sizes.get(name)
         if n is not None and len(v) != n:
             raise ScenarioError(f"{src}: {key} must have {n} numbers, got {len(v)}")
         vals = tuple(_number(x, src, key) for x in v)
@@ -184,46 +304,50 @@ def _check_field(cls, name: str, v: Any, src: str, key: str):
     if "str" in typ:
         if not isinstance(v, str):
             raise ScenarioError(f"{src}: {key} must be a string, got {v!r}")
-        if name == "law" and v not in LAWS:
-            raise ScenarioError(f"{src}: {key} must be one of {', '.join(LAWS)}, got {v!r}")
-        if name == "fault" and v not in FAULTS:
-            raise ScenarioError(f"{src}: {key} must be one of {', '.join(FAULTS)}, got {v!r}")
+        if name == "law" and v not in cls.LAWS:
+            raise ScenarioError(f"{src}: {key} must be one of {', '.join(cls.LAWS)}, got {v!r}")
+        if name == "fault" and v not in cls.FAULTS:
+            raise ScenarioError(f"{src}: {key} must be one of {', '.join(cls.FAULTS)}, got {v!r}")
         if name == "interface" and v not in ("CS", "ME"):
             raise ScenarioError(f"{src}: {key} must be 'CS' or 'ME', got {v!r}")
         return v
     return v
 
 
+def fields_by_name(cls) -> dict:
+    return {f.name: f for f in fields(cls)}
+
+
 def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     """Build a :class:`Scenario` from parsed TOML data, checking every key."""
     if not isinstance(data, dict):
         raise ScenarioError(f"{source}: a scenario must be a table")
-    top = {f.name for f in fields(Scenario)} - {"source", "q0", "qd0"}
+    if "name" not in data:
+        raise ScenarioError(f"{source}: missing key 'name'")
+    model = data.get("model", "HandwritingRobot")
+    cls = SYSTEMS.get(model, Scenario) if isinstance(model, str) else Scenario
+    ccls = fields_by_name(cls)["controller"].default_factory
+    top = {f.name for f in fields(cls)} - {"source"} - set(cls.INITIAL.values())
     allowed = top | {"initial"}
     unknown = sorted(set(data) - allowed)
     if unknown:
         raise ScenarioError(f"{source}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}")
-    if "name" not in data:
-        raise ScenarioError(f"{source}: missing key 'name'")
     kw: dict[str, Any] = {"source": source}
     for key, val in data.items():
         if key == "controller":
             if not isinstance(val, dict):
                 raise ScenarioError(f"{source}: [controller] must be a table")
-            names = {f.name for f in fields(ControllerSpec)}
+            names = {f.name for f in fields(ccls)}
             bad = sorted(set(val) - names)
             if bad:
                 raise ScenarioError(f"{source}: unknown key(s) in [controller]: {', '.join(bad)}; "
                                     f"allowed: {', '.join(sorted(names))}")
-            kw["controller"] = ControllerSpec(**{k: _check_field(ControllerSpec, k, v, source, f"controller.{k}")
-                                                 for k, v in val.items()})
+            kw["controller"] = ccls(**{k: _check_field(ccls, k, v, source, f"controller.{k}") for k, v in val.items()})
         elif key == "initial":
-            if not isinstance(val, dict) or set(val) - {"q", "qd"}:
-                raise ScenarioError(f"{source}: [initial] takes only q and qd")
-            if "q" in val:
-                kw["q0"] = _check_field(Scenario, "q0", val["q"], source, "initial.q")
-            if "qd" in val:
-                kw["qd0"] = _check_field(Scenario, "qd0", val["qd"], source, "initial.qd")
+            if not isinstance(val, dict) or set(val) - set(cls.INITIAL):
+                raise ScenarioError(f"{source}: [initial] takes only {', '.join(cls.INITIAL)}")
+            for k, v in val.items():
+                kw[cls.INITIAL[k]] = _check_field(cls, cls.INITIAL[k], v, source, f"initial.{k}")
         elif key in ("plant", "thresholds"):
             if not isinstance(val, dict):
                 raise ScenarioError(f"{source}: [{key}] must be a table")
@@ -250,13 +374,13 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
                 sw[str(k)] = tuple(v)
             kw["sweep"] = sw
         else:
-            kw[key] = _check_field(Scenario, key, val, source, key)
-    s = Scenario(**kw)
+            kw[key] = _check_field(cls, key, val, source, key)
+    s = cls(**kw)
     n = s.horizon / s.step
     if abs(n - round(n)) > 1e-6 * n:
         raise ScenarioError(f"{source}: horizon {s.horizon} is not a multiple of step {s.step}")
     for run in s.expand():          # every swept value is checked too
-        pass
+        run.validate()
     return s
 
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .checks import handwriting_checks, thresholds_for
+from .checks import run_checks, thresholds_for
 from .report import RunRecord, StudyReport, write_report
 from .scenario import Scenario, load_scenario
 from .study import Run, Runner
@@ -16,7 +16,7 @@ def check_runs(runs: list[Run], runner: Runner, overrides: dict | None = None,
         s = run.scenario
         th = thresholds_for(s, overrides)
         lin = runner.linearize if stability else None
-        out.append(RunRecord(s, run.result, tuple(handwriting_checks(run.result, s, th, lin))))
+        out.append(RunRecord(s, run.result, tuple(run_checks(run.result, s, th, lin))))
     return out
 
 
@@ -32,7 +32,7 @@ def _crashed(s: Scenario, reason: str, overrides) -> RunRecord:
     r = RunResult(t=np.zeros(0), names=(), values=np.zeros((0, 0)), inputs=np.zeros((0, 0)), input_names=(),
                   signals=np.zeros((0, 0)), signal_names=(), status="failed", reason=reason)
     th = thresholds_for(s, overrides)
-    return RunRecord(s, r, tuple(handwriting_checks(r, s, th, linearizer=lambda *a: None)))
+    return RunRecord(s, r, tuple(run_checks(r, s, th, linearizer=lambda *a: None)))
 
 
 def verify(name: str, scenarios: list[Scenario], fmu_dir: Path, out_dir: Path,
