@@ -10,6 +10,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from .montecarlo import CHECKS, ResultStore
 from .report import CSS, _png_data_uri
@@ -184,12 +185,16 @@ def write_mc_report(outcome) -> Path:
                      "<th>replay</th></tr>")
         for _, r in failing.head(200).iterrows():
             rid = int(r["run_id"])
-            bad = "; ".join(f"{c}: {r.get(f'{c}.message', '')}" for c in CHECKS if not bool(r.get(f"{c}.pass", False)))
+            bad = "; ".join(f"{c}: {r.get(f'{c}.message', '')}" for c in CHECKS
+                            if f"{c}.pass" in r and not pd.isna(r[f"{c}.pass"]) and not bool(r[f"{c}.pass"]))
             init = ""
             if sm is not None and rid in sm.index:
                 s = sm.loc[rid]
-                init = ("q = [" + ", ".join(f"{s[f'q0_{j}']:.6f}" for j in range(1, 5)) + "], q̇ = ["
-                        + ", ".join(f"{s[f'qd0_{j}']:.4g}" for j in range(1, 5)) + "]")
+                nq = sum(1 for j in range(1, 5) if f"q0_{j}" in s)
+                init = ("q = [" + ", ".join(f"{s[f'q0_{j}']:.6f}" for j in range(1, nq + 1)) + "], q̇ = ["
+                        + ", ".join(f"{s[f'qd0_{j}']:.4g}" for j in range(1, nq + 1)) + "]")
+                if "theta0" in s:
+                    init += f", θ = {s['theta0']:.6f}, θ̇ = {s['thetad0']:.4g}"
             cmd = f"python -m harness replay {shlex.quote(study_file)} {rid}"
             parts.append(f"<tr><td>{rid}</td><td>{spec.seed}</td><td>{html.escape(bad[:600])}</td>"
                          f"<td>{html.escape(init)}</td><td><code>{html.escape(cmd)}</code></td></tr>")
