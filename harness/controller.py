@@ -55,6 +55,38 @@ class Controller(abc.ABC):
         return np.zeros(0)
 
 
+class DampingWork:
+    """Mixin: W_c = ∫ q̇ᵀ (c I) q̇ dt, the energy a damping feedback ``gains.c`` took out.
+
+    Trapezoid per communication step; the checks add it to the Lyapunov-like function to
+    test the identities of eqs (7) and (27). ``QD_SLICE`` locates q̇ in the measurements.
+    """
+
+    QD_SLICE: slice = slice(0, 0)
+
+    def __post_init__(self):
+        self.reset()
+
+    def reset(self) -> None:
+        self._w = 0.0
+        self._p_last = None
+
+    def _power(self, y: np.ndarray) -> float:
+        return self.gains.c * sum(v * v for v in y[self.QD_SLICE].tolist())
+
+    def _start(self, y: np.ndarray) -> None:
+        if self._p_last is None:
+            self._p_last = self._power(y)
+
+    def observe(self, t: float, y: np.ndarray, h: float) -> None:
+        p = self._power(y)
+        self._w += 0.5 * h * (p + (self._p_last if self._p_last is not None else p))
+        self._p_last = p
+
+    def signals(self) -> np.ndarray:
+        return np.array([self._w])
+
+
 @dataclass(frozen=True)
 class HandwritingGains:
     """Gains and targets of eq (5) and Section 5 (Tables 2 and 4, CONVENTIONS.md)."""
@@ -72,7 +104,7 @@ _UNITS = {**{n: "rad" for n in Q}, **{n: "rad/s" for n in QD}, **{n: "N.m" for n
 
 
 @dataclass
-class Eq5Controller(Controller):
+class Eq5Controller(DampingWork, Controller):
     """u = g(q) − C1 q̇ − J_xᵀ K (x − x_d) − J_φᵀ λ_d (eq 5).
 
     Gravity and Jacobians come from the controller's nominal :class:`ArmModel`; the pen
@@ -88,13 +120,7 @@ class Eq5Controller(Controller):
     signal_names: tuple[str, ...] = ("W_c",)
     #: deliberate faults, for testing the checks: "flip_damping" or "drop_gravity"
     fault: str = "none"
-
-    def __post_init__(self):
-        self.reset()
-
-    def reset(self) -> None:
-        self._w = 0.0
-        self._p_last = None
+    QD_SLICE = slice(4, 8)
 
     def theta_for_gravity(self):
         """Θ used in g(q) = Z(q) Θ: the nominal model's (eq 5) or the estimate (eq 36)."""
@@ -104,20 +130,10 @@ class Eq5Controller(Controller):
         g = self.gains
         qd = y[4:8].tolist()
         c = -g.c if self.fault == "flip_damping" else g.c
-        if self._p_last is None:
-            self._p_last = g.c * sum(v * v for v in qd)
+        self._start(y)
         u = eq5_scalar(self.model, y[0:4].tolist(), qd, y[8:10].tolist(), g.k, c, g.lambda_d, g.x_d,
                        self.theta_for_gravity())  # eq (5)
         return np.array(u)
-
-    def observe(self, t: float, y: np.ndarray, h: float) -> None:
-        qd = y[4:8].tolist()
-        p = self.gains.c * sum(v * v for v in qd)
-        self._w += 0.5 * h * (p + (self._p_last if self._p_last is not None else p))
-        self._p_last = p
-
-    def signals(self) -> np.ndarray:
-        return np.array([self._w])
 
 
 @dataclass

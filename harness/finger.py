@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .controller import Controller
+from .controller import Controller, DampingWork
 
 Q3 = ("q[1]", "q[2]", "q[3]")
 QD3 = ("qd[1]", "qd[2]", "qd[3]")
@@ -107,7 +107,7 @@ _UNITS = {**{n: "rad" for n in Q3}, **{n: "rad/s" for n in QD3}, **{n: "N.m" for
 
 
 @dataclass
-class Eq24Controller(Controller):
+class Eq24Controller(DampingWork, Controller):
     """u = −C q̇ − (∂Q/∂q)ᵀ f_d − f_d Y e − (∂R/∂q)ᵀ β Δθ, Δθ = θ − θ_d (eq 24).
 
     With ``beta = 0`` it is the stopping control of eq (29). θ is the measured object angle
@@ -123,30 +123,14 @@ class Eq24Controller(Controller):
     signal_names: tuple[str, ...] = ("W_c",)
     #: deliberate fault, for testing the checks: "flip_damping"
     fault: str = "none"
-
-    def __post_init__(self):
-        self.reset()
-
-    def reset(self) -> None:
-        self._w = 0.0
-        self._p_last = None
+    QD_SLICE = slice(3, 6)
 
     def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
         g = self.gains
         v = y.tolist()
         q, qd, theta, Y = v[0:3], v[3:6], v[6], v[7]
         c = -g.c if self.fault == "flip_damping" else g.c
-        if self._p_last is None:
-            self._p_last = g.c * (qd[0] * qd[0] + qd[1] * qd[1] + qd[2] * qd[2])
+        self._start(y)
         dQ, dR = self.model.gradients(q, theta)
         b = g.beta * (theta - g.theta_d)
         return np.array([-c * qd[i] - dQ[i] * g.f_d - g.f_d * Y - dR[i] * b for i in range(3)])   # eq (24)
-
-    def observe(self, t: float, y: np.ndarray, h: float) -> None:
-        qd = y[3:6].tolist()
-        p = self.gains.c * (qd[0] * qd[0] + qd[1] * qd[1] + qd[2] * qd[2])
-        self._w += 0.5 * h * (p + (self._p_last if self._p_last is not None else p))
-        self._p_last = p
-
-    def signals(self) -> np.ndarray:
-        return np.array([self._w])

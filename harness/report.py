@@ -101,16 +101,23 @@ def study_plots(rep: StudyReport, out: Path, max_runs: int = 12) -> list[tuple[s
         axes[1, 0].plot(r.t, r["lambda"], label=lab)
         E = r["Ekin"] + 0.5 * g.k * ((r["x"] - g.x_d[0]) ** 2 + (r["y"] - g.x_d[1]) ** 2)
         axes[1, 1].semilogy(r.t, np.maximum(E, 1e-16), label=lab)
-    for ax, t in zip(axes.ravel(), ("x − x_d [m]", "y − y_d [m]", "λ [N]", "E of eq (8) [J]")):
+    path = _finish_grid(plt, fig, axes, ("x − x_d [m]", "y − y_d [m]", "λ [N]", "E of eq (8) [J]"),
+                        out / "study_signals.png")
+    return [("Pen position error, constraint force and the Lyapunov-like function E of each run", path)] + out_plots
+
+
+def _finish_grid(plt, fig, axes, titles, path: Path) -> Path:
+    """Titles, time axes and grids of a 2×2 signal figure (zero line on the force plot), saved."""
+    for ax, t in zip(axes.ravel(), titles):
         ax.set_title(t)
         ax.set_xlabel("t [s]")
         ax.grid(True, alpha=0.3)
     axes[1, 0].axhline(0.0, color="r", lw=0.7)
     axes[0, 0].legend(fontsize=6)
     fig.tight_layout()
-    path = _fig_to_file(fig, out / "study_signals.png")
+    _fig_to_file(fig, path)
     plt.close(fig)
-    return [("Pen position error, constraint force and the Lyapunov-like function E of each run", path)] + out_plots
+    return path
 
 
 def _finger_plots(plt, runs, out: Path) -> tuple[str, Path]:
@@ -128,16 +135,8 @@ def _finger_plots(plt, runs, out: Path) -> tuple[str, Path]:
         axes[1, 0].plot(r.t, r["f"], color=line.get_color(), label=lab)
         axes[1, 0].plot(r.t, r["lambda"], color=line.get_color(), ls="--", lw=0.8)
         axes[1, 1].semilogy(r.t, np.maximum(finger_V(r, s), 1e-16), label=lab)
-    for ax, t in zip(axes.ravel(), ("θ [rad] (dotted: θ_d)", "Y [mm]", "f [N] (dashed: λ [N])",
-                                    "V of eq (27) / V0 of eq (30) [J]")):
-        ax.set_title(t)
-        ax.set_xlabel("t [s]")
-        ax.grid(True, alpha=0.3)
-    axes[1, 0].axhline(0.0, color="r", lw=0.7)
-    axes[0, 0].legend(fontsize=6)
-    fig.tight_layout()
-    path = _fig_to_file(fig, out / "finger_signals.png")
-    plt.close(fig)
+    path = _finish_grid(plt, fig, axes, ("θ [rad] (dotted: θ_d)", "Y [mm]", "f [N] (dashed: λ [N])",
+                                         "V of eq (27) / V0 of eq (30) [J]"), out / "finger_signals.png")
     return ("Finger: object angle, contact position, contact forces and the Lyapunov-like function of each run",
             path)
 

@@ -59,10 +59,10 @@ model FingerObject
   Real a3(unit = "rad/s2") "Absolute angular acceleration of link 3";
   Real x0dd(unit = "m/s2") "Acceleration of O0, x";
   Real y0dd(unit = "m/s2") "Acceleration of O0, y";
-  Real nx "Contact normal into the object, x";
-  Real ny "Contact normal into the object, y";
-  Real tx "Tangent of the object surface, x";
-  Real ty "Tangent of the object surface, y";
+  Real nx(unit = "1") "Contact normal into the object, x";
+  Real ny(unit = "1") "Contact normal into the object, y";
+  Real tx(unit = "1") "Tangent of the object surface, x";
+  Real ty(unit = "1") "Tangent of the object surface, y";
   Real Dn(unit = "m") "(O_m - O0).n";
   Real Dt(unit = "m") "(O_m - O0).t";
   Real GQ1(unit = "m/rad") "Partial derivative of Q with respect to psi1";

@@ -93,7 +93,9 @@ def test_one_instance_serves_many_runs(handwriting_fmus):
 def test_diverging_run_fails_with_its_reason_and_the_next_run_is_fine(handwriting_fmus):
     s = load_scenario(ROOT / "scenarios" / "handwriting_eq5.toml")
     with Runner(handwriting_fmus[2].parent.parent) as runner:
-        bad = runner.run(replace(s, horizon=0.2, step=2e-3, record_every=1))   # sampled loop unstable
+        # h = 2 ms: the sampled loop is unstable at the start posture (fastest pole -6572 1/s);
+        # the distal joint passes 1000 rad/s within 6 ms
+        bad = runner.run(replace(s, horizon=0.2, step=2e-3, record_every=1, bounds={"qd[4]": (-1e3, 1e3)}))
         good = runner.run(replace(s, horizon=0.05))
     assert bad.status == "failed"
     assert "left its bound" in bad.reason or "FMU error" in bad.reason or "non-finite" in bad.reason
