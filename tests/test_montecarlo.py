@@ -125,7 +125,8 @@ def _count(db: Path) -> int:
 
 
 def test_kill_9_and_restart_loses_and_duplicates_nothing(fmu_dir, tmp_path):
-    study = write_study(tmp_path / "k.toml", runs=8, horizon=0.3, name="killme")
+    n = 24                                                   # margin: >= 16 runs left when the kill comes
+    study = write_study(tmp_path / "k.toml", runs=n, horizon=0.3, name="killme")
     cmd = [sys.executable, "-m", "harness", "mc", str(study), "--no-build", "--out", str(fmu_dir),
            "--reports", str(tmp_path / "r"), "--workers", "2"]
     db = tmp_path / "r" / "killme" / "results.sqlite"
@@ -142,12 +143,12 @@ def test_kill_9_and_restart_loses_and_duplicates_nothing(fmu_dir, tmp_path):
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     partial = _count(db)
-    assert kill_after <= partial < 8
+    assert kill_after <= partial < n
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     got = pd.read_csv(tmp_path / "r" / "killme" / "results.csv")
-    assert sorted(got["run_id"]) == list(range(8))             # none lost, none twice
-    ref = run_study(small_spec(runs=8, name="killme"), fmu_dir, tmp_path / "ref", workers=2)
+    assert sorted(got["run_id"]) == list(range(n))             # none lost, none twice
+    ref = run_study(small_spec(runs=n, name="killme"), fmu_dir, tmp_path / "ref", workers=2)
     want = pd.read_csv(ref.folder / "results.csv")
     pd.testing.assert_frame_equal(got[COMPARE], want[COMPARE])
 
