@@ -94,31 +94,43 @@ def joints(r: RunResult) -> tuple[np.ndarray, np.ndarray]:
     return r.stack(Q), r.stack(QD)
 
 
+def _trap(t, f) -> np.ndarray:
+    """Cumulative trapezoidal integral of samples ``f`` over ``t``, starting at 0."""
+    return np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(t))])
+
+
+def _energy_check(r: RunResult, L: np.ndarray, qd: np.ndarray, c0: np.ndarray, label: str, sym: str, th: dict,
+                  note: str = "", details: dict | None = None) -> CheckResult:
+    """``L`` non-increasing, and its identity L(t) − L(0) + ∫q̇ᵀ(C + C0)q̇ dt = 0 as a residual.
+
+    The C part is the controller's W_c signal (integrated every step), the C0 part the plant's
+    joint damping integrated here; both relative to L(0).
+    """
+    L0 = float(L[0]) if L[0] > 0 else float(np.abs(L).max() or 1.0)
+    rise = L - np.minimum.accumulate(L)
+    k = int(np.argmax(rise))
+    wc = r["W_c"] if "W_c" in r.signal_names else 0.0
+    resid = L - L[0] + wc + _trap(r.t, (qd ** 2 * c0).sum(1))
+    j = int(np.argmax(np.abs(resid)))
+    res_rel, rise_rel = float(abs(resid[j]) / L0), float(rise[k] / L0)
+    ok = rise_rel <= th["lyapunov.max_rise_rel"] and res_rel <= th["lyapunov.identity_residual_rel"]
+    return CheckResult("lyapunov", ok, rise_rel, th["lyapunov.max_rise_rel"], where=float(r.t[k]),
+                       message=f"max rise of {label} {rise_rel:.3g} {sym}(0), identity residual {res_rel:.3g} {sym}(0)"
+                               + note,
+                       details={f"{sym}0": L0, f"{sym}_end": float(L[-1]), **(details or {}),
+                                "identity_residual_rel": res_rel, "identity_residual_where": float(r.t[j]),
+                                "identity_threshold": th["lyapunov.identity_residual_rel"]})
+
+
 def lyapunov(r: RunResult, s: Scenario, th: dict) -> CheckResult:
     """E = ½ q̇ᵀHq̇ + ½ Δxᵀ K Δx (eq 8) non-increasing; identity of eq (7) as a residual."""
     g = s.gains()
     dx = r["x"] - g.x_d[0]
     dy = r["y"] - g.x_d[1]
     E = r["Ekin"] + 0.5 * g.k * (dx ** 2 + dy ** 2)                     # eq (8)
-    E0 = float(E[0]) if E[0] > 0 else float(np.abs(E).max() or 1.0)
-    rise = E - np.minimum.accumulate(E)
-    k = int(np.argmax(rise))
-    # eq (7): E(t) - E(0) + ∫ qd'(C0 + C1) qd dt = 0; C1 part integrated by the controller every step
-    _, qd = joints(r)
+    # eq (7): E(t) - E(0) + ∫ qd'(C0 + C1) qd dt = 0
     c0 = np.array([s.plant.get(f"C0_{i}", 0.0) for i in range(1, 5)])
-    p0 = (qd ** 2 * c0).sum(1)
-    w0 = np.concatenate([[0.0], np.cumsum(0.5 * (p0[1:] + p0[:-1]) * np.diff(r.t))])
-    wc = r["W_c"] if "W_c" in r.signal_names else 0.0
-    resid = E - E[0] + wc + w0
-    j = int(np.argmax(np.abs(resid)))
-    res_rel = float(abs(resid[j]) / E0)
-    rise_rel = float(rise[k] / E0)
-    ok = rise_rel <= th["lyapunov.max_rise_rel"] and res_rel <= th["lyapunov.identity_residual_rel"]
-    return CheckResult("lyapunov", ok, rise_rel, th["lyapunov.max_rise_rel"], where=float(r.t[k]),
-                       message=f"max rise of E {rise_rel:.3g} E(0), identity residual {res_rel:.3g} E(0)",
-                       details={"E0": E0, "E_end": float(E[-1]), "identity_residual_rel": res_rel,
-                                "identity_residual_where": float(r.t[j]),
-                                "identity_threshold": th["lyapunov.identity_residual_rel"]})
+    return _energy_check(r, E, joints(r)[1], c0, "E", "E", th)
 
 
 def _settle(t, err, frac):
@@ -138,17 +150,10 @@ def m1(r: RunResult, s: Scenario, th: dict) -> CheckResult:
     vals = {"x_err": abs(r["x"][-1] - g.x_d[0]), "y_err": abs(r["y"][-1] - g.x_d[1]),
             "phi": abs(r["z"][-1]), "phid": abs(r["phid"][-1]), "qd_norm": float(np.linalg.norm(qd[-1])),
             "lambda_err": abs(r["lambda"][-1] - g.lambda_d)}
-    ratios = {k: float(v) / th[f"m1.{k}"] for k, v in vals.items()}
-    worst = max(ratios, key=ratios.get)
+    out = _final(r, vals, "m1", th)
     err = np.hypot(r["x"] - g.x_d[0], r["y"] - g.x_d[1])
-    det = {k: float(v) for k, v in vals.items()}
-    det.update({"settle_2pct_s": _settle(r.t, err, 0.02), "settle_5pct_s": _settle(r.t, err, 0.05),
-                "worst": worst})
-    bad = [k for k, v in ratios.items() if v > 1.0]
-    msg = ("converged" if not bad else "not converged: " + ", ".join(f"{k} = {vals[k]:.3g} > {th['m1.' + k]:g}"
-                                                                         for k in bad))
-    return CheckResult("m1", not bad, float(vals[worst]), th[f"m1.{worst}"], where=float(r.t[-1]),
-                       message=msg, details=det)
+    out.details.update({"settle_2pct_s": _settle(r.t, err, 0.02), "settle_5pct_s": _settle(r.t, err, 0.05)})
+    return out
 
 
 def constraint(r: RunResult, s: Scenario, th: dict) -> CheckResult:
@@ -158,19 +163,21 @@ def constraint(r: RunResult, s: Scenario, th: dict) -> CheckResult:
                        th["constraint.max_phi"], where=float(r.t[k]), message=f"max |phi| = {z[k]:.3g} m")
 
 
+def _lift_off(r: RunResult, force: np.ndarray, lim: float, sym: str, what: str) -> CheckResult:
+    """A contact force that must stay above ``lim``: its minimum, and how long it was not."""
+    k = int(np.argmin(force))
+    below = force <= lim
+    t_below = float(np.diff(r.t, append=r.t[-1])[below].sum())
+    ok = bool(force[k] > lim)
+    msg = (f"{sym} stays above {lim:g} N (min {force[k]:.4g} N)" if ok else
+           f"{sym} <= {lim:g} N for {t_below * 1e3:.3g} ms (min {force[k]:.4g} N at t = {r.t[k]:.4g} s): {what}")
+    return CheckResult("contact", ok, float(force[k]), lim, where=float(r.t[k]), message=msg,
+                       details={"time_below_s": t_below,
+                                "first_below_s": float(r.t[np.argmax(below)]) if below.any() else None})
+
+
 def contact(r: RunResult, s: Scenario, th: dict) -> CheckResult:
-    lam = r["lambda"]
-    k = int(np.argmin(lam))
-    lim = th["contact.min_lambda"]
-    below = lam <= lim
-    dt = np.diff(r.t, append=r.t[-1])
-    t_below = float(dt[below].sum())
-    ok = bool(lam[k] > lim)
-    msg = (f"lambda stays above {lim:g} N (min {lam[k]:.4g} N)" if ok else
-           f"lambda <= {lim:g} N for {t_below * 1e3:.3g} ms (min {lam[k]:.4g} N at t = {r.t[k]:.4g} s): "
-           "the pen would lift off the paper")
-    return CheckResult("contact", ok, float(lam[k]), lim, where=float(r.t[k]), message=msg,
-                       details={"time_below_s": t_below, "first_below_s": float(r.t[np.argmax(below)]) if below.any() else None})
+    return _lift_off(r, r["lambda"], th["contact.min_lambda"], "lambda", "the pen would lift off the paper")
 
 
 def nullspace(r: RunResult, s: Scenario, th: dict) -> CheckResult:
@@ -180,7 +187,7 @@ def nullspace(r: RunResult, s: Scenario, th: dict) -> CheckResult:
     N = model.nullspace_projector(q)
     vn = np.linalg.norm(np.einsum("nij,nj->ni", N, qd), axis=1)
     va = np.linalg.norm(qd, axis=1)
-    trap = lambda f: float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(r.t)))
+    trap = lambda f: float(_trap(r.t, f)[-1])
     share = trap(vn) / trap(va) if trap(va) > 0 else 0.0
     dq = np.einsum("nij,nj->ni", N, q)
     nq, ndq = (q ** 2).sum(1), (dq ** 2).sum(1)
@@ -260,10 +267,6 @@ def handwriting_checks(r: RunResult, s: Scenario, th: dict, linearizer=None) -> 
 # --------------------------------------------------------------------------------------
 # finger and pivoted object (Section 3)
 # --------------------------------------------------------------------------------------
-def _trap(t, f) -> np.ndarray:
-    return np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(t))])
-
-
 def finger_V(r: RunResult, s: FingerScenario) -> np.ndarray:
     """V = ½{q̇ᵀHq̇ + Iθ̇² + βlΔθ² + (f_d/r)Y²} (eq 27); with β = 0 it is V0 of eq (30)."""
     g, pm = s.gains(), s.plant_model()
@@ -273,35 +276,22 @@ def finger_V(r: RunResult, s: FingerScenario) -> np.ndarray:
 
 def finger_lyapunov(r: RunResult, s: FingerScenario, th: dict) -> CheckResult:
     """V (eq 27) or V0 (eq 30) non-increasing; identity V(t) − V(0) + ∫q̇ᵀ(C + C0)q̇ dt = 0."""
-    V = finger_V(r, s)
     name = "V0 (eq 30)" if s.gains().beta == 0 else "V (eq 27)"
-    V0 = float(V[0]) if V[0] > 0 else float(np.abs(V).max() or 1.0)
-    rise = V - np.minimum.accumulate(V)
-    k = int(np.argmax(rise))
-    qd = r.stack(QD3)
+    note = ("; V0 is not positive definite on M4 (no term in theta), so it shows the object stops, not where"
+            if s.gains().beta == 0 else "")
     c0 = np.array([s.plant.get(f"C0_{i}", 0.0) for i in (1, 2, 3)])
-    wc = r["W_c"] if "W_c" in r.signal_names else 0.0
-    resid = V - V[0] + wc + _trap(r.t, (qd ** 2 * c0).sum(1))
-    j = int(np.argmax(np.abs(resid)))
-    res_rel, rise_rel = float(abs(resid[j]) / V0), float(rise[k] / V0)
-    ok = rise_rel <= th["lyapunov.max_rise_rel"] and res_rel <= th["lyapunov.identity_residual_rel"]
-    msg = f"max rise of {name} {rise_rel:.3g} V(0), identity residual {res_rel:.3g} V(0)"
-    if s.gains().beta == 0:
-        msg += "; V0 is not positive definite on M4 (no term in theta), so it shows the object stops, not where"
-    return CheckResult("lyapunov", ok, rise_rel, th["lyapunov.max_rise_rel"], where=float(r.t[k]), message=msg,
-                       details={"V0": V0, "V_end": float(V[-1]), "function": name, "identity_residual_rel": res_rel,
-                                "identity_residual_where": float(r.t[j]),
-                                "identity_threshold": th["lyapunov.identity_residual_rel"]})
+    return _energy_check(r, finger_V(r, s), r.stack(QD3), c0, name, "V", th, note, {"function": name})
 
 
-def _final(r: RunResult, s: FingerScenario, names: dict, prefix: str, th: dict, check: str) -> CheckResult:
-    ratios = {k: float(v) / th[f"{prefix}.{k}"] for k, v in names.items()}
+def _final(r: RunResult, vals: dict, check: str, th: dict) -> CheckResult:
+    """Final values ``vals`` against the thresholds ``<check>.<name>``; the worst ratio decides."""
+    ratios = {k: float(v) / th[f"{check}.{k}"] for k, v in vals.items()}
     worst = max(ratios, key=ratios.get)
     bad = [k for k, v in ratios.items() if v > 1.0]
     msg = ("converged" if not bad else "not converged: " + ", ".join(
-        f"{k} = {names[k]:.3g} > {th[prefix + '.' + k]:g}" for k in bad))
-    return CheckResult(check, not bad, float(names[worst]), th[f"{prefix}.{worst}"], where=float(r.t[-1]),
-                       message=msg, details={**{k: float(v) for k, v in names.items()}, "worst": worst})
+        f"{k} = {vals[k]:.3g} > {th[check + '.' + k]:g}" for k in bad))
+    return CheckResult(check, not bad, float(vals[worst]), th[f"{check}.{worst}"], where=float(r.t[-1]),
+                       message=msg, details={**{k: float(v) for k, v in vals.items()}, "worst": worst})
 
 
 def posture(r: RunResult, s: FingerScenario, th: dict) -> CheckResult:
@@ -310,7 +300,7 @@ def posture(r: RunResult, s: FingerScenario, th: dict) -> CheckResult:
     qd = r.stack(QD3)
     vals = {"theta_err": abs(r["theta"][-1] - g.theta_d), "Y": abs(r["Y"][-1]), "f_err": abs(r["f"][-1] - g.f_d),
             "qd_norm": float(np.linalg.norm(qd[-1])), "thetad": abs(r["thetad"][-1])}
-    out = _final(r, s, vals, "posture", th, "posture")
+    out = _final(r, vals, "posture", th)
     err = np.abs(r["theta"] - g.theta_d)
     out.details.update({"theta_end": float(r["theta"][-1]), "settle_2pct_s": _settle(r.t, err, 0.02),
                         "settle_5pct_s": _settle(r.t, err, 0.05)})
@@ -320,7 +310,7 @@ def posture(r: RunResult, s: FingerScenario, th: dict) -> CheckResult:
 def rest(r: RunResult, s: FingerScenario, th: dict) -> CheckResult:
     """Eq (29): the finger and the object come to rest (wherever θ ends)."""
     qd = r.stack(QD3)
-    out = _final(r, s, {"qd_norm": float(np.linalg.norm(qd[-1])), "thetad": abs(r["thetad"][-1])}, "rest", th, "rest")
+    out = _final(r, {"qd_norm": float(np.linalg.norm(qd[-1])), "thetad": abs(r["thetad"][-1])}, "rest", th)
     out.details.update({"theta_end": float(r["theta"][-1]), "Y_end": float(r["Y"][-1])})
     return out
 
@@ -357,18 +347,7 @@ def rolling(r: RunResult, s: FingerScenario, th: dict) -> CheckResult:
 
 
 def finger_contact(r: RunResult, s: FingerScenario, th: dict) -> CheckResult:
-    f = r["f"]
-    k = int(np.argmin(f))
-    lim = th["contact.min_f"]
-    below = f <= lim
-    t_below = float(np.diff(r.t, append=r.t[-1])[below].sum())
-    ok = bool(f[k] > lim)
-    msg = (f"f stays above {lim:g} N (min {f[k]:.4g} N)" if ok else
-           f"f <= {lim:g} N for {t_below * 1e3:.3g} ms (min {f[k]:.4g} N at t = {r.t[k]:.4g} s): "
-           "the finger would lift off the object")
-    return CheckResult("contact", ok, float(f[k]), lim, where=float(r.t[k]), message=msg,
-                       details={"time_below_s": t_below,
-                                "first_below_s": float(r.t[np.argmax(below)]) if below.any() else None})
+    return _lift_off(r, r["f"], th["contact.min_f"], "f", "the finger would lift off the object")
 
 
 def friction(r: RunResult, s: FingerScenario, th: dict) -> CheckResult:

@@ -262,9 +262,9 @@ def sample_finger(spec: MonteCarloSpec, i: int, max_tries: int = 100) -> dict:
         d = rng.normal(size=4)
         d /= np.linalg.norm(d)
         z = project_to_contact(z0 + spec.r * rng.uniform() ** 0.25 * d, P)
-        if np.linalg.norm(z - z0) > 2 * spec.r or np.abs(fr.constraints(z, P)[0]).max() > 1e-12:
+        g, Y = fr.constraints(z, P)
+        if np.linalg.norm(z - z0) > 2 * spec.r or np.abs(g).max() > 1e-12:
             continue
-        _, Y = fr.constraints(z, P)
         Y = float(np.real(Y))
         pot = 0.5 * beta_eff * P.l_obj * (z[3] - g0.theta_d) ** 2 + 0.5 * g0.f_d / P.r * Y ** 2
         budget = spec.delta ** 2 - pot
@@ -363,7 +363,7 @@ def _open_fds() -> int | None:
         return None
 
 
-def _failed_row(row: dict, reason: str, checks: tuple[str, ...] = HANDWRITING_CHECKS) -> dict:
+def _failed_row(row: dict, reason: str, checks: tuple[str, ...]) -> dict:
     out = {"run_id": row["run_id"], "status": "failed", "reason": reason, "wall_s": None, "t_end": None,
            "passed": False}
     for c in checks:

@@ -24,9 +24,9 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, ClassVar
 
-from .controller import AdaptiveController, Controller, Eq5Controller, HandwritingGains
+from .controller import QD, AdaptiveController, Controller, Eq5Controller, HandwritingGains, Q
 from .errors import ScenarioError
-from .finger import Eq24Controller, FingerGains, FingerModel
+from .finger import STATES, Eq24Controller, FingerGains, FingerModel
 from .kinematics import ArmModel
 
 #: CONVENTIONS.md initial posture (pen at (0, 0.0912, 0) m, pen link vertical)
@@ -66,7 +66,14 @@ class ControllerSpec:
     fault: str = "none"
 
 
-class _Sweepable:
+class _ScenarioBase:
+    """What the scenarios of both systems share: sweeps and the joint start values."""
+
+    def _joint_start_values(self) -> dict[str, float]:
+        vals = {f"q[{i + 1}]": float(v) for i, v in enumerate(self.q0)}
+        vals.update({f"qd[{i + 1}]": float(v) for i, v in enumerate(self.qd0)})
+        return vals
+
     def expand(self) -> list:
         """The runs of a sweep (the scenario itself when there is none)."""
         if not self.sweep:
@@ -84,7 +91,7 @@ class _Sweepable:
 
 
 @dataclass(frozen=True)
-class Scenario(_Sweepable):
+class Scenario(_ScenarioBase):
     """One closed-loop run of the handwriting robot (or, with ``sweep``, a family of runs)."""
 
     SIZES: ClassVar[dict] = {"q0": 4, "qd0": 4}
@@ -134,14 +141,11 @@ class Scenario(_Sweepable):
         return cls(gains=self.gains(), model=self.arm_model(), fault=self.controller.fault)
 
     def start_values(self) -> dict[str, float]:
-        vals = {f"q[{i + 1}]": float(v) for i, v in enumerate(self.q0)}
-        vals.update({f"qd[{i + 1}]": float(v) for i, v in enumerate(self.qd0)})
+        vals = self._joint_start_values()
         vals.update(self.plant)
         return vals
 
     def state_names(self) -> tuple[str, ...]:
-        from .controller import QD, Q
-
         return Q + QD
 
     def validate(self) -> None:
@@ -169,7 +173,7 @@ class FingerControllerSpec:
 
 
 @dataclass(frozen=True)
-class FingerScenario(_Sweepable):
+class FingerScenario(_ScenarioBase):
     """One closed-loop run of the finger and the pivoted object (Section 3).
 
     The plant's c0 (eq 18) is set from the initial state so that R = 0 at t = 0, unless the
@@ -217,16 +221,13 @@ class FingerScenario(_Sweepable):
         return Eq24Controller(gains=self.gains(), model=self.controller_model(), fault=self.controller.fault)
 
     def start_values(self) -> dict[str, float]:
-        vals = {f"q[{i + 1}]": float(v) for i, v in enumerate(self.q0)}
-        vals.update({f"qd[{i + 1}]": float(v) for i, v in enumerate(self.qd0)})
+        vals = self._joint_start_values()
         vals.update({"theta": float(self.theta0), "thetad": float(self.thetad0),
                      "c0": self.plant_model().rolling_constant(self.q0, self.theta0)})   # R(0) = 0, eq (18)
         vals.update(self.plant)
         return vals
 
     def state_names(self) -> tuple[str, ...]:
-        from .finger import STATES
-
         return STATES
 
     def validate(self) -> None:
@@ -267,7 +268,7 @@ _NONNEG = {"lambda_d", "beta"}
 
 def _check_field(cls, name: str, v: Any, src: str, key: str):
     """Type-check one value against the dataclass field ``name`` of ``cls``."""
-    f = {f.name: f for f in fields(cls)}[name]
+    f = fields_by_name(cls)[name]
     typ = str(f.type)
     sizes = getattr(cls, "SIZES", {})
     if typ.startswith("tuple") or name in sizes:
