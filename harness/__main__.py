@@ -10,6 +10,11 @@ run
     The main job: build, reproduce the paper's figures (``reports/paper``), verify the
     default handwriting study (``reports/default``) and the finger study of Section 3
     (``reports/finger``); the exit code is 1 when either of the two fails.
+simulate
+    Simulate any FMU open loop (CS or ME, with events) and write a CSV of its outputs.
+
+Exit status: 0 success, 1 a check failed, 2 bad input (one line on stderr naming the file,
+key or variable; ``--debug`` shows the traceback).
 """
 from __future__ import annotations
 
@@ -34,16 +39,58 @@ def _cmd_build(args) -> int:
 
 
 def _parse_thresholds(items) -> dict[str, float]:
+    from .checks import default_thresholds
+
+    out = {}
+    known = default_thresholds()
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise UsageError(f"--threshold takes NAME=VALUE, got {item!r}")
+        name = name.strip()
+        if name not in known:
+            import difflib
+
+            close = difflib.get_close_matches(name, list(known), n=3, cutoff=0.5)
+            raise UsageError(f"--threshold: unknown threshold {name!r}" + (f"; closest: {', '.join(close)}" if close else ""))
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise UsageError(f"--threshold {name}: {value!r} is not a number") from None
+    return out
+
+
+class UsageError(ValueError):
+    """A command-line argument that does not fit (exit status 2)."""
+
+
+def _parse_starts(items, fmu) -> dict:
+    """``--start NAME=VALUE``: arrays as space- or comma-separated values."""
     out = {}
     for item in items or []:
         name, sep, value = item.partition("=")
         if not sep:
-            raise SystemExit(f"--threshold takes NAME=VALUE, got {item!r}")
-        try:
-            out[name.strip()] = float(value)
-        except ValueError:
-            raise SystemExit(f"--threshold {name}: {value!r} is not a number") from None
+            raise UsageError(f"--start takes NAME=VALUE, got {item!r}")
+        v = fmu.variable(name.strip())            # BindingError naming the FMU and the closest names
+        out[v.name] = value.replace(",", " ").split() if v.shape else value
     return out
+
+
+def _cmd_simulate(args) -> int:
+    from .fmu import FMU
+    from .simulation import read_input_csv, simulate_fmu
+
+    with FMU(args.fmu) as fmu:
+        inputs = read_input_csv(args.input, fmu) if args.input else None
+        outputs = [n.strip() for n in args.outputs.split(",")] if args.outputs else None
+        res = simulate_fmu(fmu, args.interface, args.start_time, args.stop_time, args.step, inputs,
+                           _parse_starts(args.start, fmu), outputs, args.tolerance)
+    out = Path(args.output or f"{Path(args.fmu).stem}_out.csv")
+    res.to_csv(out)
+    end = f"; the FMU asked to terminate at t = {res.terminated_at:g} s" if res.terminated_at is not None else ""
+    print(f"{args.fmu}: {args.interface}, {len(res.t)} output points from t = {res.t[0]:g} to {res.t[-1]:g} s, "
+          f"{res.events} events{end}; wrote {out}", file=sys.stderr)
+    return 0
 
 
 def _verdict(rep, reports: str) -> int:
@@ -181,11 +228,44 @@ def main(argv: list[str] | None = None) -> int:
         sp_.add_argument("--models", default="models")
         sp_.add_argument("--reports", default="reports", help="folder for reports (default: reports)")
         sp_.add_argument("--threshold", action="append", metavar="NAME=VALUE")
+    sp = sub.add_parser("simulate", help="simulate any FMU open loop and write a CSV of its outputs (like fmpy simulate)")
+    sp.add_argument("fmu", help="the .fmu file")
+    sp.add_argument("--interface", choices=("CS", "ME"), default="CS", help="Co-Simulation (default) or Model Exchange")
+    sp.add_argument("--start-time", type=float, help="default: the FMU's DefaultExperiment, else 0")
+    sp.add_argument("--stop-time", type=float, help="default: the FMU's DefaultExperiment, else start + 1")
+    sp.add_argument("--step", type=float, help="output (and communication) step; default: stepSize or (stop-start)/500")
+    sp.add_argument("--tolerance", type=float, help="relative tolerance (default: DefaultExperiment, else 1e-6)")
+    sp.add_argument("--input", help="CSV input table: time, then one column per input")
+    sp.add_argument("--output", help="CSV to write (default: <model>_out.csv)")
+    sp.add_argument("--outputs", help="comma-separated variables to record (default: every output)")
+    sp.add_argument("--start", action="append", metavar="NAME=VALUE", help="a parameter or start value (repeatable)")
+    sp.set_defaults(func=_cmd_simulate)
+    for sp_ in sub.choices.values():
+        sp_.add_argument("--debug", action="store_true", help="show the traceback of an error")
     args = p.parse_args(argv)
     try:
         return args.func(args)
     except KeyboardInterrupt:
         return 130
+    except USER_ERRORS as exc:
+        if getattr(args, "debug", False):
+            raise
+        print(f"error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+
+
+def _one_line(exc: BaseException) -> str:
+    msg = str(exc) if not isinstance(exc, KeyError) or type(exc).__str__ is not KeyError.__str__ else str(exc.args[0])
+    return " ".join(msg.split()) or type(exc).__name__
+
+
+def _user_errors() -> tuple:
+    from .errors import BenchError
+
+    return (BenchError, UsageError, FileNotFoundError, IsADirectoryError, PermissionError)
+
+
+USER_ERRORS = _user_errors()
 
 
 if __name__ == "__main__":

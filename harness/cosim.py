@@ -56,6 +56,10 @@ def bind(fmu: FMU, controller: Controller, record: tuple[str, ...] | None = None
             if v.causality != causality:
                 raise BindingError(f"controller {verb} {name!r}, but in {where} it has causality "
                                    f"{v.causality!r}, not {causality!r}{_closest(name, pool)}")
+            if v.type not in ("Real", "Float64") or v.shape:
+                raise BindingError(f"controller {verb} {name!r}, which in {where} is of type {v.type}"
+                                   f"{' (an array)' if v.shape else ''}: the closed loop exchanges scalar "
+                                   "Real/Float64 signals only")
     for name, unit in controller.units.items():
         if name in fmu.variables and unit is not None:
             have = fmu.variables[name].unit
@@ -66,10 +70,14 @@ def bind(fmu: FMU, controller: Controller, record: tuple[str, ...] | None = None
             if not ok:
                 raise BindingError(f"unit mismatch for {name!r}: the controller assumes {unit!r}, "
                                    f"{where} declares {have or 'no unit'!r}")
-    rec = tuple(record) if record is not None else tuple(fmu.outputs)
+    scalar_real = lambda n: fmu.variables[n].type in ("Real", "Float64") and not fmu.variables[n].shape
+    rec = tuple(record) if record is not None else tuple(n for n in fmu.outputs if scalar_real(n))
     for name in rec:
         if name not in readable:
             raise BindingError(f"cannot record {name!r}: {where} has no such variable{_closest(name, readable)}")
+        if not scalar_real(name):
+            raise BindingError(f"cannot record {name!r}: in {where} it is of type {fmu.variables[name].type}; "
+                               "the closed loop records scalar Real/Float64 signals")
     return Binding(tuple(fmu.vrs(controller.reads)), tuple(fmu.vrs(controller.writes)), rec,
                    tuple(fmu.vrs(rec)))
 
@@ -142,8 +150,9 @@ def sample_problem(binding: Binding, vals: np.ndarray, bounds: list[tuple], t: f
 
 def simulate(instance: Instance, controller: Controller, binding: Binding, *, horizon: float, h: float,
              start_values: dict[str, float] | None = None, tolerance: float | None = None,
-             record_every: int = 1, bounds: dict[str, tuple[float, float]] | None = None) -> RunResult:
-    """One closed-loop run from ``t = 0`` to ``horizon`` with communication step ``h``.
+             record_every: int = 1, bounds: dict[str, tuple[float, float]] | None = None,
+             start_time: float = 0.0) -> RunResult:
+    """One closed-loop run from ``start_time`` over ``horizon`` with communication step ``h``.
 
     The instance is reset and initialised with ``start_values`` first, so one instance
     serves many runs.
@@ -168,14 +177,17 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
     fmu_name = instance.fmu.name
     me = instance.kind == "ME"
     try:
-        instance.setup(start_time=0.0, tolerance=tolerance, values=start_values)
+        instance.setup(start_time=start_time, tolerance=tolerance, values=start_values)
         get_y = instance.getter(binding.read_vrs)
         get_rec = instance.getter(binding.record_vrs)
-        set_u = instance.setter(binding.write_vrs)
-        step = _MEStepper(instance, tolerance).step if me else instance.stepper()
+        if me:
+            me_stepper = _MEStepper(instance, tolerance, binding.write_vrs)
+            set_u, step = me_stepper.set_inputs, me_stepper.step
+        else:
+            set_u, step = instance.setter(binding.write_vrs), instance.stepper()
         y = get_y()
         for k in range(n + 1):
-            t = k * h
+            t = start_time + k * h
             if not np.all(np.isfinite(y)):
                 bad = [binding_name for binding_name, v in zip(controller.reads, y) if not np.isfinite(v)]
                 status, reason = "failed", f"non-finite measurement {', '.join(bad)} at t = {t:.6g} s"
@@ -211,26 +223,33 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
 
 
 class _MEStepper:
-    """Integrates a Model Exchange instance over one communication step (inputs held)."""
+    """Integrates a Model Exchange instance over one communication step, inputs held.
 
-    def __init__(self, instance: Instance, tolerance: float | None):
+    FMPy's CVode with the FMU's events (:class:`~harness.simulation.MEIntegrator`); the
+    integrator restarts at every communication point, where the held inputs jump. Discrete
+    inputs are set in event mode, as the standard requires.
+    """
+
+    def __init__(self, instance: Instance, tolerance: float | None, write_vrs):
+        from .simulation import MEIntegrator
+
         self.inst = instance
-        self.nx = len(instance.fmu.model_description.derivatives)
-        self.rtol = tolerance or 1e-8
+        # CVode's absolute tolerance is rtol x nominal; a hundredth of the FMI tolerance keeps the
+        # restarted BDF (order 1 after each input jump) as accurate as the CS integrator
+        self.integ = MEIntegrator(instance, 1e-2 * (tolerance or 1e-8))
+        by_vr = {v.value_reference: v for v in instance.fmu.variables.values()}
+        self.discrete = any(not by_vr[vr].continuous for vr in write_vrs)
+        self._set = instance.setter(write_vrs)
+
+    def set_inputs(self, u) -> None:
+        if self.discrete:
+            self.integ.handle_event(lambda: self._set(u))
+        else:
+            self._set(u)
 
     def step(self, t: float, h: float) -> None:
-        from scipy.integrate import solve_ivp
-
         inst = self.inst
-
-        def f(tt, x):
-            inst.set_time(tt)
-            inst.set_states(x)
-            return inst.derivatives(self.nx)
-
-        x0 = inst.states(self.nx)
-        sol = solve_ivp(f, (t, t + h), x0, method="Radau", rtol=self.rtol, atol=self.rtol * 1e-2)
-        if not sol.success:
-            raise FMUError(f"ME integration failed at t = {t:.6g} s: {sol.message}")
-        inst.set_time(t + h)
-        inst.set_states(sol.y[:, -1])
+        self.integ.reset()
+        reached = self.integ.advance(t + h)
+        if inst.terminated:
+            raise FMUError(f"FMU {inst.fmu.name!r} requested termination at t = {reached:.9g} s")

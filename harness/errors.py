@@ -50,3 +50,14 @@ class BindingError(BenchError, KeyError):
 
 class ScenarioError(BenchError, ValueError):
     """A scenario file has wrong types, unknown keys or values out of range."""
+
+
+class UnsupportedFeatureError(FMUError, NotImplementedError):
+    """An FMU needs a feature the importer does not implement (clocks, Scheduled Execution, ...).
+
+    Raised before the run, naming the feature, so that no result is computed without it.
+    """
+
+
+class FMUModeError(BindingError):
+    """A variable set in a state of the FMU where the FMI standard does not allow it."""
