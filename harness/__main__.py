@@ -28,13 +28,13 @@ ROOT = Path.cwd()
 def _cmd_build(args) -> int:
     from .build import build_all
 
+    if not Path(args.models).is_dir():
+        raise UsageError(f"--models {args.models}: no such folder")
     results, errors = build_all(Path(args.models), Path(args.out))
-    if errors:
-        print(f"{len(errors)} model(s) failed to build", file=sys.stderr)
-        return 1
+    if errors:                    # each broken model is one "error: file:line:col: ..." line above
+        return 2
     if not results:
-        print(f"no .mo files in {args.models}", file=sys.stderr)
-        return 1
+        raise UsageError(f"no .mo files in {args.models}")
     return 0
 
 

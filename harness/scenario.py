@@ -326,7 +326,13 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     if "name" not in data:
         raise ScenarioError(f"{source}: missing key 'name'")
     model = data.get("model", "HandwritingRobot")
-    cls = SYSTEMS.get(model, Scenario) if isinstance(model, str) else Scenario
+    if not isinstance(model, str) or model not in SYSTEMS:
+        import difflib
+
+        close = difflib.get_close_matches(str(model), list(SYSTEMS), n=3, cutoff=0.5)
+        raise ScenarioError(f"{source}: model: unknown model {model!r}; known: {', '.join(sorted(SYSTEMS))}"
+                            + (f" (closest: {', '.join(close)})" if close else ""))
+    cls = SYSTEMS[model]
     ccls = fields_by_name(cls)["controller"].default_factory
     top = {f.name for f in fields(cls)} - {"source"} - set(cls.INITIAL.values())
     allowed = top | {"initial"}

@@ -48,7 +48,7 @@ def test_cli_build_reports_the_broken_file_and_keeps_the_others(tmp_path):
     out = tmp_path / "fmus"
     proc = subprocess.run([sys.executable, "-m", "harness", "build", "--models", str(models), "--out", str(out)],
                           capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 1
+    assert proc.returncode == 2                              # bad input, not a failed check
     assert f"{models / 'Broken.mo'}:5:" in proc.stderr
     files = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file())
     assert files == ["fmi2/Decay.fmu", "fmi3/Decay.fmu"]     # no partial Broken FMU

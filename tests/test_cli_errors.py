@@ -1,0 +1,65 @@
+"""At the command line a user error is one line on stderr and exit status 2, not a traceback;
+``--debug`` shows the traceback; failing checks keep exit status 1 (tests/test_verify_report.py)."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "harness", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, timeout=300)
+
+
+def one_line(p, *words):
+    assert p.returncode == 2, (p.returncode, p.stderr)
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+
+
+def test_unknown_model_is_refused(tmp_path):
+    sc = tmp_path / "s.toml"
+    sc.write_text('name = "s"\nmodel = "HandwritingRobbot"\n')
+    one_line(run("verify", "--no-build", "--out", tmp_path, "--reports", tmp_path, sc),
+             str(sc), "HandwritingRobbot", "closest: HandwritingRobot")
+
+
+@pytest.mark.parametrize("body, words", [
+    ('name = "s"\nhorizon = "long"\n', ["horizon", "number"]),
+    ('name = "s"\n[controller]\nkk = 1.0\n', ["kk", "controller"]),
+    ('name = "s"\nhorizon = 1.0\n[[', ["not valid TOML"]),
+])
+def test_bad_scenario_is_one_line(tmp_path, body, words):
+    sc = tmp_path / "s.toml"
+    sc.write_text(body)
+    one_line(run("verify", "--no-build", "--out", tmp_path, "--reports", tmp_path, sc), str(sc), *words)
+
+
+def test_missing_files_and_bad_options(tmp_path):
+    one_line(run("verify", "--no-build", "--out", tmp_path, "--reports", tmp_path, tmp_path / "nope.toml"), "nope.toml")
+    one_line(run("mc", "--no-build", tmp_path / "nope.toml"), "nope.toml")
+    one_line(run("verify", "--no-build", "--threshold", "m1.x_er=1", "--out", tmp_path, "--reports", tmp_path),
+             "m1.x_er", "closest: m1.x_err")
+    one_line(run("simulate", tmp_path / "x.fmu"), "x.fmu")
+
+
+def test_broken_modelica_names_file_line_column(tmp_path):
+    (tmp_path / "m").mkdir()
+    mo = tmp_path / "m" / "Bad.mo"
+    mo.write_text("model Bad\n  Real x\nequation\n  der(x) = -x;\nend Bad;\n")
+    p = run("build", "--models", tmp_path / "m", "--out", tmp_path / "o")
+    assert p.returncode == 2 and "Bad.mo:3:" in p.stderr and "Traceback" not in p.stderr, p.stderr
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    sc = tmp_path / "s.toml"
+    sc.write_text('name = "s"\nmodel = "Nope"\n')
+    p = run("verify", "--debug", "--no-build", "--out", tmp_path, "--reports", tmp_path, sc)
+    assert p.returncode != 0 and "Traceback" in p.stderr and "ScenarioError" in p.stderr
