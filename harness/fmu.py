@@ -171,8 +171,6 @@ class FMU:
         for n, v in self.variables.items():
             if v.type not in VALUE_TYPES + ("Clock",):
                 out.append(f"variable {n!r} of type {v.type}")
-        if kind == "CS" and md.coSimulation is not None and getattr(md.coSimulation, "needsExecutionTool", False):
-            out.append("an execution tool (needsExecutionTool = true)")
         return out
 
     def require_supported(self, kind: str) -> None:
