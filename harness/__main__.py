@@ -101,15 +101,29 @@ def _verdict(rep, reports: str) -> int:
 
 
 def _cmd_verify(args) -> int:
-    if not args.no_build:
+    from dataclasses import replace
+
+    from .verify import load_all, verify
+
+    scen = load_all(args.scenario or [str(Path(args.scenarios) / "handwriting_eq5.toml")])
+    if args.fmu:                           # a plant exported by another tool: nothing to build
+        if not Path(args.fmu).is_file():
+            raise UsageError(f"--fmu {args.fmu}: no such FMU file")
+        scen = [replace(s, fmu=str(Path(args.fmu).resolve())) for s in scen]
+    if not args.no_build and not all(s.fmu for s in scen):
         rc = _cmd_build(args)
         if rc:
             return rc
-    from .verify import load_all, verify
+    if any(s.fmu for s in scen):           # a missing or mistyped signal: BindingError before any run
+        from .cosim import bind
+        from .fmu import FMU
 
-    scen = args.scenario or [str(Path(args.scenarios) / "handwriting_eq5.toml")]
-    rep = verify(args.study, load_all(scen), Path(args.out), Path(args.reports), _parse_thresholds(args.threshold),
-                 isolate=args.isolate)
+        for s in scen:
+            if s.fmu:
+                with FMU(s.fmu) as f:
+                    bind(f, s.make_controller())
+    overrides = _parse_thresholds(args.threshold)
+    rep = verify(args.study, scen, Path(args.out), Path(args.reports), overrides, isolate=args.isolate)
     return _verdict(rep, args.reports)
 
 
@@ -205,6 +219,7 @@ def main(argv: list[str] | None = None) -> int:
             sp.add_argument("scenario", nargs="*", help="scenario files (default: scenarios/handwriting_eq5.toml)")
             sp.add_argument("--study", default="default", help="study name: the report goes to reports/<study>")
             sp.add_argument("--no-build", action="store_true", help="use the FMUs already in --out")
+            sp.add_argument("--fmu", help="a plant FMU exported by another tool, used instead of building the model")
             sp.add_argument("--isolate", action="store_true",
                             help="run every FMU in a separate process (untrusted FMUs: a crash fails one run)")
         sp.add_argument("--models", default="models", help="folder of .mo files (default: models)")

@@ -101,6 +101,9 @@ class Scenario(_ScenarioBase):
     name: str
     model: str = "HandwritingRobot"
     description: str = ""
+    #: a plant FMU exported by another tool, used instead of building ``model`` (path relative
+    #: to the scenario file); its variables must carry the model's names
+    fmu: str = ""
     fmi_version: int = 2
     interface: str = "CS"
     horizon: float = 5.0
@@ -187,6 +190,9 @@ class FingerScenario(_ScenarioBase):
     name: str
     model: str = "FingerObject"
     description: str = ""
+    #: a plant FMU exported by another tool, used instead of building ``model`` (path relative
+    #: to the scenario file); its variables must carry the model's names
+    fmu: str = ""
     fmi_version: int = 2
     interface: str = "CS"
     horizon: float = 60.0
@@ -382,6 +388,9 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
             kw["sweep"] = sw
         else:
             kw[key] = _check_field(cls, key, val, source, key)
+    if kw.get("fmu"):
+        f = Path(kw["fmu"])
+        kw["fmu"] = str(f if f.is_absolute() or source.startswith("<") else Path(source).parent / f)
     s = cls(**kw)
     n = s.horizon / s.step
     if abs(n - round(n)) > 1e-6 * n:

@@ -32,16 +32,29 @@ class Runner:
             self._fmus[key] = FMU(self.fmu_dir / f"fmi{version}" / f"{model}.fmu")
         return self._fmus[key]
 
+    def fmu_of(self, s: Scenario) -> FMU:
+        """The plant of ``s``: its foreign ``fmu`` when it names one, else the built model."""
+        if not s.fmu:
+            return self.fmu(s.model, s.fmi_version)
+        key = (str(Path(s.fmu).resolve()),)
+        if key not in self._fmus:
+            self._fmus[key] = FMU(s.fmu)
+        return self._fmus[key]
+
+    @staticmethod
+    def _key(s: Scenario, *rest) -> tuple:
+        return (s.fmu or s.model, s.fmi_version, *rest)
+
     def instance(self, s: Scenario) -> Instance:
-        key = (s.model, s.fmi_version, s.interface)
+        key = self._key(s, s.interface)
         if key not in self._instances:
-            self._instances[key] = self.fmu(s.model, s.fmi_version).instantiate(s.interface, s.name)
+            self._instances[key] = self.fmu_of(s).instantiate(s.interface, s.name)
             self.instantiations += 1
         return self._instances[key]
 
     def run(self, s: Scenario, record: tuple[str, ...] | None = None) -> RunResult:
         controller = s.make_controller()
-        fmu = self.fmu(s.model, s.fmi_version)
+        fmu = self.fmu_of(s)
         binding: Binding = bind(fmu, controller, record)
         return simulate(self.instance(s), controller, binding, horizon=s.horizon, h=s.step,
                         start_values=s.start_values(), tolerance=s.tolerance,
@@ -51,21 +64,21 @@ class Runner:
         """Linearise the closed loop of ``s`` at state ``x`` on a cached ME instance."""
         from .linearize import linearize
 
-        key = (s.model, s.fmi_version, "ME")
+        key = self._key(s, "ME")
         if key not in self._instances:
-            self._instances[key] = self.fmu(s.model, s.fmi_version).instantiate("ME", f"{s.model}-linearize")
+            self._instances[key] = self.fmu_of(s).instantiate("ME", f"{s.model}-linearize")
             self.instantiations += 1
         inst = self._instances[key]
         inst.reset()
-        return linearize(self.fmu(s.model, s.fmi_version), controller, x, s.start_values(), instance=inst)
+        return linearize(self.fmu_of(s), controller, x, s.start_values(), instance=inst)
 
     def batch_instances(self, s: Scenario, n: int) -> list[Instance]:
         """``n`` Co-Simulation instances of the scenario's FMU for lockstep runs (cached)."""
         out = []
         for i in range(n):
-            key = (s.model, s.fmi_version, "CS", "batch", i)
+            key = self._key(s, "CS", "batch", i)
             if key not in self._instances:
-                self._instances[key] = self.fmu(s.model, s.fmi_version).instantiate("CS", f"{s.model}-batch{i}")
+                self._instances[key] = self.fmu_of(s).instantiate("CS", f"{s.model}-batch{i}")
                 self.instantiations += 1
             out.append(self._instances[key])
         return out
@@ -75,7 +88,7 @@ class Runner:
         from .batch import simulate_batch
 
         s0 = scenarios[0]
-        binding = bind(self.fmu(s0.model, s0.fmi_version), s0.make_controller())
+        binding = bind(self.fmu_of(s0), s0.make_controller())
         return simulate_batch(self.batch_instances(s0, len(scenarios)), binding, scenarios)
 
     def run_all(self, scenario: Scenario) -> list[Run]:
