@@ -33,10 +33,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from harness.controller import Eq5Controller  # noqa: E402
+from harness.systems.handwriting.controllers import Eq5Controller  # noqa: E402
 from harness.cosim import bind, simulate  # noqa: E402
 from harness.fmu import FMU  # noqa: E402
-from harness.kinematics import ArmModel  # noqa: E402
+from harness.systems.handwriting.kinematics import ArmModel  # noqa: E402
 from harness.scenario import load_scenario  # noqa: E402
 
 EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"

@@ -39,24 +39,26 @@ def _cmd_build(args) -> int:
 
 
 def _parse_thresholds(items) -> dict[str, float]:
-    from .checks import default_thresholds
+    """``--threshold NAME=VALUE`` items; names are checked against the known thresholds (the
+    shared ones and those of every system loaded so far: parse after loading the scenarios)."""
+    from .checks import thresholds_for
 
     out = {}
-    known = default_thresholds()
     for item in items or []:
         name, sep, value = item.partition("=")
         if not sep:
             raise UsageError(f"--threshold takes NAME=VALUE, got {item!r}")
-        name = name.strip()
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise UsageError(f"--threshold {name}: {value!r} is not a number") from None
+    known = thresholds_for(None)
+    for name in out:
         if name not in known:
             import difflib
 
             close = difflib.get_close_matches(name, list(known), n=3, cutoff=0.5)
             raise UsageError(f"--threshold: unknown threshold {name!r}" + (f"; closest: {', '.join(close)}" if close else ""))
-        try:
-            out[name] = float(value)
-        except ValueError:
-            raise UsageError(f"--threshold {name}: {value!r} is not a number") from None
     return out
 
 
@@ -100,6 +102,25 @@ def _verdict(rep, reports: str) -> int:
     return 0 if rep.passed else 1
 
 
+def _build_systems(scenarios, out: Path) -> int:
+    """Build the model of each system the scenarios name (its ``model_file``) into ``out``."""
+    from . import system as systems
+    from .build import build_model
+
+    files = {}
+    for s in scenarios:
+        sys_ = systems.of(s)
+        if sys_.model_file is None:
+            raise UsageError(f"{s.source or s.name}: system {sys_.name!r} has no model to build; give --fmu or a "
+                             "scenario 'fmu'")
+        files[str(sys_.model_file)] = sys_.model_file
+    for mo in files.values():
+        res = build_model(Path(mo), out)
+        for v, p in sorted(res.fmus.items()):
+            print(f"built {p} (FMI {v}.0, ME+CS)", file=sys.stderr)
+    return 0
+
+
 def _cmd_verify(args) -> int:
     from dataclasses import replace
 
@@ -110,8 +131,9 @@ def _cmd_verify(args) -> int:
         if not Path(args.fmu).is_file():
             raise UsageError(f"--fmu {args.fmu}: no such FMU file")
         scen = [replace(s, fmu=str(Path(args.fmu).resolve())) for s in scen]
-    if not args.no_build and not all(s.fmu for s in scen):
-        rc = _cmd_build(args)
+    overrides = _parse_thresholds(args.threshold)     # the systems of the scenarios are loaded now
+    if not args.no_build:
+        rc = _build_systems([s for s in scen if not s.fmu], Path(args.out))
         if rc:
             return rc
     if any(s.fmu for s in scen):           # a missing or mistyped signal: BindingError before any run
@@ -122,7 +144,6 @@ def _cmd_verify(args) -> int:
             if s.fmu:
                 with FMU(s.fmu) as f:
                     bind(f, s.make_controller())
-    overrides = _parse_thresholds(args.threshold)
     rep = verify(args.study, scen, Path(args.out), Path(args.reports), overrides, isolate=args.isolate)
     return _verdict(rep, args.reports)
 
@@ -132,7 +153,7 @@ def _cmd_run(args) -> int:
     rc = _cmd_build(args)
     if rc:
         return rc
-    from .paper import FIGURES, reproduce
+    from .systems.handwriting.paper import FIGURES, reproduce
     from .report import StudyReport, write_report
     from .study import Runner
     from .verify import check_runs, load_all, verify
@@ -179,12 +200,13 @@ def _cmd_mc(args) -> int:
         from dataclasses import replace
 
         spec = replace(spec, runs=args.runs)
-    if not args.no_build:
-        rc = _cmd_build(args)
+    overrides = _parse_thresholds(args.threshold)
+    if not args.no_build and not spec.base.fmu:
+        rc = _build_systems([spec.base], Path(args.out))
         if rc:
             return rc
     out = run_study(spec, Path(args.out), Path(args.reports), workers=args.workers, scheduler=args.scheduler,
-                    overrides=_parse_thresholds(args.threshold))
+                    overrides=overrides)
     print(f"{spec.name}: {'PASS' if out.passed else 'FAIL'} ({out.n_runs - out.n_failed}/{out.n_runs} runs pass every "
           f"check; the gate allows a failure fraction of {spec.max_fail_fraction:g}; {out.wall_s:.1f} s); "
           f"report: {out.folder / 'index.html'}", file=sys.stderr)

@@ -1,8 +1,10 @@
 """Lockstep co-simulation of many runs of one FMU with a vectorised controller.
 
 The per-step cost of a single Python-driven run is dominated by the interpreter, not by
-the FMU. Running B instances in lockstep lets one vectorised evaluation of eq (5) serve all
-of them, so the Python cost per run and step shrinks roughly as 1/B while every instance
+the FMU. Running B instances in lockstep lets one vectorised evaluation of the control law
+(a system's ``batch`` controller: ``U = ctl(Y)`` on (B, n) arrays, ``ctl.observe(Y, h)``,
+``ctl.signals()`` of shape (B, n_signals)) serve all of them, so the Python cost per run
+and step shrinks roughly as 1/B while every instance
 still takes its own ``doStep``. Results are the same :class:`~harness.cosim.RunResult`
 records as :func:`harness.cosim.simulate` gives; a run that fails (FMU error, NaN, bound)
 stops alone and the others go on.
@@ -13,11 +15,9 @@ import time as _time
 
 import numpy as np
 
-from .controller import Eq5Controller
 from .cosim import Binding, RunResult, bound_index, sample_problem
 from .errors import FMUError
 from .fmu import Instance
-from .scenario import Scenario
 
 
 _HELPER = None
@@ -84,69 +84,23 @@ class _Lockstep:
         return self.status
 
 
-class BatchEq5:
-    """Eq (5) for B runs at once; per-run gains, targets and nominal models."""
-
-    def __init__(self, scenarios: list[Scenario]):
-        ctls = [s.make_controller() for s in scenarios]
-        if not all(type(c) is Eq5Controller for c in ctls):
-            raise ValueError("BatchEq5 handles the eq (5) law only")
-        self.B = len(ctls)
-        self.k = np.array([c.gains.k for c in ctls])
-        self.c_fb = np.array([(-1 if c.fault == "flip_damping" else 1) * c.gains.c for c in ctls])
-        self.c = np.array([c.gains.c for c in ctls])
-        self.lam = np.array([c.gains.lambda_d for c in ctls])
-        self.xd = np.array([c.gains.x_d for c in ctls])
-        self.l = np.array([c.model.l for c in ctls])
-        self.theta = np.array([c.theta_for_gravity() for c in ctls])
-        self.g0 = np.array([c.model.g0 for c in ctls])
-        self.reads, self.writes, self.signal_names = ctls[0].reads, ctls[0].writes, ctls[0].signal_names
-        self.w = np.zeros(self.B)
-        self.p_last = None
-
-    def __call__(self, Y: np.ndarray) -> np.ndarray:
-        q, qd, pos = Y[:, 0:4], Y[:, 4:8], Y[:, 8:10]
-        if self.p_last is None:
-            self.p_last = self.c * (qd * qd).sum(1)
-        p = np.cumsum(q[:, 1:], axis=1)
-        s, c = np.sin(p), np.cos(p)
-        ls, lc = self.l[:, 1:] * s, self.l[:, 1:] * c
-        S = ls.sum(1)
-        dS = np.cumsum(lc[:, ::-1], axis=1)[:, ::-1]          # dS/dq_j = sum_{i>=j} l_i cos p_i
-        dz = -np.cumsum(ls[:, ::-1], axis=1)[:, ::-1]         # dz/dq_j
-        s1, c1 = np.sin(q[:, 0]), np.cos(q[:, 0])
-        e = self.k[:, None] * (pos - self.xd)
-        gz = -self.g0[:, None] * self.theta * s                 # -g0 Θ_i sin p_i
-        grav = np.cumsum(gz[:, ::-1], axis=1)[:, ::-1]          # g(q) = Z(q) Θ, joints 2..4
-        U = np.empty((self.B, 4))
-        U[:, 0] = -self.c_fb * qd[:, 0] - S * (c1 * e[:, 0] + s1 * e[:, 1])
-        proj = (s1 * e[:, 0] - c1 * e[:, 1])[:, None]
-        U[:, 1:] = grav - self.c_fb[:, None] * qd[:, 1:] - proj * dS - dz * self.lam[:, None]   # eq (5)
-        return U
-
-    def observe(self, Y: np.ndarray, h: float) -> None:
-        p = self.c * (Y[:, 4:8] ** 2).sum(1)
-        self.w += 0.5 * h * (p + self.p_last)
-        self.p_last = p
-
-
-def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list[Scenario]) -> list[RunResult]:
-    """Run ``scenarios`` (same FMU, horizon, step, tolerance, recording) in lockstep."""
+def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list, ctl) -> list[RunResult]:
+    """Run ``scenarios`` (same FMU, horizon, step, tolerance, recording) in lockstep with the
+    vectorised controller ``ctl``."""
     s0 = scenarios[0]
     if any((s.horizon, s.step, s.record_every, s.tolerance, s.model, s.fmi_version) !=
            (s0.horizon, s0.step, s0.record_every, s0.tolerance, s0.model, s0.fmi_version) for s in scenarios):
         raise ValueError("a batch needs one horizon, step, tolerance and recording interval")
     B = len(scenarios)
     h, n, every = s0.step, int(round(s0.horizon / s0.step)), max(1, s0.record_every)
-    ctl = BatchEq5(scenarios)
     bounds = bound_index(binding, s0.bounds)
     wall = _time.perf_counter()
     nrec = n // every + 1
     T = np.arange(nrec) * every * h
     T[-1] = n * h
     Y = np.empty((B, nrec, len(binding.record_vrs)))
-    Ui = np.empty((B, nrec, 4))
-    S = np.empty((B, nrec, 1))
+    Ui = np.empty((B, nrec, len(binding.write_vrs)))
+    S = np.empty((B, nrec, len(ctl.signal_names)))
     status = ["ok"] * B
     reason = [""] * B
     k_rec = np.zeros(B, dtype=int)
@@ -179,6 +133,7 @@ def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list[
             fail(i, f"non-finite measurement at t = {t:.6g} s")
         U = ctl(Yr)
         if k % every == 0 or k == n:
+            sig = ctl.signals()
             for i in np.nonzero(active)[0]:
                 try:
                     sets[i](U[i])                    # outputs at t see u(t), as in simulate()
@@ -187,7 +142,7 @@ def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list[
                     fail(i, f"FMU error: {exc}")
                     continue
                 j = k_rec[i]
-                Y[i, j], Ui[i, j], S[i, j, 0] = vals, U[i], ctl.w[i]
+                Y[i, j], Ui[i, j], S[i, j] = vals, U[i], sig[i]
                 k_rec[i] += 1
                 problem = sample_problem(binding, vals, bounds, t)
                 if problem:

@@ -61,3 +61,10 @@ class UnsupportedFeatureError(FMUError, NotImplementedError):
 
 class FMUModeError(BindingError):
     """A variable set in a state of the FMU where the FMI standard does not allow it."""
+
+
+class ThresholdError(ScenarioError, KeyError):
+    """A threshold name that no check has (from a scenario or the command line)."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .montecarlo import CHECKS, ResultStore
+from .montecarlo import ResultStore, checks_of
 from .report import CSS, _png_data_uri
 
 
@@ -27,91 +27,65 @@ def clopper_pearson_upper(failures: int, n: int, confidence: float = 0.95) -> fl
     return float(beta.ppf(confidence, failures + 1, n - failures))
 
 
-def _plots(res, smp, out: Path) -> list[tuple[str, Path]]:
-    import matplotlib
+def _plots(sys_, res, smp, out: Path) -> list[tuple[str, Path]]:
+    """The distributions and initial-state scatter plots the system declares."""
+    from .report import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     figs = []
     col = lambda name: np.asarray(res[name], dtype=float) if name in res else np.full(len(res), np.nan)
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
-    finger = "theta0" in smp
-    if finger:
-        series = [("posture settle time (2 %)", col("posture.settle_2pct_s"), "settle time of θ (2 %) [s]", False),
-                  ("final angle error", col("posture.theta_err"), "final |θ − θ_d| [rad]", True),
-                  ("energy identity residual", col("lyapunov.identity_residual_rel"), "|V − V(0) + ∫q̇ᵀCq̇| / V(0)", True),
-                  ("friction needed", col("friction.metric"), "max |λ| / f", False)]
-    else:
-        final_err = np.hypot(col("m1.x_err"), col("m1.y_err"))
-        series = [("m1.settle_2pct_s", col("m1.settle_2pct_s"), "settle time (2 %) [s]", False),
-                  ("final position error", final_err, "final |x − x_d| [m]", True),
-                  ("energy identity residual", col("lyapunov.identity_residual_rel"), "|E − E(0) + ∫q̇ᵀCq̇| / E(0)", True),
-                  ("null-space share", col("nullspace.metric"), "∫‖(I − J⁺J)q̇‖ / ∫‖q̇‖", False)]
-    for ax, (title, data, xlabel, logx) in zip(axes.ravel(), series):
-        if data is None:
+    series = [(title, c(res) if callable(c) else col(c), xlabel, logx) for title, c, xlabel, logx in sys_.mc_histograms]
+    if series:
+        fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+        for ax in axes.ravel()[len(series):]:
             ax.set_visible(False)
-            continue
-        v = np.asarray(data, dtype=float)
-        v = v[np.isfinite(v)]
-        if logx:
-            v = v[v > 0]
-        if v.size:
-            bins = np.logspace(np.log10(v.min()), np.log10(v.max()) + 1e-9, 30) if logx and v.min() < v.max() else 30
-            ax.hist(v, bins=bins, color="#4477aa")
+        for ax, (title, data, xlabel, logx) in zip(axes.ravel(), series):
+            v = np.asarray(data, dtype=float)
+            v = v[np.isfinite(v)]
             if logx:
-                ax.set_xscale("log")
-        ax.set_title(title)
-        ax.set_xlabel(xlabel)
-        ax.set_ylabel("runs")
-        ax.grid(True, alpha=0.3)
-    fig.tight_layout()
-    p = out / "mc_distributions.png"
-    fig.savefig(p, dpi=100)
-    plt.close(fig)
-    figs.append(("Distributions over the runs: " + ", ".join(t for t, *_ in series), p))
+                v = v[v > 0]
+            if v.size:
+                bins = np.logspace(np.log10(v.min()), np.log10(v.max()) + 1e-9, 30) if logx and v.min() < v.max() else 30
+                ax.hist(v, bins=bins, color="#4477aa")
+                if logx:
+                    ax.set_xscale("log")
+            ax.set_title(title)
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel("runs")
+            ax.grid(True, alpha=0.3)
+        fig.tight_layout()
+        p = out / "mc_distributions.png"
+        fig.savefig(p, dpi=100)
+        plt.close(fig)
+        figs.append(("Distributions over the runs: " + ", ".join(t for t, *_ in series), p))
 
     m = smp.merge(res[["run_id", "passed"]], on="run_id", how="inner")
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
-    for flag, color, label in ((True, "#228833", "pass"), (False, "#cc3311", "fail")):
-        sel = m["passed"].astype(bool) == flag
-        if finger:
-            a1.scatter(m.loc[sel, "dz_norm"], m.loc[sel, "V0"], s=10, c=color, label=f"{label} ({int(sel.sum())})")
-            a2.scatter(m.loc[sel, "theta0"], m.loc[sel, "Y0"] * 1e3, s=10, c=color, label=label)
-        else:
-            a1.scatter(m.loc[sel, "dq_norm"], m.loc[sel, "E0"], s=10, c=color, label=f"{label} ({int(sel.sum())})")
-            a2.scatter(m.loc[sel, "q0_2"], m.loc[sel, "q0_3"], s=10, c=color, label=label)
-    if finger:
-        a1.set_xlabel("‖(q, θ)(0) − (q⁰, θ⁰)‖ [rad]")
-        a1.set_ylabel("V(0) of eq (27) [J]")
-        a1.set_title("initial states with V(0) ≤ δ², on Q = R = 0")
-        a2.set_xlabel("θ(0) [rad]")
-        a2.set_ylabel("Y(0) [mm]")
-        a2.set_title("initial object angle and contact position")
-    else:
-        a1.set_xlabel("‖q(0) − q⁰‖ [rad]")
-        a1.set_ylabel("E(0) [J]")
-        a1.set_title("initial states in N_6(δ) ∩ N^8(r)")
-        a2.set_xlabel("q2(0) [rad]")
-        a2.set_ylabel("q3(0) [rad]")
-        a2.set_title("initial joint angles (projected on φ = 0)")
-    a1.legend()
-    for ax in (a1, a2):
-        ax.grid(True, alpha=0.3)
-    fig.tight_layout()
-    p = out / "mc_initial_states.png"
-    fig.savefig(p, dpi=100)
-    plt.close(fig)
-    figs.append(("Initial states coloured by verdict", p))
-    if "h" in m and m["h"].nunique() > 1:
+    panels = [sc for sc in sys_.mc_scatter if sc[0] in m and sc[1] in m][:2]
+    if panels:
+        fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4.2), squeeze=False)
+        for ax, (xc, yc, xl, yl, title, yscale) in zip(axes[0], panels):
+            for flag, color, label in ((True, "#228833", "pass"), (False, "#cc3311", "fail")):
+                sel = m["passed"].astype(bool) == flag
+                ax.scatter(m.loc[sel, xc], m.loc[sel, yc] * yscale, s=10, c=color, label=f"{label} ({int(sel.sum())})")
+            ax.set_xlabel(xl)
+            ax.set_ylabel(yl)
+            ax.set_title(title)
+            ax.grid(True, alpha=0.3)
+        axes[0][0].legend()
+        fig.tight_layout()
+        p = out / "mc_initial_states.png"
+        fig.savefig(p, dpi=100)
+        plt.close(fig)
+        figs.append(("Initial states coloured by verdict", p))
+    energy = sys_.mc_energy
+    if "h" in m and m["h"].nunique() > 1 and energy in m:
         fig, ax = plt.subplots(figsize=(6.5, 4))
         for flag, color in ((True, "#228833"), (False, "#cc3311")):
             sel = m["passed"].astype(bool) == flag
-            ax.scatter(m.loc[sel, "h"] * 1e3, m.loc[sel, "V0" if finger else "E0"], s=10, c=color,
-                       label="pass" if flag else "fail")
+            ax.scatter(m.loc[sel, "h"] * 1e3, m.loc[sel, energy], s=10, c=color, label="pass" if flag else "fail")
         ax.set_xscale("log")
         ax.set_xlabel("communication step h [ms]")
-        ax.set_ylabel("V(0) [J]" if finger else "E(0) [J]")
+        ax.set_ylabel(f"{energy[:-1]}(0) [J]")
         ax.legend()
         ax.grid(True, which="both", alpha=0.3)
         ax.set_title("verdict against the communication step")
@@ -134,9 +108,13 @@ def write_mc_report(outcome) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     smp.to_csv(out / "samples.csv", index=False)
     res.to_csv(out / "results.csv", index=False)
+    from . import system as systems
+
+    sys_ = systems.of(spec.base)
+    names = checks_of(spec)
     n = len(res)
     table = []
-    for c in CHECKS:
+    for c in names:
         col = f"{c}.pass"
         if col not in res:
             continue
@@ -150,8 +128,8 @@ def write_mc_report(outcome) -> Path:
                "wall_s": outcome.wall_s, "checks": table,
                "mean_run_wall_s": float(res["wall_s"].dropna().mean()) if n and "wall_s" in res else None}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
-    _junit(spec.name, res, out / "junit.xml")
-    figs = _plots(res, smp, out) if n else []
+    _junit(spec.name, res, out / "junit.xml", names)
+    figs = _plots(sys_, res, smp, out) if n else []
     failing = res[~res["passed"].astype(bool)] if n else res
     study_file = spec.source or "STUDY.toml"
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(spec.name)} — Monte-Carlo report</title>"
@@ -159,10 +137,7 @@ def write_mc_report(outcome) -> Path:
              f"<p class='sub'>{html.escape(spec.description)}</p>",
              f"<div class='banner {'pass' if outcome.passed else 'fail'}'>{'PASS' if outcome.passed else 'FAIL'}: "
              f"{n - n_fail} of {n} runs pass every check (allowed failure fraction {spec.max_fail_fraction:g})</div>",
-             (f"<p>Seed {spec.seed}; initial states (q, θ) within r = {spec.r:g} rad of the base state, projected on "
-              f"Q = R = 0 (eqs 15, 18), velocities with Q̇ = Ṙ = 0, V(0) of eq (27) ≤ δ² = {spec.delta ** 2:g} J; "
-              if getattr(spec.base, "system", "") == "finger" else
-              f"<p>Seed {spec.seed}; initial states in N_6(δ = {spec.delta:g}) ∩ N^8(r = {spec.r:g} rad) on φ = 0; ")
+             f"<p>Seed {spec.seed}; {html.escape(sys_.mc_text(spec))}; "
              + f"perturbations: plant masses ±{spec.plant_mass_rel:g}, plant lengths ±{spec.plant_length_rel:g}, "
              f"controller masses ±{spec.model_mass_rel:g}, gains ±{spec.gain_rel:g}"
              + (f", h ∈ [{spec.step_range[0] * 1e3:g}, {spec.step_range[1] * 1e3:g}] ms" if spec.step_range else
@@ -185,16 +160,12 @@ def write_mc_report(outcome) -> Path:
                      "<th>replay</th></tr>")
         for _, r in failing.head(200).iterrows():
             rid = int(r["run_id"])
-            bad = "; ".join(f"{c}: {r.get(f'{c}.message', '')}" for c in CHECKS
+            bad = "; ".join(f"{c}: {r.get(f'{c}.message', '')}" for c in names
                             if f"{c}.pass" in r and not pd.isna(r[f"{c}.pass"]) and not bool(r[f"{c}.pass"]))
             init = ""
             if sm is not None and rid in sm.index:
-                s = sm.loc[rid]
-                nq = sum(1 for j in range(1, 5) if f"q0_{j}" in s)
-                init = ("q = [" + ", ".join(f"{s[f'q0_{j}']:.6f}" for j in range(1, nq + 1)) + "], q̇ = ["
-                        + ", ".join(f"{s[f'qd0_{j}']:.4g}" for j in range(1, nq + 1)) + "]")
-                if "theta0" in s:
-                    init += f", θ = {s['theta0']:.6f}, θ̇ = {s['thetad0']:.4g}"
+                row = sm.loc[rid]
+                init = ", ".join(f"{c} = {row[c]:.6g}" for c in sys_.mc_state if c in row)
             cmd = f"python -m harness replay {shlex.quote(study_file)} {rid}"
             parts.append(f"<tr><td>{rid}</td><td>{spec.seed}</td><td>{html.escape(bad[:600])}</td>"
                          f"<td>{html.escape(init)}</td><td><code>{html.escape(cmd)}</code></td></tr>")
@@ -209,12 +180,12 @@ def write_mc_report(outcome) -> Path:
     return index
 
 
-def _junit(name: str, res, path: Path) -> None:
+def _junit(name: str, res, path: Path, checks) -> None:
     suites = ET.Element("testsuites", name=name)
     tests = fails = 0
     suite = ET.SubElement(suites, "testsuite", name=name)
     for _, r in res.iterrows():
-        for c in CHECKS:
+        for c in checks:
             if f"{c}.pass" not in r:
                 continue
             tests += 1

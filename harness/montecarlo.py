@@ -1,7 +1,7 @@
-"""Monte-Carlo robustness studies around the reference state (Theorem 1).
+"""Monte-Carlo robustness studies around a system's reference state (Theorem 1).
 
-Samples initial states in N_6(δ) ∩ N^8(r) that satisfy the constraint exactly, optionally
-perturbs plant and controller parameters, runs every sample in a worker process
+The system's sampler draws each run's initial state (and perturbations) from the study's
+neighbourhood (``r``, ``delta``) and perturbation sizes; the bench runs every sample in a worker process
 (:mod:`harness.sandbox`: a crash or hang costs one run), checks it, and writes each
 result to an SQLite file as it arrives. Running the same command again skips the runs
 already finished. Execution is a local pool of sandboxes (default: one per core) or a Dask
@@ -24,19 +24,13 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ScenarioError
-from .scenario import Scenario, load_scenario, parse_scenario
-
-HANDWRITING_CHECKS = ("run", "lyapunov", "m1", "constraint", "contact", "nullspace", "stability")
-FINGER_CHECKS = ("run", "lyapunov", "posture", "rest", "constraint", "rolling", "contact", "friction", "stability")
-#: every check name a study can report, in report order
-CHECKS = tuple(dict.fromkeys(HANDWRITING_CHECKS + FINGER_CHECKS))
-
+from .scenario import ScenarioBase, load_scenario, parse_scenario
 
 def checks_of(spec: "MonteCarloSpec") -> tuple[str, ...]:
-    """Names of the checks a run of this study gets."""
-    if getattr(spec.base, "system", "") != "finger":
-        return HANDWRITING_CHECKS
-    return tuple(c for c in FINGER_CHECKS if c != ("posture" if spec.base.gains().beta == 0 else "rest"))
+    """Names of the checks a run of this study gets (its system's, in report order)."""
+    from . import system as systems
+
+    return tuple(systems.of(spec.base).check_names(spec.base))
 
 
 # --------------------------------------------------------------------------------------
@@ -47,18 +41,19 @@ class MonteCarloSpec:
     """A Monte-Carlo study: a base scenario, a neighbourhood, perturbations and a seed."""
 
     name: str
-    base: Scenario
+    base: ScenarioBase
     runs: int = 100
     seed: int = 0
-    r: float = 0.1                   #: joint-space radius of N^8(r) [rad] (Euclidean ball)
-    delta: float = 0.2               #: N_6(δ): E ≤ δ² [√J]; Table 2's ε0 = 0.20
+    # the neighbourhood and perturbations, as the system's sampler reads them
+    r: float = 0.1                   #: configuration-space radius of the neighbourhood [rad]
+    delta: float = 0.2               #: energy bound: V(0) ≤ δ² [√J]
     plant_mass_rel: float = 0.0      #: plant masses × (1 + U(−a, a))
-    plant_length_rel: float = 0.0    #: plant lengths l2..l4 × (1 + U(−a, a))
+    plant_length_rel: float = 0.0    #: plant lengths × (1 + U(−a, a))
     model_mass_rel: float = 0.0      #: controller's nominal masses × (1 + U(−a, a))
-    gain_rel: float = 0.0            #: k and c × (1 + U(−a, a))
+    gain_rel: float = 0.0            #: the law's gains × (1 + U(−a, a))
     step_range: tuple[float, float] | None = None   #: communication step, log-uniform [s]
     timeout_s: float = 300.0         #: wall-clock limit of one run
-    batch_size: int = 1              #: eq (5) runs simulated in lockstep per task (harness.batch)
+    batch_size: int = 1              #: runs simulated in lockstep per task, where the system allows (harness.batch)
     max_fail_fraction: float = 0.0   #: the study fails when more runs than this fail
     description: str = ""
     source: str = ""
@@ -122,186 +117,25 @@ def load_study(path) -> MonteCarloSpec:
 
 
 # --------------------------------------------------------------------------------------
-# sampling
+# sampling: the system's sampler
 # --------------------------------------------------------------------------------------
-def _plant(spec: MonteCarloSpec, rng):
-    from .reference.handwriting import ArmParameters
+def _system(spec: "MonteCarloSpec"):
+    from . import system as systems
 
-    P = ArmParameters()
-    m = np.array(P.m) * (1 + rng.uniform(-spec.plant_mass_rel, spec.plant_mass_rel, 4)) if spec.plant_mass_rel else np.array(P.m)
-    l = np.array(P.l)
-    if spec.plant_length_rel:
-        l[1:] *= 1 + rng.uniform(-spec.plant_length_rel, spec.plant_length_rel, 3)
-    C0 = tuple(spec.base.plant.get(f"C0_{i}", 0.0) for i in range(1, 5))
-    return P.with_(m=tuple(m), l=tuple(l), C0=C0)
+    sys_ = systems.of(spec.base)
+    if sys_.sample is None or sys_.scenario_of is None:
+        raise ScenarioError(f"{spec.source or spec.name}: system {sys_.name!r} has no Monte-Carlo sampler")
+    return sys_
 
 
-def project_to_constraint(q, P, iters: int = 30) -> np.ndarray:
-    """Minimum-norm Newton steps onto φ(q) = 0."""
-    from .reference import handwriting as hw
-
-    q = np.array(q, dtype=float)
-    for _ in range(iters):
-        phi, J, _, _ = hw.constraint(q, np.zeros(4), P)
-        if abs(phi) < 1e-14:
-            break
-        q -= J * phi / (J @ J)
-    return q
+def sample(spec: "MonteCarloSpec", i: int) -> dict:
+    """Sample ``i`` of the study (the system's sampler): the same (seed, i) always gives the same row."""
+    return _system(spec).sample(spec, i)
 
 
-def sample(spec: MonteCarloSpec, i: int, max_tries: int = 100) -> dict:
-    """Sample ``i`` of the study: the same (seed, i) always gives the same row."""
-    if getattr(spec.base, "system", "") == "finger":
-        return sample_finger(spec, i, max_tries)
-    from .reference import handwriting as hw
-
-    rng = np.random.default_rng([spec.seed, i])
-    base = spec.base
-    P = _plant(spec, rng)
-    model_m = (np.array(base.controller.m) * (1 + rng.uniform(-spec.model_mass_rel, spec.model_mass_rel, 4))
-               if spec.model_mass_rel else np.array(base.controller.m))
-    gk = 1 + rng.uniform(-spec.gain_rel, spec.gain_rel, 2) if spec.gain_rel else np.ones(2)
-    k, c = base.controller.k * gk[0], base.controller.c * gk[1]
-    h = (float(np.exp(rng.uniform(np.log(spec.step_range[0]), np.log(spec.step_range[1]))))
-         if spec.step_range else base.step)
-    xd = np.array(base.target())
-    q0 = np.asarray(base.q0, dtype=float)
-    for tries in range(1, max_tries + 1):
-        d = rng.normal(size=4)
-        d /= np.linalg.norm(d)
-        q = project_to_constraint(q0 + spec.r * rng.uniform() ** 0.25 * d, P)        # uniform in the ball
-        if np.linalg.norm(q - q0) > 2 * spec.r:
-            continue
-        dx = hw.tip(q, P)[:2] - xd
-        budget = spec.delta ** 2 - 0.5 * k * dx @ dx                                  # N_6(δ): E ≤ δ²
-        if budget <= 0:
-            continue
-        _, J, _, _ = hw.constraint(q, np.zeros(4), P)
-        v = rng.normal(size=4)
-        v -= J * (J @ v) / (J @ J)                                                   # J_φ q̇ = 0
-        ek = rng.uniform() * budget
-        H = hw.inertia(q, P)
-        qd = v * math.sqrt(2 * ek / (v @ H @ v))
-        break
-    else:
-        raise ValueError(f"sample {i}: no state in N_6({spec.delta}) ∩ N^8({spec.r}) after {max_tries} tries")
-    row = {"run_id": i, "seed": spec.seed, "tries": tries, "h": h, "k": k, "c": c,
-           "E0": float(0.5 * qd @ H @ qd + 0.5 * k * dx @ dx), "dq_norm": float(np.linalg.norm(q - q0))}
-    row.update({f"q0_{j + 1}": float(q[j]) for j in range(4)})
-    row.update({f"qd0_{j + 1}": float(qd[j]) for j in range(4)})
-    row.update({f"plant_m{j + 1}": float(P.m[j]) for j in range(4)})
-    row.update({f"plant_l{j + 1}": float(P.l[j]) for j in range(4)})
-    row.update({f"model_m{j + 1}": float(model_m[j]) for j in range(4)})
-    return row
-
-
-def scenario_of(spec: MonteCarloSpec, row: dict) -> Scenario:
+def scenario_of(spec: "MonteCarloSpec", row: dict):
     """The scenario of one sample row."""
-    base = spec.base
-    if getattr(base, "system", "") == "finger":
-        return _finger_scenario_of(spec, row)
-    plant = dict(base.plant)
-    plant.update({f"m{j}": row[f"plant_m{j}"] for j in range(1, 5)})
-    plant.update({f"l{j}": row[f"plant_l{j}"] for j in range(1, 5)})
-    ctl = replace(base.controller, k=row["k"], c=row["c"], m=tuple(row[f"model_m{j}"] for j in range(1, 5)),
-                  x_d=tuple(base.target()))
-    h = row["h"]
-    n = max(1, round(base.horizon / h))
-    return replace(base, name=f"{spec.name}#{row['run_id']}", controller=ctl, plant=plant, step=h,
-                   horizon=n * h, record_every=max(1, round(base.record_every * base.step / h)),
-                   q0=tuple(row[f"q0_{j}"] for j in range(1, 5)), qd0=tuple(row[f"qd0_{j}"] for j in range(1, 5)))
-
-
-def _finger_parameters(spec: MonteCarloSpec, rng):
-    from .reference.finger import FingerParameters
-
-    base = spec.base
-    pm = base.plant_model()
-    P = FingerParameters(l=pm.l, r=pm.r, l_obj=pm.l_obj, O_m=pm.O_m,
-                         c0=pm.rolling_constant(base.q0, base.theta0),
-                         C0=tuple(base.plant.get(f"C0_{i}", 0.0) for i in (1, 2, 3)))
-    if spec.plant_mass_rel:
-        a = spec.plant_mass_rel
-        P = P.with_(m=tuple(np.array(P.m) * (1 + rng.uniform(-a, a, 3))), I_obj=P.I_obj * (1 + rng.uniform(-a, a)))
-    if spec.plant_length_rel:
-        P = P.with_(l=tuple(np.array(P.l) * (1 + rng.uniform(-spec.plant_length_rel, spec.plant_length_rel, 3))))
-    return P
-
-
-def project_to_contact(z, P, iters: int = 30) -> np.ndarray:
-    """Minimum-norm Newton steps in z = (q, θ) onto Q = 0 and R = 0 (eqs 15, 18), c0 fixed."""
-    from .reference import finger as fr
-
-    z = np.array(z, dtype=float)
-    for _ in range(iters):
-        g, _ = fr.constraints(z, P)
-        if np.abs(g).max() < 1e-15:
-            break
-        G = fr.constraint_gradient(z, P)
-        z -= G.T @ np.linalg.solve(G @ G.T, g)
-    return z
-
-
-def sample_finger(spec: MonteCarloSpec, i: int, max_tries: int = 100) -> dict:
-    """Finger sample: (q, θ) in a ball of radius r around the base state, projected onto
-    Q = R = 0 with the base's c0; (q̇, θ̇) tangent to both constraints (Q̇ = Ṙ = 0); V(0) of
-    eq (27) at most δ² (the kinetic share drawn uniformly from what the position leaves)."""
-    from .reference import finger as fr
-
-    rng = np.random.default_rng([spec.seed, i])
-    base = spec.base
-    P = _finger_parameters(spec, rng)
-    g0 = base.gains()
-    gk = 1 + rng.uniform(-spec.gain_rel, spec.gain_rel, 2) if spec.gain_rel else np.ones(2)
-    c, beta = base.controller.c * gk[0], base.controller.beta * gk[1]
-    beta_eff = 0.0 if base.controller.law == "eq29" else beta
-    h = (float(np.exp(rng.uniform(np.log(spec.step_range[0]), np.log(spec.step_range[1]))))
-         if spec.step_range else base.step)
-    z0 = np.r_[base.q0, base.theta0]
-    for tries in range(1, max_tries + 1):
-        d = rng.normal(size=4)
-        d /= np.linalg.norm(d)
-        z = project_to_contact(z0 + spec.r * rng.uniform() ** 0.25 * d, P)
-        g, Y = fr.constraints(z, P)
-        if np.linalg.norm(z - z0) > 2 * spec.r or np.abs(g).max() > 1e-12:
-            continue
-        Y = float(np.real(Y))
-        pot = 0.5 * beta_eff * P.l_obj * (z[3] - g0.theta_d) ** 2 + 0.5 * g0.f_d / P.r * Y ** 2
-        budget = spec.delta ** 2 - pot
-        if budget <= 0:
-            continue
-        G = fr.constraint_gradient(z, P)
-        v = rng.normal(size=4)
-        v -= G.T @ np.linalg.solve(G @ G.T, G @ v)                  # Q̇ = Ṙ = 0
-        ek = rng.uniform() * budget
-        zd = v * math.sqrt(2 * ek / (2 * fr.kinetic_energy(z, v, P)))
-        break
-    else:
-        raise ValueError(f"sample {i}: no state with V(0) <= {spec.delta}^2 within r = {spec.r} after {max_tries} tries")
-    row = {"run_id": i, "seed": spec.seed, "tries": tries, "h": h, "c": c, "beta": beta,
-           "V0": float(fr.kinetic_energy(z, zd, P) + pot), "dz_norm": float(np.linalg.norm(z - z0)),
-           "theta0": float(z[3]), "thetad0": float(zd[3]), "Y0": Y}
-    row.update({f"q0_{j + 1}": float(z[j]) for j in range(3)})
-    row.update({f"qd0_{j + 1}": float(zd[j]) for j in range(3)})
-    row.update({f"plant_m{j + 1}": float(P.m[j]) for j in range(3)})
-    row.update({f"plant_l{j + 1}": float(P.l[j]) for j in range(3)})
-    row["plant_I"] = float(P.I_obj)
-    return row
-
-
-def _finger_scenario_of(spec: MonteCarloSpec, row: dict):
-    base = spec.base
-    plant = dict(base.plant)
-    plant.update({f"m{j}": row[f"plant_m{j}"] for j in (1, 2, 3)})
-    plant.update({f"l{j}": row[f"plant_l{j}"] for j in (1, 2, 3)})
-    plant["I"] = row["plant_I"]
-    ctl = replace(base.controller, c=row["c"], beta=row["beta"])
-    h = row["h"]
-    n = max(1, round(base.horizon / h))
-    return replace(base, name=f"{spec.name}#{row['run_id']}", controller=ctl, plant=plant, step=h,
-                   horizon=n * h, record_every=max(1, round(base.record_every * base.step / h)),
-                   q0=tuple(row[f"q0_{j}"] for j in (1, 2, 3)), qd0=tuple(row[f"qd0_{j}"] for j in (1, 2, 3)),
-                   theta0=row["theta0"], thetad0=row["thetad0"])
+    return _system(spec).scenario_of(spec, row)
 
 
 # --------------------------------------------------------------------------------------
@@ -314,7 +148,11 @@ def run_sample(runner, spec: MonteCarloSpec, row: dict, overrides: dict | None =
 
 
 def batchable(spec: MonteCarloSpec) -> bool:
-    return spec.batch_size > 1 and spec.base.controller.law == "eq5" and spec.step_range is None
+    """Whether the study's runs go in lockstep batches (the system says when its law allows it)."""
+    from . import system as systems
+
+    sys_ = systems.of(spec.base)
+    return spec.batch_size > 1 and sys_.batch is not None and bool(sys_.batchable(spec))
 
 
 def run_chunk(runner, spec: MonteCarloSpec, rows: list[dict], overrides: dict | None = None) -> list[dict]:
@@ -326,7 +164,7 @@ def run_chunk(runner, spec: MonteCarloSpec, rows: list[dict], overrides: dict | 
     return [_result_row(runner, s, row, r, overrides) for s, row, r in zip(scen, rows, results)]
 
 
-def _result_row(runner, s: Scenario, row: dict, r, overrides) -> dict:
+def _result_row(runner, s: ScenarioBase, row: dict, r, overrides) -> dict:
     from .checks import run_checks, thresholds_for
 
     th = thresholds_for(s, overrides)
@@ -528,10 +366,19 @@ def _run_local(spec, rows, fmu_dir, workers, overrides, on_result):
 _WORKER_SANDBOX = {}
 
 
-def _dask_task(spec, chunk, fmu_dir, overrides):
-    """Runs on a Dask worker: one sandbox per worker process, reused between tasks."""
+def _dask_task(system_paths, payload):
+    """Runs on a Dask worker: one sandbox per worker process, reused between tasks.
+
+    The task arrives as a pickle of (spec, chunk, fmu_dir, overrides) beside the paths of
+    the systems loaded by path, which the worker imports before it unpickles the spec.
+    """
+    import pickle
+
+    from . import system as systems
     from .sandbox import Sandbox
 
+    systems.preload(system_paths)
+    spec, chunk, fmu_dir, overrides = pickle.loads(payload)
     box = _WORKER_SANDBOX.get(fmu_dir)
     if box is None:
         box = _WORKER_SANDBOX[fmu_dir] = Sandbox(fmu_dir)
@@ -541,8 +388,13 @@ def _dask_task(spec, chunk, fmu_dir, overrides):
 def _run_dask(spec, rows, fmu_dir, scheduler, overrides, on_result):
     from distributed import Client, as_completed
 
+    import pickle
+
+    from . import system as systems
+
+    paths = systems.loaded_paths()
     with Client(scheduler, timeout="30s") as client:
-        futures = {client.submit(_dask_task, spec, chunk, str(fmu_dir), overrides, pure=False,
+        futures = {client.submit(_dask_task, paths, pickle.dumps((spec, chunk, str(fmu_dir), overrides)), pure=False,
                                  key=f"{spec.name}-{spec.seed}-{chunk[0]['run_id']}-{time.time_ns()}"): chunk
                    for chunk in _chunks(spec, rows)}
         for fut in as_completed(futures):

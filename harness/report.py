@@ -20,12 +20,12 @@ import numpy as np
 
 from .checks import CheckResult, _num
 from .cosim import RunResult
-from .scenario import Scenario
+from .scenario import ScenarioBase
 
 
 @dataclass(frozen=True)
 class RunRecord:
-    scenario: Scenario
+    scenario: ScenarioBase
     result: RunResult
     checks: tuple[CheckResult, ...]
 
@@ -75,38 +75,30 @@ def _fig_to_file(fig, path: Path) -> Path:
 
 
 def study_plots(rep: StudyReport, out: Path, max_runs: int = 12) -> list[tuple[str, Path]]:
-    """x, y, λ and E over time for the study's runs (the first ``max_runs``)."""
+    """The plots of each system in the study (its ``plots``), over its first ``max_runs`` runs."""
+    from . import system as systems
+
+    runs = [r for r in rep.runs if len(r.result.t) > 1]
+    by_system: dict[str, list[RunRecord]] = {}
+    for r in runs:
+        by_system.setdefault(systems.of(r.scenario).name, []).append(r)
+    figs = []
+    for name, recs in by_system.items():
+        figs += systems.get(name).plots(recs[:max_runs], out)
+    return figs
+
+
+def pyplot():
+    """matplotlib's pyplot on the Agg backend (reports are written without a display)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    runs = [r for r in rep.runs if len(r.result.t) > 1][:max_runs]
-    if not runs:
-        return []
-    out_plots = []
-    fingers = [r for r in runs if getattr(r.scenario, "system", "") == "finger"]
-    if fingers:
-        out_plots.append(_finger_plots(plt, fingers, out))
-    runs = [r for r in runs if getattr(r.scenario, "system", "") != "finger"]
-    if not runs:
-        return out_plots
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
-    for rec in runs:
-        r, s = rec.result, rec.scenario
-        g = s.gains()
-        lab = s.name
-        axes[0, 0].plot(r.t, r["x"] - g.x_d[0], label=lab)
-        axes[0, 1].plot(r.t, r["y"] - g.x_d[1], label=lab)
-        axes[1, 0].plot(r.t, r["lambda"], label=lab)
-        E = r["Ekin"] + 0.5 * g.k * ((r["x"] - g.x_d[0]) ** 2 + (r["y"] - g.x_d[1]) ** 2)
-        axes[1, 1].semilogy(r.t, np.maximum(E, 1e-16), label=lab)
-    path = _finish_grid(plt, fig, axes, ("x − x_d [m]", "y − y_d [m]", "λ [N]", "E of eq (8) [J]"),
-                        out / "study_signals.png")
-    return [("Pen position error, constraint force and the Lyapunov-like function E of each run", path)] + out_plots
+    return plt
 
 
-def _finish_grid(plt, fig, axes, titles, path: Path) -> Path:
+def finish_grid(plt, fig, axes, titles, path: Path) -> Path:
     """Titles, time axes and grids of a 2×2 signal figure (zero line on the force plot), saved."""
     for ax, t in zip(axes.ravel(), titles):
         ax.set_title(t)
@@ -118,27 +110,6 @@ def _finish_grid(plt, fig, axes, titles, path: Path) -> Path:
     _fig_to_file(fig, path)
     plt.close(fig)
     return path
-
-
-def _finger_plots(plt, runs, out: Path) -> tuple[str, Path]:
-    """θ, Y, f (with λ dashed) and V (eq 27) / V0 (eq 30) of the finger runs."""
-    from .checks import finger_V
-
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
-    for rec in runs:
-        r, s = rec.result, rec.scenario
-        lab = s.name
-        line, = axes[0, 0].plot(r.t, r["theta"], label=lab)
-        if s.gains().beta:
-            axes[0, 0].axhline(s.gains().theta_d, color=line.get_color(), lw=0.6, ls=":")
-        axes[0, 1].plot(r.t, r["Y"] * 1e3, label=lab)
-        axes[1, 0].plot(r.t, r["f"], color=line.get_color(), label=lab)
-        axes[1, 0].plot(r.t, r["lambda"], color=line.get_color(), ls="--", lw=0.8)
-        axes[1, 1].semilogy(r.t, np.maximum(finger_V(r, s), 1e-16), label=lab)
-    path = _finish_grid(plt, fig, axes, ("θ [rad] (dotted: θ_d)", "Y [mm]", "f [N] (dashed: λ [N])",
-                                         "V of eq (27) / V0 of eq (30) [J]"), out / "finger_signals.png")
-    return ("Finger: object angle, contact position, contact forces and the Lyapunov-like function of each run",
-            path)
 
 
 CSS = """
@@ -210,20 +181,14 @@ def write_report(rep: StudyReport, out: Path) -> Path:
                      f"<td><a href='{links[r.scenario.name]}'>CSV</a></td></tr>")
     parts.append("</table>")
     parts.append("<p class='small'>Cells show the verdict and the metric; hover for the message, threshold and "
-                 "where the worst value occurred. Checks: <b>run</b> reached the horizon; <b>lyapunov</b> E of eq (8) "
-                 "non-increasing (max rise / E(0)) and the identity of eq (7); <b>m1</b> convergence to M1 (eq 10); "
-                 "<b>constraint</b> max |φ|; <b>contact</b> min λ &gt; 0; <b>nullspace</b> share of joint motion in "
-                 "the null space of [J_x; J_φ]; <b>stability</b> poles of the loop linearised at the final state. "
-                 "Finger runs (Section 3): <b>lyapunov</b> V of eq (27), or V0 of eq (30) under eq (29), "
-                 "non-increasing with dV/dt = −q̇ᵀCq̇; <b>posture</b> θ → θ_d, Y → 0, f → f_d (eq 24); "
-                 "<b>rest</b> the object stops (eq 29); <b>constraint</b> max |Q|, |R|; <b>rolling</b> slip speed "
-                 "of the contact points, computed from the kinematics, not from R; <b>contact</b> min f &gt; 0 "
-                 "(the finger would lift off otherwise); <b>friction</b> the friction coefficient max |λ|/f the "
-                 "rolling contact needs.</p>")
-    if any(getattr(r.scenario, "system", "") == "finger" and r.scenario.gains().beta == 0 for r in rep.runs):
-        parts.append("<p class='small'>Under the stopping control of eq (29), V0 of eq (30) has no term in θ: it is "
-                     "not positive definite on the constraint manifold M4 of eq (28), so its decrease shows that "
-                     "the object comes to rest, not that it reaches any particular angle.</p>")
+                 "where the worst value occurred.</p>")
+    from . import system as systems
+
+    seen: dict[str, list[RunRecord]] = {}
+    for r in rep.runs:
+        seen.setdefault(systems.of(r.scenario).name, []).append(r)
+    for name, recs in seen.items():
+        parts += [f"<p class='small'>{html.escape(n)}</p>" for n in systems.get(name).notes(recs)]
     if rep.notes:
         parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in rep.notes) + "</ul>")
     for caption, path in figures:

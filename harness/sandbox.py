@@ -155,7 +155,10 @@ def _main(fmu_dir: str) -> None:
     sys.stdout = sys.stderr
     proto_in = sys.stdin.buffer
     tempfile.tempdir = os.environ.get("TMPDIR") or None
+    from . import system as systems
     from .study import Runner
+
+    systems.preload()          # systems the parent loaded by path, before any task is unpickled
 
     runner = Runner(fmu_dir)
     try:

@@ -1,75 +1,53 @@
-"""Scenario files: gains, targets, initial state and run settings in plain TOML.
+"""Scenario files: one closed-loop run (or a sweep of runs) of a system, in plain TOML.
 
-A scenario describes one closed-loop run, or a sweep of runs when it has a ``[sweep]``
-table (each key a dotted path, each value a list; runs are the cartesian product).
-Unknown keys, wrong types and out-of-range values raise
-:class:`~harness.errors.ScenarioError` naming the file and the key.
-
-Example (``scenarios/handwriting_eq5.toml``)::
-
-    name = "handwriting_eq5"
-    model = "HandwritingRobot"
-    horizon = 5.0
-    step = 1e-4
-    [controller]
-    law = "eq5"
-    k = 15.0
+A scenario names its system by ``model`` (the model of a registered system) or by
+``system`` (a registered name, or a path to a system folder, relative to the file); the
+system's scenario class is the schema (:mod:`harness.system`). A ``[sweep]`` table (each key
+a dotted path, each value a list) makes the cartesian product of runs. Unknown keys, wrong
+types and out-of-range values raise :class:`~harness.errors.ScenarioError` naming the file
+and the key.
 """
 from __future__ import annotations
 
 import itertools
 import math
 import tomllib
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any, ClassVar
 
-from .controller import QD, AdaptiveController, Controller, Eq5Controller, HandwritingGains, Q
 from .errors import ScenarioError
-from .finger import STATES, Eq24Controller, FingerGains, FingerModel
-from .kinematics import ArmModel
 
-#: CONVENTIONS.md initial posture (pen at (0, 0.0912, 0) m, pen link vertical)
-Q0 = (0.0, -1.221719190373, -1.593618307854, -0.326255155362)
-LAWS = ("eq5", "adaptive")
-FAULTS = ("none", "flip_damping", "drop_gravity")
-#: CONVENTIONS.md finger posture: θ = 0, tip on the surface at Y = 0.005 m, ψ3 = π/2
-FINGER_Q0 = (-0.28244608, 0.98468568, 0.86855672)
-FINGER_LAWS = ("eq24", "eq29")
-FINGER_FAULTS = ("none", "flip_damping")
+__all__ = ["ScenarioBase", "parse_scenario", "load_scenario"]
 
 
-@dataclass(frozen=True)
-class ControllerSpec:
-    """Controller of the handwriting robot: eq (5) or the adaptive law (36), (37)."""
+class ScenarioBase:
+    """What every system's scenario class shares: sweeps, joint start values, validation.
 
-    SIZES: ClassVar[dict] = {"x_d": 2, "target_offset": 2, "l": 4, "m": 4, "theta_hat0": 3}
-    LAWS: ClassVar[tuple] = LAWS
-    FAULTS: ClassVar[tuple] = FAULTS
+    A system's scenario is a frozen dataclass deriving from this class, with the fields
+    ``name``, ``model``, ``description``, ``fmu``, ``fmi_version``, ``interface``, ``horizon``,
+    ``step``, ``tolerance``, ``record_every``, ``controller``, ``plant``, ``bounds``,
+    ``thresholds``, ``sweep`` and ``source``, its own initial state, and the class variables
 
-    law: str = "eq5"
-    k: float = 15.0
-    c: float = 0.02
-    lambda_d: float = 0.5
-    #: x_d = x(q0) + target_offset (Table 4: +0.03 m in x and y); ignored when x_d is given
-    target_offset: tuple[float, float] = (0.03, 0.03)
-    x_d: tuple[float, float] | None = None
-    gamma: float = 500.0
-    alpha: float = 50.0
-    #: Θ̂(0) as a fraction of the nominal Θ (1.0 = exact, 0.8, 0 = none) or three numbers
-    theta_hat0: float | tuple[float, float, float] = 1.0
-    #: nominal model of the controller (Table 1 unless given)
-    l: tuple[float, float, float, float] = ArmModel.l
-    m: tuple[float, float, float, float] = ArmModel.m
-    g0: float = 9.81
-    #: deliberate fault for self-tests of the checks: "none", "flip_damping", "drop_gravity"
-    fault: str = "none"
+    - ``system``: the name of its :class:`~harness.system.System`;
+    - ``SIZES``: fixed lengths of list fields; ``INITIAL``: keys of the ``[initial]`` table;
+    - ``POSITIVE``, ``NONNEG``: fields that must be > 0 or ≥ 0; ``CHOICES``: allowed strings.
 
+    and the methods ``make_controller()``, ``start_values()``, ``state_names()``.
+    """
 
-class _ScenarioBase:
-    """What the scenarios of both systems share: sweeps and the joint start values."""
+    system: ClassVar[str] = ""
+    SIZES: ClassVar[dict] = {}
+    INITIAL: ClassVar[dict] = {}
+    POSITIVE: ClassVar[set] = set()
+    NONNEG: ClassVar[set] = set()
+    CHOICES: ClassVar[dict] = {}
 
-    def _joint_start_values(self) -> dict[str, float]:
+    def validate(self) -> None:
+        """Raise :class:`ScenarioError` when the run cannot be meaningful (nothing by default)."""
+
+    def joint_start_values(self) -> dict[str, float]:
+        """``q[i]``, ``qd[i]`` start values from ``q0`` and ``qd0``."""
         vals = {f"q[{i + 1}]": float(v) for i, v in enumerate(self.q0)}
         vals.update({f"qd[{i + 1}]": float(v) for i, v in enumerate(self.qd0)})
         return vals
@@ -90,165 +68,8 @@ class _ScenarioBase:
         return runs
 
 
-@dataclass(frozen=True)
-class Scenario(_ScenarioBase):
-    """One closed-loop run of the handwriting robot (or, with ``sweep``, a family of runs)."""
 
-    SIZES: ClassVar[dict] = {"q0": 4, "qd0": 4}
-    INITIAL: ClassVar[dict] = {"q": "q0", "qd": "qd0"}
-    system: ClassVar[str] = "handwriting"
-
-    name: str
-    model: str = "HandwritingRobot"
-    description: str = ""
-    #: a plant FMU exported by another tool, used instead of building ``model`` (path relative
-    #: to the scenario file); its variables must carry the model's names
-    fmu: str = ""
-    fmi_version: int = 2
-    interface: str = "CS"
-    horizon: float = 5.0
-    step: float = 1e-4
-    tolerance: float | None = None
-    record_every: int = 10
-    controller: ControllerSpec = field(default_factory=ControllerSpec)
-    q0: tuple[float, ...] = Q0
-    qd0: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
-    plant: dict[str, float] = field(default_factory=dict)
-    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
-    thresholds: dict[str, float] = field(default_factory=dict)
-    sweep: dict[str, tuple] = field(default_factory=dict)
-    source: str = ""
-
-    # -- derived ------------------------------------------------------------------------
-    def target(self) -> tuple[float, float]:
-        cs = self.controller
-        if cs.x_d is not None:
-            return tuple(cs.x_d)
-        x0 = ArmModel(l=cs.l, m=cs.m, g0=cs.g0).position(self.q0)
-        return (float(x0[0] + cs.target_offset[0]), float(x0[1] + cs.target_offset[1]))
-
-    def gains(self) -> HandwritingGains:
-        cs = self.controller
-        model = self.arm_model()
-        th = cs.theta_hat0
-        theta0 = tuple(float(v) for v in (model.theta * th if isinstance(th, (int, float)) else th))
-        return HandwritingGains(k=cs.k, c=cs.c, lambda_d=cs.lambda_d, x_d=self.target(), gamma=cs.gamma,
-                                alpha=cs.alpha, theta_hat0=theta0)
-
-    def arm_model(self) -> ArmModel:
-        cs = self.controller
-        return ArmModel(l=tuple(cs.l), m=tuple(cs.m), g0=cs.g0)
-
-    def make_controller(self) -> Controller:
-        cls = Eq5Controller if self.controller.law == "eq5" else AdaptiveController
-        return cls(gains=self.gains(), model=self.arm_model(), fault=self.controller.fault)
-
-    def start_values(self) -> dict[str, float]:
-        vals = self._joint_start_values()
-        vals.update(self.plant)
-        return vals
-
-    def state_names(self) -> tuple[str, ...]:
-        return Q + QD
-
-    def validate(self) -> None:
-        """Raise :class:`ScenarioError` when the run cannot be meaningful (nothing to check here)."""
-
-
-@dataclass(frozen=True)
-class FingerControllerSpec:
-    """Controller of the finger: eq (24), or eq (29) (the same with β = 0)."""
-
-    SIZES: ClassVar[dict] = {"l": 3}
-    LAWS: ClassVar[tuple] = FINGER_LAWS
-    FAULTS: ClassVar[tuple] = FINGER_FAULTS
-
-    law: str = "eq24"
-    c: float = 0.005
-    f_d: float = 0.5
-    beta: float = 0.5
-    theta_d: float = 0.2
-    #: nominal model of the controller (CONVENTIONS.md unless given)
-    l: tuple[float, float, float] = FingerModel.l
-    r: float = FingerModel.r
-    #: deliberate fault for self-tests of the checks: "none", "flip_damping"
-    fault: str = "none"
-
-
-@dataclass(frozen=True)
-class FingerScenario(_ScenarioBase):
-    """One closed-loop run of the finger and the pivoted object (Section 3).
-
-    The plant's c0 (eq 18) is set from the initial state so that R = 0 at t = 0, unless the
-    ``[plant]`` table gives it.
-    """
-
-    SIZES: ClassVar[dict] = {"q0": 3, "qd0": 3}
-    INITIAL: ClassVar[dict] = {"q": "q0", "qd": "qd0", "theta": "theta0", "thetad": "thetad0"}
-    system: ClassVar[str] = "finger"
-
-    name: str
-    model: str = "FingerObject"
-    description: str = ""
-    #: a plant FMU exported by another tool, used instead of building ``model`` (path relative
-    #: to the scenario file); its variables must carry the model's names
-    fmu: str = ""
-    fmi_version: int = 2
-    interface: str = "CS"
-    horizon: float = 60.0
-    step: float = 1e-3
-    tolerance: float | None = None
-    record_every: int = 10
-    controller: FingerControllerSpec = field(default_factory=FingerControllerSpec)
-    q0: tuple[float, ...] = FINGER_Q0
-    qd0: tuple[float, ...] = (0.0, 0.0, 0.0)
-    theta0: float = 0.0
-    thetad0: float = 0.0
-    plant: dict[str, float] = field(default_factory=dict)
-    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
-    thresholds: dict[str, float] = field(default_factory=dict)
-    sweep: dict[str, tuple] = field(default_factory=dict)
-    source: str = ""
-
-    def gains(self) -> FingerGains:
-        cs = self.controller
-        return FingerGains(c=cs.c, f_d=cs.f_d, beta=0.0 if cs.law == "eq29" else cs.beta, theta_d=cs.theta_d)
-
-    def controller_model(self) -> FingerModel:
-        return FingerModel(l=tuple(self.controller.l), r=self.controller.r)
-
-    def plant_model(self) -> FingerModel:
-        """The plant's geometry (FMU defaults = CONVENTIONS.md, overridden by ``[plant]``)."""
-        p, d = self.plant, FingerModel()
-        return FingerModel(l=tuple(p.get(f"l{i}", d.l[i - 1]) for i in (1, 2, 3)), r=p.get("r", d.r),
-                           l_obj=p.get("l", d.l_obj), O_m=(p.get("xm", d.O_m[0]), p.get("ym", d.O_m[1])))
-
-    def make_controller(self) -> Controller:
-        return Eq24Controller(gains=self.gains(), model=self.controller_model(), fault=self.controller.fault)
-
-    def start_values(self) -> dict[str, float]:
-        vals = self._joint_start_values()
-        vals.update({"theta": float(self.theta0), "thetad": float(self.thetad0),
-                     "c0": self.plant_model().rolling_constant(self.q0, self.theta0)})   # R(0) = 0, eq (18)
-        vals.update(self.plant)
-        return vals
-
-    def state_names(self) -> tuple[str, ...]:
-        return STATES
-
-    def validate(self) -> None:
-        """The initial state must put the tip on the surface: |Q(q0, θ0)| ≤ 1e-6 m (eq 15)."""
-        Qv, _, _ = self.plant_model().contact(self.q0, self.theta0)
-        if not abs(Qv) <= 1e-6:
-            raise ScenarioError(f"{self.source}: {self.name}: the initial state is not on the contact: "
-                                f"Q(q0, theta0) = {Qv:.3g} m (eq 15 needs Q = 0)")
-
-
-#: scenario class of each plant model
-SYSTEMS = {"HandwritingRobot": Scenario, "FingerObject": FingerScenario}
-
-
-def _set_path(s: Scenario, key: str, val, src: str) -> Scenario:
+def _set_path(s: ScenarioBase, key: str, val, src: str) -> ScenarioBase:
     if key.startswith("controller."):
         sub = key.split(".", 1)[1]
         ccls = type(s.controller)
@@ -268,8 +89,8 @@ def _number(v, src, key) -> float:
     return float(v)
 
 
-_POSITIVE = {"horizon", "step", "tolerance", "k", "c", "gamma", "alpha", "g0", "f_d", "r"}
-_NONNEG = {"lambda_d", "beta"}
+#: fields every scenario shares that must be positive
+_POSITIVE = {"horizon", "step", "tolerance"}
 
 
 def _check_field(cls, name: str, v: Any, src: str, key: str):
@@ -277,8 +98,10 @@ def _check_field(cls, name: str, v: Any, src: str, key: str):
     f = fields_by_name(cls)[name]
     typ = str(f.type)
     sizes = getattr(cls, "SIZES", {})
+    positive = _POSITIVE | getattr(cls, "POSITIVE", set())
+    nonneg = getattr(cls, "NONNEG", set())
     if typ.startswith("tuple") or name in sizes:
-        if name == "theta_hat0" and not isinstance(v, list):
+        if typ.startswith("float") and not isinstance(v, list):      # a number or a list (e.g. theta_hat0)
             return _number(v, src, key)
         if v is None and "None" in typ:
             return None
@@ -288,7 +111,7 @@ def _check_field(cls, name: str, v: Any, src: str, key: str):
         if n is not None and len(v) != n:
             raise ScenarioError(f"{src}: {key} must have {n} numbers, got {len(v)}")
         vals = tuple(_number(x, src, key) for x in v)
-        if name in ("l", "m") and min(vals) <= 0:
+        if name in positive and vals and min(vals) <= 0:
             raise ScenarioError(f"{src}: {key} must be positive")
         return vals
     if "int" in typ and "float" not in typ:
@@ -303,18 +126,17 @@ def _check_field(cls, name: str, v: Any, src: str, key: str):
         if v is None and "None" in typ:
             return None
         x = _number(v, src, key)
-        if name in _POSITIVE and x <= 0:
+        if name in positive and x <= 0:
             raise ScenarioError(f"{src}: {key} must be positive, got {v!r}")
-        if name in _NONNEG and x < 0:
+        if name in nonneg and x < 0:
             raise ScenarioError(f"{src}: {key} must not be negative, got {v!r}")
         return x
     if "str" in typ:
         if not isinstance(v, str):
             raise ScenarioError(f"{src}: {key} must be a string, got {v!r}")
-        if name == "law" and v not in cls.LAWS:
-            raise ScenarioError(f"{src}: {key} must be one of {', '.join(cls.LAWS)}, got {v!r}")
-        if name == "fault" and v not in cls.FAULTS:
-            raise ScenarioError(f"{src}: {key} must be one of {', '.join(cls.FAULTS)}, got {v!r}")
+        choices = getattr(cls, "CHOICES", {}).get(name)
+        if choices is not None and v not in choices:
+            raise ScenarioError(f"{src}: {key} must be one of {', '.join(choices)}, got {v!r}")
         if name == "interface" and v not in ("CS", "ME"):
             raise ScenarioError(f"{src}: {key} must be 'CS' or 'ME', got {v!r}")
         return v
@@ -325,20 +147,40 @@ def fields_by_name(cls) -> dict:
     return {f.name: f for f in fields(cls)}
 
 
-def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
-    """Build a :class:`Scenario` from parsed TOML data, checking every key."""
+def parse_scenario(data: dict, source: str = "<scenario>") -> ScenarioBase:
+    """Build the scenario of its system from parsed TOML data, checking every key.
+
+    The system is the one named by ``system`` (a registered name, or a folder or ``.py``
+    file relative to ``source``) or, without it, the registered system of ``model``.
+    """
+    from . import system as systems
+
     if not isinstance(data, dict):
         raise ScenarioError(f"{source}: a scenario must be a table")
     if "name" not in data:
         raise ScenarioError(f"{source}: missing key 'name'")
-    model = data.get("model", "HandwritingRobot")
-    if not isinstance(model, str) or model not in SYSTEMS:
-        import difflib
-
-        close = difflib.get_close_matches(str(model), list(SYSTEMS), n=3, cutoff=0.5)
-        raise ScenarioError(f"{source}: model: unknown model {model!r}; known: {', '.join(sorted(SYSTEMS))}"
-                            + (f" (closest: {', '.join(close)})" if close else ""))
-    cls = SYSTEMS[model]
+    data = dict(data)
+    named = data.pop("system", None)
+    if named is not None:
+        if not isinstance(named, str) or not named:
+            raise ScenarioError(f"{source}: system must be a system name or a path, got {named!r}")
+        if named in systems.registry() and "/" not in named and named != ".":
+            sys_ = systems.get(named)
+        else:
+            base = Path(source).parent if not source.startswith("<") else Path.cwd()
+            sys_ = systems.load_path(base / named, source)
+        data.setdefault("model", sys_.model)
+        if data["model"] != sys_.model:
+            raise ScenarioError(f"{source}: model {data['model']!r} is not the model of system {sys_.name!r} "
+                                f"({sys_.model!r})")
+    else:
+        if "model" not in data:
+            raise ScenarioError(f"{source}: missing key 'model' (or 'system'): the scenario must name its plant")
+        model = data["model"]
+        if not isinstance(model, str):
+            raise ScenarioError(f"{source}: model must be a string, got {model!r}")
+        sys_ = systems.by_model(model, source)
+    cls = sys_.scenario
     ccls = fields_by_name(cls)["controller"].default_factory
     top = {f.name for f in fields(cls)} - {"source"} - set(cls.INITIAL.values())
     allowed = top | {"initial"}
@@ -400,7 +242,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     return s
 
 
-def load_scenario(path) -> Scenario:
+def load_scenario(path) -> ScenarioBase:
     """Read and check a TOML scenario file."""
     path = Path(path)
     try:

@@ -6,14 +6,14 @@ from pathlib import Path
 
 from .cosim import Binding, RunResult, bind, simulate
 from .fmu import FMU, Instance
-from .scenario import Scenario
+from .scenario import ScenarioBase
 
 
 @dataclass(frozen=True)
 class Run:
     """A scenario and what came of it."""
 
-    scenario: Scenario
+    scenario: ScenarioBase
     result: RunResult
 
 
@@ -32,7 +32,7 @@ class Runner:
             self._fmus[key] = FMU(self.fmu_dir / f"fmi{version}" / f"{model}.fmu")
         return self._fmus[key]
 
-    def fmu_of(self, s: Scenario) -> FMU:
+    def fmu_of(self, s: ScenarioBase) -> FMU:
         """The plant of ``s``: its foreign ``fmu`` when it names one, else the built model."""
         if not s.fmu:
             return self.fmu(s.model, s.fmi_version)
@@ -42,17 +42,17 @@ class Runner:
         return self._fmus[key]
 
     @staticmethod
-    def _key(s: Scenario, *rest) -> tuple:
+    def _key(s: ScenarioBase, *rest) -> tuple:
         return (s.fmu or s.model, s.fmi_version, *rest)
 
-    def instance(self, s: Scenario) -> Instance:
+    def instance(self, s: ScenarioBase) -> Instance:
         key = self._key(s, s.interface)
         if key not in self._instances:
             self._instances[key] = self.fmu_of(s).instantiate(s.interface, s.name)
             self.instantiations += 1
         return self._instances[key]
 
-    def run(self, s: Scenario, record: tuple[str, ...] | None = None) -> RunResult:
+    def run(self, s: ScenarioBase, record: tuple[str, ...] | None = None) -> RunResult:
         controller = s.make_controller()
         fmu = self.fmu_of(s)
         binding: Binding = bind(fmu, controller, record)
@@ -60,7 +60,7 @@ class Runner:
                         start_values=s.start_values(), tolerance=s.tolerance,
                         record_every=s.record_every, bounds=s.bounds)
 
-    def linearize(self, s: Scenario, controller, x):
+    def linearize(self, s: ScenarioBase, controller, x):
         """Linearise the closed loop of ``s`` at state ``x`` on a cached ME instance."""
         from .linearize import linearize
 
@@ -72,7 +72,7 @@ class Runner:
         inst.reset()
         return linearize(self.fmu_of(s), controller, x, s.start_values(), instance=inst)
 
-    def batch_instances(self, s: Scenario, n: int) -> list[Instance]:
+    def batch_instances(self, s: ScenarioBase, n: int) -> list[Instance]:
         """``n`` Co-Simulation instances of the scenario's FMU for lockstep runs (cached)."""
         out = []
         for i in range(n):
@@ -83,15 +83,19 @@ class Runner:
             out.append(self._instances[key])
         return out
 
-    def run_batch(self, scenarios: list[Scenario]) -> list[RunResult]:
-        """Eq (5) runs of one FMU in lockstep (see :mod:`harness.batch`)."""
+    def run_batch(self, scenarios: list[ScenarioBase]) -> list[RunResult]:
+        """Runs of one FMU in lockstep with the system's vectorised law (see :mod:`harness.batch`)."""
+        from . import system as systems
         from .batch import simulate_batch
 
         s0 = scenarios[0]
+        sys_ = systems.of(s0)
+        if sys_.batch is None:
+            raise ValueError(f"system {sys_.name!r} has no vectorised controller for lockstep batches")
         binding = bind(self.fmu_of(s0), s0.make_controller())
-        return simulate_batch(self.batch_instances(s0, len(scenarios)), binding, scenarios)
+        return simulate_batch(self.batch_instances(s0, len(scenarios)), binding, scenarios, sys_.batch(scenarios))
 
-    def run_all(self, scenario: Scenario) -> list[Run]:
+    def run_all(self, scenario: ScenarioBase) -> list[Run]:
         return [Run(s, self.run(s)) for s in scenario.expand()]
 
     def close(self) -> None:

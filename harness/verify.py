@@ -5,7 +5,7 @@ from pathlib import Path
 
 from .checks import run_checks, thresholds_for
 from .report import RunRecord, StudyReport, write_report
-from .scenario import Scenario, load_scenario
+from .scenario import ScenarioBase, load_scenario
 from .study import Run, Runner
 
 
@@ -20,11 +20,11 @@ def check_runs(runs: list[Run], runner: Runner, overrides: dict | None = None,
     return out
 
 
-def _isolated(runner: Runner, s: Scenario, overrides: dict | None) -> RunRecord:
+def _isolated(runner: Runner, s: ScenarioBase, overrides: dict | None) -> RunRecord:
     return check_runs([Run(s, runner.run(s))], runner, overrides)[0]
 
 
-def _crashed(s: Scenario, reason: str, overrides) -> RunRecord:
+def _crashed(s: ScenarioBase, reason: str, overrides) -> RunRecord:
     import numpy as np
 
     from .cosim import RunResult
@@ -35,7 +35,7 @@ def _crashed(s: Scenario, reason: str, overrides) -> RunRecord:
     return RunRecord(s, r, tuple(run_checks(r, s, th, linearizer=lambda *a: None)))
 
 
-def verify(name: str, scenarios: list[Scenario], fmu_dir: Path, out_dir: Path,
+def verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, out_dir: Path,
            overrides: dict | None = None, description: str = "", isolate: bool = False,
            timeout_s: float = 3600.0) -> StudyReport:
     """Run every scenario (sweeps expanded), check each run and write ``out_dir/name``.
@@ -65,5 +65,5 @@ def verify(name: str, scenarios: list[Scenario], fmu_dir: Path, out_dir: Path,
     return rep
 
 
-def load_all(paths) -> list[Scenario]:
+def load_all(paths) -> list[ScenarioBase]:
     return [load_scenario(p) for p in paths]

@@ -32,9 +32,10 @@ def test_unknown_model_is_refused(tmp_path):
 
 
 @pytest.mark.parametrize("body, words", [
-    ('name = "s"\nhorizon = "long"\n', ["horizon", "number"]),
-    ('name = "s"\n[controller]\nkk = 1.0\n', ["kk", "controller"]),
+    ('name = "s"\nmodel = "HandwritingRobot"\nhorizon = "long"\n', ["horizon", "number"]),
+    ('name = "s"\nmodel = "HandwritingRobot"\n[controller]\nkk = 1.0\n', ["kk", "controller"]),
     ('name = "s"\nhorizon = 1.0\n[[', ["not valid TOML"]),
+    ('name = "s"\nhorizon = 1.0\n', ["missing key 'model'"]),
 ])
 def test_bad_scenario_is_one_line(tmp_path, body, words):
     sc = tmp_path / "s.toml"

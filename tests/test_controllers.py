@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness.controller import AdaptiveController, Eq5Controller, HandwritingGains
-from harness.kinematics import ArmModel
+from harness.systems.handwriting.controllers import AdaptiveController, Eq5Controller, HandwritingGains
+from harness.systems.handwriting.kinematics import ArmModel
 from harness.reference import handwriting as hw
 
 RNG = np.random.default_rng(7)

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.controller import Controller, Eq5Controller, HandwritingGains
+from harness.controller import Controller
+from harness.systems.handwriting.controllers import Eq5Controller, HandwritingGains
 from harness.cosim import bind, simulate
 from harness.errors import BindingError, ScenarioError
 from harness.fmu import FMU
@@ -168,5 +169,5 @@ def test_scenario_files_are_checked(tmp_path):
         with pytest.raises(ScenarioError) as info:
             load_scenario(p)
         assert words in str(info.value) and str(p) in str(info.value), str(info.value)
-    s = parse_scenario({"name": "x", "sweep": {"controller.k": [5.0, 10.0]}})
+    s = parse_scenario({"name": "x", "model": "HandwritingRobot", "sweep": {"controller.k": [5.0, 10.0]}})
     assert [r.controller.k for r in s.expand()] == [5.0, 10.0]

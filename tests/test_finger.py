@@ -15,12 +15,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.checks import finger_V, run_checks, slip_velocities, thresholds_for
+from harness.checks import run_checks, thresholds_for
+from harness.systems.finger.checks import finger_V, slip_velocities
 from harness.errors import ScenarioError
-from harness.finger import FingerModel, STATES
+from harness.systems.finger.controllers import FingerModel, STATES
 from harness.fmu import FMU
 from harness.reference import finger as fr
-from harness.scenario import FingerScenario, load_scenario, parse_scenario
+from harness.scenario import load_scenario, parse_scenario
+from harness.systems.finger.scenario import FingerScenario
 from harness.study import Runner
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -18,7 +18,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_scenario_fmu_key_is_relative_to_the_scenario(tmp_path):
-    s = parse_scenario({"name": "x", "fmu": "plants/P.fmu"}, str(tmp_path / "s.toml"))
+    s = parse_scenario({"name": "x", "model": "HandwritingRobot", "fmu": "plants/P.fmu"},
+                       str(tmp_path / "s.toml"))
     assert s.fmu == str(tmp_path / "plants" / "P.fmu")
 
 

@@ -153,42 +153,6 @@ def test_kill_9_and_restart_loses_and_duplicates_nothing(fmu_dir, tmp_path):
     pd.testing.assert_frame_equal(got[COMPARE], want[COMPARE])
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@pytest.fixture(scope="module")
-def dask_cluster(tmp_path_factory):
-    """A real dask-scheduler and two dask-worker processes on 127.0.0.1."""
-    port = _free_port()
-    addr = f"tcp://127.0.0.1:{port}"
-    logs = tmp_path_factory.mktemp("dask")
-    bindir = Path(sys.executable).parent
-    env = dict(os.environ)              # default Dask settings: workers run as daemons
-    dask = str(bindir / "dask")
-    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                               "--no-dashboard"], stdout=open(logs / "s.log", "w"), stderr=subprocess.STDOUT, env=env)]
-    time.sleep(2)
-    for i in range(2):
-        procs.append(subprocess.Popen([dask, "worker", addr, "--nworkers", "1", "--nthreads", "1",
-                                       "--no-dashboard", "--name", f"w{i}"], stdout=open(logs / f"w{i}.log", "w"),
-                                      stderr=subprocess.STDOUT, env=env))
-    from distributed import Client
-
-    with Client(addr, timeout="60s") as c:
-        c.wait_for_workers(2, timeout=120)
-    yield addr
-    for p in procs[::-1]:
-        p.terminate()
-    for p in procs:
-        try:
-            p.wait(20)
-        except subprocess.TimeoutExpired:
-            p.kill()
-
-
 def test_dask_cluster_gives_the_same_results(fmu_dir, dask_cluster, local_results, tmp_path):
     _, local = local_results
     res = run_study(small_spec(), fmu_dir, tmp_path, scheduler=dask_cluster)

@@ -135,7 +135,7 @@ _ctl_keys = st.sampled_from(["law", "k", "c", "lambda_d", "x_d", "target_offset"
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.dictionaries(_keys, _values, max_size=6), st.dictionaries(_ctl_keys, _values, max_size=4))
 def test_scenario_parser_accepts_or_names_the_problem(top, ctl):
-    data = dict(top)
+    data = {"model": "HandwritingRobot", **top}     # a random "model" replaces the plant's name
     if ctl:
         data["controller"] = ctl
     try:

@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.checks import handwriting_checks, thresholds_for
+from harness.checks import thresholds_for
+from harness.systems.handwriting.checks import run_checks as handwriting_checks
 from harness.reference import handwriting as hw
 from harness.scenario import load_scenario
 from harness.study import Runner

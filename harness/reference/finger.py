@@ -1,6 +1,6 @@
 """Independent numpy/scipy model of the finger and the pivoted object (Section 3).
 
-Written apart from ``models/FingerObject.mo`` and from :mod:`harness.finger` so that the
+Written apart from ``models/FingerObject.mo`` and from :mod:`harness.systems.finger` so that the
 FMU, the harness's controller model and this reference can be compared:
 
 - joint coordinates throughout (the Modelica model uses absolute link angles);

@@ -11,11 +11,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ...linearize import critical_step, linearize, spectral_radius
+from ...scenario import load_scenario
+from ...study import Run, Runner
 from .checks import joints
 from .kinematics import ArmModel
-from .linearize import critical_step, linearize, spectral_radius
-from .scenario import Scenario, load_scenario
-from .study import Run, Runner
+from .scenario import Scenario
 
 STEPS_MS = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0)
 
@@ -146,7 +147,7 @@ def adaptive(runner: Runner, scenario: Scenario, out: Path) -> dict:
 def step_study(runner: Runner, base: Scenario, out: Path, horizon: float = 1.0) -> dict:
     """Error of x, y, λ against the continuous reference for h in STEPS_MS, and the h at
     which the sampled damping feedback loses stability (linearised at the final equilibrium)."""
-    from .reference import handwriting as ref
+    from ...reference import handwriting as ref
 
     plt = _plt()
     s0 = replace(base, horizon=horizon, record_every=1, sweep={})

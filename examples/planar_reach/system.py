@@ -1,0 +1,288 @@
+"""A user's system for the bench: a 3-joint planar arm reaching a point in the vertical plane.
+
+Written only against the bench's public API (``harness.system``, ``harness.scenario``,
+``harness.controller``, ``harness.checks``, ``harness.report``): adding it touched nothing
+in ``harness/``. A scenario names this folder with ``system = "."``.
+
+Plant ``PlanarReach.mo``: uniform rods (centre of mass at mid-length, inertia m l²/12),
+relative joint angles with q1 from +x, gravity g0 along −y, no joint friction.
+
+Law, the natural resolution of redundancy without the pen:
+u = g(q) − c q̇ − J_xᵀ k (x − x_d), with k = 50 N/m and c = 0.5 N m s/rad. With
+E = ½q̇ᵀHq̇ + ½k|x − x_d|², dE/dt = −c|q̇|², and the loop converges to the 1-D set of
+configurations with x = x_d at rest, leaving the redundant direction almost untouched.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+
+from harness import checks as C
+from harness.controller import Controller, DampingWork
+from harness.report import finish_grid, pyplot
+from harness.scenario import ScenarioBase
+from harness.system import System
+
+HERE = Path(__file__).resolve().parent
+Q = ("q[1]", "q[2]", "q[3]")
+QD = ("qd[1]", "qd[2]", "qd[3]")
+U = ("u[1]", "u[2]", "u[3]")
+Q0 = (1.2, -0.9, -0.6)
+
+
+@dataclass(frozen=True)
+class Arm3:
+    """The arm's nominal model in numpy: kinematics, H(q) from centre-of-mass Jacobians, g(q)."""
+
+    l: tuple[float, float, float] = (0.30, 0.25, 0.15)
+    m: tuple[float, float, float] = (1.2, 0.9, 0.4)
+    g0: float = 9.81
+
+    def tip(self, q) -> np.ndarray:
+        th = np.cumsum(q)
+        return np.array([np.dot(self.l, np.cos(th)), np.dot(self.l, np.sin(th))])
+
+    def jacobian(self, q) -> np.ndarray:
+        """J_x = ∂(x, y)/∂q, 2 × 3."""
+        th = np.cumsum(q)
+        lc, ls = np.array(self.l) * np.cos(th), np.array(self.l) * np.sin(th)
+        return np.array([-np.cumsum(ls[::-1])[::-1], np.cumsum(lc[::-1])[::-1]])
+
+    def _com_jacobians(self, q):
+        th = np.cumsum(q)
+        out = []
+        for i in range(3):
+            J = np.zeros((2, 3))
+            for j in range(i + 1):             # joint j moves every point beyond it
+                for k in range(j, i + 1):
+                    a = self.l[k] * (0.5 if k == i else 1.0)
+                    J[0, j] -= a * math.sin(th[k])
+                    J[1, j] += a * math.cos(th[k])
+            out.append(J)
+        return out
+
+    def inertia(self, q) -> np.ndarray:
+        """H(q) = Σ m_i J_ciᵀJ_ci + I_i j_iᵀj_i, j_i = (1, …, 1, 0, …) the angular rate of link i."""
+        H = np.zeros((3, 3))
+        for i, J in enumerate(self._com_jacobians(q)):
+            jw = np.array([1.0 if j <= i else 0.0 for j in range(3)])
+            H += self.m[i] * J.T @ J + self.m[i] * self.l[i] ** 2 / 12 * np.outer(jw, jw)
+        return H
+
+    def gravity(self, q) -> np.ndarray:
+        """g(q) = ∂P/∂q, P = Σ m_i g0 y_ci."""
+        return sum(self.m[i] * self.g0 * J[1] for i, J in enumerate(self._com_jacobians(q)))
+
+    def nullspace_projector(self, q) -> np.ndarray:
+        """I − J_x⁺J_x at each row of ``q`` (shape (n, 3, 3))."""
+        q = np.atleast_2d(q)
+        out = np.empty((len(q), 3, 3))
+        for i, qi in enumerate(q):
+            J = self.jacobian(qi)
+            out[i] = np.eye(3) - np.linalg.pinv(J) @ J
+        return out
+
+
+@dataclass(frozen=True)
+class ReachGains:
+    k: float = 50.0                                 #: task-space stiffness [N/m]
+    c: float = 0.5                                  #: joint damping [N m s/rad]
+    x_d: tuple[float, float] = (0.0, 0.0)           #: target of the tip [m]
+
+
+@dataclass
+class ReachController(DampingWork, Controller):
+    """u = g(q) − c q̇ − J_xᵀ k (x − x_d), with the measured tip position x."""
+
+    gains: ReachGains = field(default_factory=ReachGains)
+    model: Arm3 = field(default_factory=Arm3)
+    reads: tuple[str, ...] = Q + QD + ("x", "y")
+    writes: tuple[str, ...] = U
+    units: dict = field(default_factory=lambda: {**{n: "rad" for n in Q}, **{n: "rad/s" for n in QD},
+                                                 **{n: "N.m" for n in U}, "x": "m", "y": "m"})
+    signal_names: tuple[str, ...] = ("W_c",)        #: ∫ c q̇ᵀq̇ dt, the energy the damping took out
+    fault: str = "none"                             #: "flip_damping" for the checks' self-test
+    QD_SLICE = slice(3, 6)
+
+    def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
+        g = self.gains
+        q, qd, pos = y[0:3], y[3:6], y[6:8]
+        self._start(y)
+        c = -g.c if self.fault == "flip_damping" else g.c
+        return (self.model.gravity(q) - c * qd
+                - self.model.jacobian(q).T @ (g.k * (pos - np.asarray(g.x_d))))
+
+
+@dataclass(frozen=True)
+class ReachControllerSpec:
+    SIZES: ClassVar[dict] = {"target_offset": 2, "x_d": 2}
+    CHOICES: ClassVar[dict] = {"fault": ("none", "flip_damping")}
+    POSITIVE: ClassVar[set] = {"k", "c"}
+
+    k: float = 50.0
+    c: float = 0.5
+    #: x_d = x(q(0)) + target_offset; ignored when x_d is given
+    target_offset: tuple[float, float] = (0.10, -0.05)
+    x_d: tuple[float, float] | None = None
+    fault: str = "none"
+
+
+@dataclass(frozen=True)
+class ReachScenario(ScenarioBase):
+    """One run of the planar arm reaching x_d."""
+
+    system: ClassVar[str] = "planar_reach"
+    SIZES: ClassVar[dict] = {"q0": 3, "qd0": 3}
+    INITIAL: ClassVar[dict] = {"q": "q0", "qd": "qd0"}
+
+    name: str
+    model: str = "PlanarReach"
+    description: str = ""
+    fmu: str = ""
+    fmi_version: int = 2
+    interface: str = "CS"
+    horizon: float = 10.0
+    step: float = 1e-3
+    tolerance: float | None = None
+    record_every: int = 10
+    controller: ReachControllerSpec = field(default_factory=ReachControllerSpec)
+    q0: tuple[float, ...] = Q0
+    qd0: tuple[float, ...] = (0.0, 0.0, 0.0)
+    plant: dict[str, float] = field(default_factory=dict)
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    thresholds: dict[str, float] = field(default_factory=dict)
+    sweep: dict[str, tuple] = field(default_factory=dict)
+    source: str = ""
+
+    def arm(self) -> Arm3:
+        p, d = self.plant, Arm3()
+        return Arm3(l=tuple(p.get(f"l{i}", d.l[i - 1]) for i in (1, 2, 3)),
+                    m=tuple(p.get(f"m{i}", d.m[i - 1]) for i in (1, 2, 3)), g0=p.get("g0", d.g0))
+
+    def target(self) -> tuple[float, float]:
+        cs = self.controller
+        if cs.x_d is not None:
+            return tuple(cs.x_d)
+        x0 = Arm3().tip(np.asarray(self.q0))
+        return (float(x0[0] + cs.target_offset[0]), float(x0[1] + cs.target_offset[1]))
+
+    def gains(self) -> ReachGains:
+        return ReachGains(k=self.controller.k, c=self.controller.c, x_d=self.target())
+
+    def make_controller(self) -> Controller:
+        return ReachController(gains=self.gains(), fault=self.controller.fault)
+
+    def start_values(self) -> dict[str, float]:
+        return {**self.joint_start_values(), **self.plant}
+
+    def state_names(self) -> tuple[str, ...]:
+        return Q + QD
+
+
+# ---- checks: the bench's generic checks with this system's signals ----------------------------
+def energy(r, s: ReachScenario) -> np.ndarray:
+    """E = ½q̇ᵀHq̇ + ½k|x − x_d|²."""
+    g = s.gains()
+    return r["Ekin"] + 0.5 * g.k * ((r["x"] - g.x_d[0]) ** 2 + (r["y"] - g.x_d[1]) ** 2)
+
+
+def run_checks(r, s: ReachScenario, th: dict, linearizer=None) -> list:
+    out = [C.run_completed(r, s.horizon)]
+    names = ["lyapunov", "reach", "nullspace"] + (["stability"] if linearizer is not None else [])
+    if len(r.t) < 2:
+        return out + [C.failed(n, r) for n in names]
+    g = s.gains()
+    q, qd = r.stack(Q), r.stack(QD)
+    out.append(C.lyapunov(r.t, energy(r, s), C.damping_work(r, qd, np.zeros(3)), th, label="E", sym="E"))
+    finals = {"x_err": abs(r["x"][-1] - g.x_d[0]), "y_err": abs(r["y"][-1] - g.x_d[1]),
+              "qd_norm": float(np.linalg.norm(qd[-1]))}
+    out.append(C.converges(r.t, finals, "reach", th, error=np.hypot(r["x"] - g.x_d[0], r["y"] - g.x_d[1]))
+               if r.ok else C.failed("reach", r))
+    out.append(C.nullspace(r.t, q, qd, Arm3().nullspace_projector, th))
+    if linearizer is not None:
+        out.append(C.stability(r, s, th, linearizer))
+    return out
+
+
+# ---- Monte-Carlo sampling ---------------------------------------------------------------------
+def sample(spec, i: int) -> dict:
+    """q uniform in a ball of radius r around q(0); q̇ with ½q̇ᵀHq̇ uniform in what E(0) ≤ δ² leaves."""
+    rng = np.random.default_rng([spec.seed, i])
+    base = spec.base
+    arm = Arm3()
+    q0, xd = np.asarray(base.q0, float), np.asarray(base.target())
+    k = base.controller.k
+    for tries in range(1, 101):
+        d = rng.normal(size=3)
+        q = q0 + spec.r * rng.uniform() ** (1 / 3) * d / np.linalg.norm(d)
+        dx = arm.tip(q) - xd
+        budget = spec.delta ** 2 - 0.5 * k * dx @ dx
+        if budget > 0:
+            break
+    else:
+        raise ValueError(f"sample {i}: no state with E(0) <= {spec.delta}^2 within r = {spec.r}")
+    v = rng.normal(size=3)
+    H = arm.inertia(q)
+    qd = v * math.sqrt(2 * rng.uniform() * budget / (v @ H @ v))
+    row = {"run_id": i, "seed": spec.seed, "tries": tries, "h": base.step,
+           "E0": float(0.5 * qd @ H @ qd + 0.5 * k * dx @ dx), "dq_norm": float(np.linalg.norm(q - q0))}
+    row.update({f"q0_{j + 1}": float(q[j]) for j in range(3)})
+    row.update({f"qd0_{j + 1}": float(qd[j]) for j in range(3)})
+    return row
+
+
+def scenario_of(spec, row: dict) -> ReachScenario:
+    base = spec.base
+    return replace(base, name=f"{spec.name}#{row['run_id']}",
+                   controller=replace(base.controller, x_d=tuple(base.target())),
+                   q0=tuple(row[f"q0_{j}"] for j in (1, 2, 3)), qd0=tuple(row[f"qd0_{j}"] for j in (1, 2, 3)))
+
+
+# ---- report -----------------------------------------------------------------------------------
+def plots(records, out: Path) -> list:
+    plt = pyplot()
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+    for rec in records:
+        r, s = rec.result, rec.scenario
+        g = s.gains()
+        axes[0, 0].plot(r.t, r["x"] - g.x_d[0], label=s.name)
+        axes[0, 1].plot(r.t, r["y"] - g.x_d[1], label=s.name)
+        axes[1, 0].plot(r.t, np.linalg.norm(r.stack(QD), axis=1), label=s.name)
+        axes[1, 1].semilogy(r.t, np.maximum(energy(r, s), 1e-16), label=s.name)
+    path = finish_grid(plt, fig, axes, ("x − x_d [m]", "y − y_d [m]", "‖q̇‖ [rad/s]", "E [J]"),
+                       out / "planar_reach_signals.png")
+    return [("Planar reach: tip error, joint speed and E = ½q̇ᵀHq̇ + ½k|Δx|² of each run", path)]
+
+
+def notes(records) -> list:
+    return ["Planar reach (examples/planar_reach, a user's system): lyapunov — E = ½q̇ᵀHq̇ + ½k|x − x_d|² "
+            "non-increasing with dE/dt = −c|q̇|²; reach — x → x_d at rest at the end of the horizon (the 1-D set of "
+            "such configurations); nullspace — share of joint motion in the null space of J_x; stability — poles of "
+            "the loop linearised at the final state, one zero mode along the set."]
+
+
+SYSTEM = System(
+    name="planar_reach",
+    model="PlanarReach",
+    scenario=ReachScenario,
+    checks=run_checks,
+    check_names=lambda s: ("run", "lyapunov", "reach", "nullspace", "stability"),
+    model_file=HERE / "PlanarReach.mo",
+    thresholds={"reach.x_err": 1e-4, "reach.y_err": 1e-4, "reach.qd_norm": 1e-3},
+    sample=sample,
+    scenario_of=scenario_of,
+    plots=plots,
+    notes=notes,
+    mc_histograms=(("settle time (2 %)", "reach.settle_2pct_s", "settle time (2 %) [s]", False),
+                   ("energy identity residual", "lyapunov.identity_residual_rel", "|E − E(0) + ∫c|q̇|²| / E(0)", True),
+                   ("null-space share", "nullspace.metric", "∫‖(I − J⁺J)q̇‖ / ∫‖q̇‖", False)),
+    mc_scatter=(("dq_norm", "E0", "‖q(0) − q⁰‖ [rad]", "E(0) [J]", "initial states with E(0) ≤ δ²", 1.0),
+                ("q0_2", "q0_3", "q2(0) [rad]", "q3(0) [rad]", "initial joint angles", 1.0)),
+    mc_energy="E0",
+    mc_state=("q0_1", "q0_2", "q0_3", "qd0_1", "qd0_2", "qd0_3"),
+    mc_text=lambda spec: f"q(0) uniform within r = {spec.r:g} rad of q⁰, q̇(0) random with E(0) ≤ δ² = {spec.delta ** 2:g} J",
+)

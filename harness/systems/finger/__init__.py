@@ -1,0 +1,42 @@
+"""The 3-joint finger turning a pivoted object through a rolling contact (Section 3).
+
+Model ``models/FingerObject.mo``; laws eqs (24) and (29); checks of :mod:`.checks`;
+Monte-Carlo samples on Q = R = 0 with V(0) ≤ δ² (:mod:`.sampling`).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ...system import System
+from . import checks, plots, sampling
+from .scenario import FingerScenario
+
+
+def _mc_text(spec) -> str:
+    return (f"initial states (q, θ) within r = {spec.r:g} rad of the base state, projected on Q = R = 0 (eqs 15, 18), "
+            f"velocities with Q̇ = Ṙ = 0, V(0) of eq (27) ≤ δ² = {spec.delta ** 2:g} J")
+
+
+SYSTEM = System(
+    name="finger",
+    model="FingerObject",
+    scenario=FingerScenario,
+    checks=checks.run_checks,
+    check_names=checks.check_names,
+    model_file=Path(__file__).resolve().parents[3] / "models" / "FingerObject.mo",
+    sample=sampling.sample,
+    scenario_of=sampling.scenario_of,
+    plots=plots.plots,
+    notes=plots.notes,
+    mc_histograms=(
+        ("posture settle time (2 %)", "posture.settle_2pct_s", "settle time of θ (2 %) [s]", False),
+        ("final angle error", "posture.theta_err", "final |θ − θ_d| [rad]", True),
+        ("energy identity residual", "lyapunov.identity_residual_rel", "|V − V(0) + ∫q̇ᵀCq̇| / V(0)", True),
+        ("friction needed", "friction.metric", "max |λ| / f", False)),
+    mc_scatter=(("dz_norm", "V0", "‖(q, θ)(0) − (q⁰, θ⁰)‖ [rad]", "V(0) of eq (27) [J]",
+                 "initial states with V(0) ≤ δ², on Q = R = 0", 1.0),
+                ("theta0", "Y0", "θ(0) [rad]", "Y(0) [mm]", "initial object angle and contact position", 1e3)),
+    mc_energy="V0",
+    mc_state=tuple(f"q0_{j}" for j in (1, 2, 3)) + tuple(f"qd0_{j}" for j in (1, 2, 3)) + ("theta0", "thetad0"),
+    mc_text=_mc_text,
+)

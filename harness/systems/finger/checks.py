@@ -1,0 +1,124 @@
+"""Checks of the finger and the pivoted object (Section 3): the generic checks with its signals.
+
+``lyapunov``      V of eq (27) (eq 24) or V0 of eq (30) (eq 29) non-increasing, dV/dt = −q̇ᵀCq̇.
+``posture``       eq (24): θ → θ_d, Y → 0, f → f_d, at rest, at the end of the horizon.
+``rest``          eq (29): finger and object at rest at the end of the horizon.
+``constraint``    max |Q|, |R| over the run.
+``rolling``       the contact-point velocities of finger and object agree (no slip),
+                  computed from the kinematics, independently of R.
+``contact``       f stays positive (the finger only pushes); time and depth of lift-off.
+``friction``      the friction coefficient the rolling contact needs, max |λ| / f.
+``stability``     poles of the loop linearised at the final state.
+
+There is no null-space check: on Q = R = 0 the configuration is 2-dimensional and the task
+coordinates (θ, Y) leave no redundant direction.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ... import checks as C
+from ...cosim import RunResult
+from .controllers import QD3
+from .scenario import FingerScenario
+
+NAMES = ("run", "lyapunov", "posture", "rest", "constraint", "rolling", "contact", "friction", "stability")
+
+
+def finger_V(r: RunResult, s: FingerScenario) -> np.ndarray:
+    """V = ½{q̇ᵀHq̇ + Iθ̇² + βlΔθ² + (f_d/r)Y²} (eq 27); with β = 0 it is V0 of eq (30)."""
+    g, pm = s.gains(), s.plant_model()
+    return (r["Ekin"] + 0.5 * g.beta * pm.l_obj * (r["theta"] - g.theta_d) ** 2
+            + 0.5 * g.f_d / pm.r * r["Y"] ** 2)
+
+
+def lyapunov(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
+    """V (eq 27) or V0 (eq 30) non-increasing; identity V(t) − V(0) + ∫q̇ᵀ(C + C0)q̇ dt = 0."""
+    name = "V0 (eq 30)" if s.gains().beta == 0 else "V (eq 27)"
+    note = ("; V0 is not positive definite on M4 (no term in theta), so it shows the object stops, not where"
+            if s.gains().beta == 0 else "")
+    c0 = np.array([s.plant.get(f"C0_{i}", 0.0) for i in (1, 2, 3)])
+    return C.lyapunov(r.t, finger_V(r, s), C.damping_work(r, r.stack(QD3), c0), th, label=name, sym="V", note=note,
+                      details={"function": name})
+
+
+def posture(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
+    """Eq (24): θ → θ_d, Y → 0, f → f_d and rest at the end of the horizon (LaSalle on M4)."""
+    g = s.gains()
+    qd = r.stack(QD3)
+    finals = {"theta_err": abs(r["theta"][-1] - g.theta_d), "Y": abs(r["Y"][-1]), "f_err": abs(r["f"][-1] - g.f_d),
+              "qd_norm": float(np.linalg.norm(qd[-1])), "thetad": abs(r["thetad"][-1])}
+    return C.converges(r.t, finals, "posture", th, error=np.abs(r["theta"] - g.theta_d),
+                       details={"theta_end": float(r["theta"][-1])})
+
+
+def rest(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
+    """Eq (29): the finger and the object come to rest (wherever θ ends)."""
+    qd = r.stack(QD3)
+    return C.converges(r.t, {"qd_norm": float(np.linalg.norm(qd[-1])), "thetad": abs(r["thetad"][-1])}, "rest", th,
+                       details={"theta_end": float(r["theta"][-1]), "Y_end": float(r["Y"][-1])})
+
+
+def constraint(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
+    return C.bounded(r.t, {"Q": r["Q"], "R": r["R"]}, "constraint.max_QR", th)
+
+
+def slip_velocities(r: RunResult, s: FingerScenario) -> tuple[np.ndarray, np.ndarray]:
+    """Relative velocity of the finger's and the object's material points at the contact,
+    tangential and normal, from q, q̇, θ, θ̇ and Ȯ0 (not from R)."""
+    pm = s.plant_model()
+    q, qd = r.stack(("q[1]", "q[2]", "q[3]")), r.stack(QD3)
+    th_, thd, xd, yd = r["theta"], r["thetad"], r["x0d"], r["y0d"]
+    out = np.array([pm.slip(q[i], qd[i], th_[i], thd[i], (xd[i], yd[i])) for i in range(len(r.t))])
+    return out[:, 0], out[:, 1]
+
+
+def rolling(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
+    """Rolling without slipping: the tangential relative velocity at the contact stays ~0."""
+    vt, vn = slip_velocities(r, s)
+    k = int(np.argmax(np.abs(vt)))
+    lim = th["rolling.max_slip_speed"]
+    dist = float(C.trapezoid(r.t, np.abs(vt))[-1])
+    return C.CheckResult("rolling", bool(abs(vt[k]) <= lim), float(abs(vt[k])), lim, where=float(r.t[k]),
+                         message=f"max slip speed {abs(vt[k]):.3g} m/s, slip distance {dist:.3g} m, "
+                                 f"max normal relative speed {np.abs(vn).max():.3g} m/s",
+                         details={"slip_distance_m": dist, "max_normal_speed": float(np.abs(vn).max())})
+
+
+def contact(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
+    return C.stays_above(r.t, r["f"], th["contact.min_f"], sym="f", what="the finger would lift off the object")
+
+
+def friction(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
+    """The friction coefficient the rolling contact needs, max |λ| / f (where f > 0)."""
+    f, lam = r["f"], r["lambda"]
+    pos = f > 0
+    if not pos.any():
+        return C.CheckResult("friction", False, float("inf"), th["friction.mu_max"], message="f is never positive")
+    mu = np.where(pos, np.abs(lam) / np.where(pos, f, 1.0), 0.0)
+    k = int(np.argmax(mu))
+    lim = th["friction.mu_max"]
+    return C.CheckResult("friction", bool(mu[k] <= lim), float(mu[k]), lim, where=float(r.t[k]),
+                         message=f"rolling needs a friction coefficient of at least {mu[k]:.3g} (max |lambda|/f at "
+                                 f"t = {r.t[k]:.4g} s); final |lambda|/f = {mu[-1]:.3g}",
+                         details={"mu_end": float(mu[-1])})
+
+
+def check_names(s: FingerScenario) -> tuple[str, ...]:
+    return tuple(c for c in NAMES if c != ("posture" if s.gains().beta == 0 else "rest"))
+
+
+def run_checks(r: RunResult, s: FingerScenario, th: dict, linearizer=None) -> list[C.CheckResult]:
+    """All checks of one finger run (a run that stopped early is checked on what it recorded)."""
+    final = "rest" if s.gains().beta == 0 else "posture"
+    out = [C.run_completed(r, s.horizon)]
+    names = ["lyapunov", final, "constraint", "rolling", "contact", "friction"] + (
+        ["stability"] if linearizer is not None else [])
+    if len(r.t) < 2:
+        return out + [C.failed(n, r) for n in names]
+    out.append(lyapunov(r, s, th))
+    out.append((rest if final == "rest" else posture)(r, s, th) if r.ok else C.failed(final, r))
+    out += [constraint(r, s, th), rolling(r, s, th), contact(r, s, th), friction(r, s, th)]
+    if linearizer is not None:
+        out.append(C.stability(r, s, th, linearizer))
+    return out

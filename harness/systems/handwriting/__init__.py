@@ -1,0 +1,46 @@
+"""The 4-joint handwriting robot (Sections 2, 4, 5): the pen held on the paper by φ(q) = 0.
+
+Model ``models/HandwritingRobot.mo``; laws eq (5) and eqs (36)-(37); checks of
+:mod:`.checks`; Monte-Carlo samples in N_6(δ) ∩ N^8(r) (:mod:`.sampling`).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ...system import System
+from . import checks, plots, sampling
+from .batch import BatchEq5
+from .scenario import Scenario
+
+
+def _mc_text(spec) -> str:
+    return f"initial states in N_6(δ = {spec.delta:g}) ∩ N^8(r = {spec.r:g} rad) on φ = 0"
+
+
+SYSTEM = System(
+    name="handwriting",
+    model="HandwritingRobot",
+    scenario=Scenario,
+    checks=checks.run_checks,
+    check_names=checks.check_names,
+    model_file=Path(__file__).resolve().parents[3] / "models" / "HandwritingRobot.mo",
+    sample=sampling.sample,
+    scenario_of=sampling.scenario_of,
+    plots=plots.plots,
+    notes=plots.notes,
+    mc_histograms=(
+        ("m1.settle_2pct_s", "m1.settle_2pct_s", "settle time (2 %) [s]", False),
+        ("final position error", lambda res: np.hypot(np.asarray(res["m1.x_err"], float), np.asarray(res["m1.y_err"], float))
+         if "m1.x_err" in res else np.full(len(res), np.nan), "final |x − x_d| [m]", True),
+        ("energy identity residual", "lyapunov.identity_residual_rel", "|E − E(0) + ∫q̇ᵀCq̇| / E(0)", True),
+        ("null-space share", "nullspace.metric", "∫‖(I − J⁺J)q̇‖ / ∫‖q̇‖", False)),
+    mc_scatter=(("dq_norm", "E0", "‖q(0) − q⁰‖ [rad]", "E(0) [J]", "initial states in N_6(δ) ∩ N^8(r)", 1.0),
+                ("q0_2", "q0_3", "q2(0) [rad]", "q3(0) [rad]", "initial joint angles (projected on φ = 0)", 1.0)),
+    mc_energy="E0",
+    mc_state=tuple(f"q0_{j}" for j in range(1, 5)) + tuple(f"qd0_{j}" for j in range(1, 5)),
+    mc_text=_mc_text,
+    batch=BatchEq5,
+    batchable=sampling.batchable,
+)

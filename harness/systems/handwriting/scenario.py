@@ -1,0 +1,120 @@
+"""Scenario schema of the handwriting robot: eq (5) and the adaptive law (36), (37).
+
+Example (``scenarios/handwriting_eq5.toml``)::
+
+    name = "handwriting_eq5"
+    model = "HandwritingRobot"
+    horizon = 5.0
+    step = 1e-4
+    [controller]
+    law = "eq5"
+    k = 15.0
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+from ...controller import Controller
+from ...scenario import ScenarioBase
+from .controllers import QD, AdaptiveController, Eq5Controller, HandwritingGains, Q
+from .kinematics import ArmModel
+
+#: CONVENTIONS.md initial posture (pen at (0, 0.0912, 0) m, pen link vertical)
+Q0 = (0.0, -1.221719190373, -1.593618307854, -0.326255155362)
+LAWS = ("eq5", "adaptive")
+FAULTS = ("none", "flip_damping", "drop_gravity")
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """Controller of the handwriting robot: eq (5) or the adaptive law (36), (37)."""
+
+    SIZES: ClassVar[dict] = {"x_d": 2, "target_offset": 2, "l": 4, "m": 4, "theta_hat0": 3}
+    CHOICES: ClassVar[dict] = {"law": LAWS, "fault": FAULTS}
+    POSITIVE: ClassVar[set] = {"k", "c", "gamma", "alpha", "g0", "l", "m"}
+    NONNEG: ClassVar[set] = {"lambda_d"}
+
+    law: str = "eq5"
+    k: float = 15.0
+    c: float = 0.02
+    lambda_d: float = 0.5
+    #: x_d = x(q0) + target_offset (Table 4: +0.03 m in x and y); ignored when x_d is given
+    target_offset: tuple[float, float] = (0.03, 0.03)
+    x_d: tuple[float, float] | None = None
+    gamma: float = 500.0
+    alpha: float = 50.0
+    #: Θ̂(0) as a fraction of the nominal Θ (1.0 = exact, 0.8, 0 = none) or three numbers
+    theta_hat0: float | tuple[float, float, float] = 1.0
+    #: nominal model of the controller (Table 1 unless given)
+    l: tuple[float, float, float, float] = ArmModel.l
+    m: tuple[float, float, float, float] = ArmModel.m
+    g0: float = 9.81
+    #: deliberate fault for self-tests of the checks: "none", "flip_damping", "drop_gravity"
+    fault: str = "none"
+
+
+@dataclass(frozen=True)
+class Scenario(ScenarioBase):
+    """One closed-loop run of the handwriting robot (or, with ``sweep``, a family of runs)."""
+
+    SIZES: ClassVar[dict] = {"q0": 4, "qd0": 4}
+    INITIAL: ClassVar[dict] = {"q": "q0", "qd": "qd0"}
+    system: ClassVar[str] = "handwriting"
+
+    name: str
+    model: str = "HandwritingRobot"
+    description: str = ""
+    #: a plant FMU exported by another tool, used instead of building ``model`` (path relative
+    #: to the scenario file); its variables must carry the model's names
+    fmu: str = ""
+    fmi_version: int = 2
+    interface: str = "CS"
+    horizon: float = 5.0
+    step: float = 1e-4
+    tolerance: float | None = None
+    record_every: int = 10
+    controller: ControllerSpec = field(default_factory=ControllerSpec)
+    q0: tuple[float, ...] = Q0
+    qd0: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    plant: dict[str, float] = field(default_factory=dict)
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    thresholds: dict[str, float] = field(default_factory=dict)
+    sweep: dict[str, tuple] = field(default_factory=dict)
+    source: str = ""
+
+    # -- derived ------------------------------------------------------------------------
+    def target(self) -> tuple[float, float]:
+        cs = self.controller
+        if cs.x_d is not None:
+            return tuple(cs.x_d)
+        x0 = ArmModel(l=cs.l, m=cs.m, g0=cs.g0).position(self.q0)
+        return (float(x0[0] + cs.target_offset[0]), float(x0[1] + cs.target_offset[1]))
+
+    def gains(self) -> HandwritingGains:
+        cs = self.controller
+        model = self.arm_model()
+        th = cs.theta_hat0
+        theta0 = tuple(float(v) for v in (model.theta * th if isinstance(th, (int, float)) else th))
+        return HandwritingGains(k=cs.k, c=cs.c, lambda_d=cs.lambda_d, x_d=self.target(), gamma=cs.gamma,
+                                alpha=cs.alpha, theta_hat0=theta0)
+
+    def arm_model(self) -> ArmModel:
+        cs = self.controller
+        return ArmModel(l=tuple(cs.l), m=tuple(cs.m), g0=cs.g0)
+
+    def make_controller(self) -> Controller:
+        cls = Eq5Controller if self.controller.law == "eq5" else AdaptiveController
+        return cls(gains=self.gains(), model=self.arm_model(), fault=self.controller.fault)
+
+    def start_values(self) -> dict[str, float]:
+        vals = self.joint_start_values()
+        vals.update(self.plant)
+        return vals
+
+    def state_names(self) -> tuple[str, ...]:
+        return Q + QD
+
+    def validate(self) -> None:
+        """Raise :class:`ScenarioError` when the run cannot be meaningful (nothing to check here)."""
+
+
