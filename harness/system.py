@@ -136,11 +136,6 @@ def _register(sys_: System) -> System:
     return sys_
 
 
-#: the bench's own systems, also declared as entry points in pyproject.toml; listed here so
-#: that a source tree run without installing (``python -m harness`` from a checkout) finds them
-BUILTIN = {"handwriting": "harness.systems.handwriting:SYSTEM", "finger": "harness.systems.finger:SYSTEM"}
-
-
 def _load_entry_points() -> None:
     global _ENTRY_POINTS_LOADED
     if _ENTRY_POINTS_LOADED:
@@ -150,7 +145,10 @@ def _load_entry_points() -> None:
     from importlib.metadata import entry_points
 
     found = {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
-    for name, value in {**BUILTIN, **found}.items():
+    if not found:
+        raise ScenarioError(f"no systems registered under the entry-point group {ENTRY_POINT_GROUP!r}: "
+                            "install the bench (pip install -e .) so that its own systems are found")
+    for name, value in found.items():
         mod, _, attr = value.partition(":")
         try:
             obj = importlib.import_module(mod)
