@@ -63,6 +63,8 @@ def bind(fmu: FMU, controller: Controller, record: tuple[str, ...] | None = None
     for name, unit in controller.units.items():
         if name in fmu.variables and unit is not None:
             have = fmu.variables[name].unit
+            if not have:              # the FMU declares none (FMI makes units optional): nothing to compare
+                continue
             try:
                 ok = same_dimension(have or "1", unit or "1")
             except ValueError:

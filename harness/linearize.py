@@ -1,7 +1,9 @@
 """Linearisation of a closed loop at an equilibrium, continuous and sampled.
 
 The plant's ``A = df/dx`` and ``B = df/du`` and the measurement map ``C = dy/dx`` come from
-the FMU's directional derivatives (Model Exchange instance); the controller's
+the FMU's directional derivatives (Model Exchange instance), or, for an FMU with neither Model
+Exchange nor directional derivatives (e.g. a pythonfmu export), from :func:`linearize_cs`:
+probing ``doStep`` from re-initialised states. The controller's
 ``K = du/dy`` from central differences of the control law. The continuous closed loop is a
 python-control ``StateSpace``; the sampled loop (zero-order hold, step h) is
 ``x+ = (Φ + Γ K C) x`` with ``Φ = exp(A h)`` and ``Γ = ∫ exp(A s) ds B``.
@@ -116,3 +118,67 @@ def critical_step(lin: Linearization, lo: float = 1e-5, hi: float = 5e-3, rel: f
         else:
             lo = mid
     return hi
+
+
+def needs_cs_probing(fmu: FMU) -> bool:
+    """True when the FMU offers no Model Exchange interface with directional derivatives."""
+    me = fmu.model_description.modelExchange
+    return me is None or not getattr(me, "providesDirectionalDerivative", False)
+
+
+def linearize_cs(fmu: FMU, controller: Controller, x: np.ndarray, start_values: dict | None,
+                 state_names: tuple[str, ...], eps: float = 1e-5, delta: float = 1e-6) -> Linearization:
+    """Linearise a Co-Simulation-only FMU at state ``x`` by probing.
+
+    For each probe the FMU is initialised with the states (named ``state_names``, settable
+    as start values) at ``x`` or ``x ± eps eᵢ``, the inputs are set, and two ``doStep`` of
+    ``delta`` give f(x, u) ≈ (−3x + 4x(δ) − x(2δ)) / 2δ (second order in δ). A, B and
+    C = dy/dx are then central differences in ``eps``: 2n + 2m + 2 probes in all.
+    """
+    x = np.asarray(x, dtype=float)
+    x_vr, u_vr, y_vr = fmu.vrs(state_names), fmu.vrs(controller.writes), fmu.vrs(controller.reads)
+    base = dict(start_values or {})
+
+    def probe(xp, u):
+        inst = fmu.instantiate("CS", "linearize-cs")
+        try:
+            inst.setup(values={**base, **dict(zip(state_names, map(float, xp)))})
+            if u is not None:
+                inst.set(u_vr, u)
+            y = inst.get(y_vr)
+            if u is None:
+                return None, y
+            inst.do_step(0.0, delta)
+            x1 = inst.get(x_vr)
+            inst.do_step(delta, delta)
+            x2 = inst.get(x_vr)
+        finally:
+            inst.free()
+        return (-3 * xp + 4 * x1 - x2) / (2 * delta), y
+
+    _, y0 = probe(x, None)
+    controller.reset()
+    u0 = np.asarray(controller(0.0, y0), dtype=float)
+    n, m, p = len(x), len(u0), len(y0)
+    A, C, B = np.empty((n, n)), np.empty((p, n)), np.empty((n, m))
+    for j in range(n):
+        d = np.zeros(n)
+        d[j] = eps
+        fp, yp = probe(x + d, u0)
+        fm, ym = probe(x - d, u0)
+        A[:, j], C[:, j] = (fp - fm) / (2 * eps), (yp - ym) / (2 * eps)
+    for j in range(m):
+        d = np.zeros(m)
+        d[j] = eps
+        B[:, j] = (probe(x, u0 + d)[0] - probe(x, u0 - d)[0]) / (2 * eps)
+    K = np.empty((m, p))
+    for j in range(p):
+        d = np.zeros(p)
+        d[j] = 1e-7 * max(1.0, abs(y0[j]))
+        controller.reset()
+        up = np.asarray(controller(0.0, y0 + d))
+        controller.reset()
+        um = np.asarray(controller(0.0, y0 - d))
+        K[:, j] = (up - um) / (2 * d[j])
+    controller.reset()
+    return Linearization(A=A, B=B, C=C, K=K, x=x, u=u0, state_names=tuple(state_names))

@@ -61,8 +61,12 @@ class Runner:
                         record_every=s.record_every, bounds=s.bounds)
 
     def linearize(self, s: ScenarioBase, controller, x):
-        """Linearise the closed loop of ``s`` at state ``x`` on a cached ME instance."""
-        from .linearize import linearize
+        """Linearise the closed loop of ``s`` at state ``x`` on a cached ME instance (an FMU
+        without ME and directional derivatives is probed through Co-Simulation instead)."""
+        from .linearize import linearize, linearize_cs, needs_cs_probing
+
+        if needs_cs_probing(self.fmu_of(s)):
+            return linearize_cs(self.fmu_of(s), controller, x, s.start_values(), s.state_names())
 
         key = self._key(s, "ME")
         if key not in self._instances:

@@ -130,7 +130,7 @@ def _check(obj: Any, where: str) -> System:
 
 def _register(sys_: System) -> System:
     old = _REGISTRY.get(sys_.name)
-    if old is not None and old is not sys_ and old.source != sys_.source:
+    if old is not None and old.scenario is not sys_.scenario:       # the same system found twice is fine
         raise ScenarioError(f"two systems are named {sys_.name!r}: {old.source} and {sys_.source}")
     _REGISTRY[sys_.name] = sys_
     return sys_

@@ -61,3 +61,44 @@ def test_missing_fmu_file(tmp_path):
     p = subprocess.run([sys.executable, "-m", "harness", "verify", "--fmu", str(tmp_path / "nope.fmu")],
                        capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert p.returncode == 2 and "nope.fmu" in p.stderr and "Traceback" not in p.stderr
+
+
+@pytest.fixture(scope="module")
+def python_arm(tmp_path_factory):
+    """The handwriting robot from another exporter: pythonfmu over the numpy reference."""
+    out = tmp_path_factory.mktemp("pyarm")
+    p = subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
+                        str(ROOT / "tests" / "fmu_sources" / "HandwritingRobotPy.py"), "-d", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    return out / "HandwritingRobotPy.fmu"
+
+
+def test_pythonfmu_plant_gets_our_verdicts(python_arm, fmu_dir, tmp_path):
+    """verify --fmu on the default scenario: the same verdicts as our FMU, x and y within 1e-5 m.
+
+    The pythonfmu plant has neither Model Exchange nor directional derivatives, so its
+    stability check linearises by probing doStep (harness.linearize.linearize_cs)."""
+    import json
+
+    import pandas as pd
+
+    runs = {}
+    for name, extra in (("ours", ["--no-build", "--out", str(fmu_dir)]), ("theirs", ["--fmu", str(python_arm)])):
+        p = subprocess.run([sys.executable, "-m", "harness", "verify", "--study", name, "--reports", str(tmp_path),
+                            *extra, str(ROOT / "scenarios" / "handwriting_eq5.toml")],
+                           capture_output=True, text=True, cwd=ROOT, timeout=900)
+        assert p.returncode == 0, p.stderr
+        summary = json.loads((tmp_path / name / "summary.json").read_text())
+        run = summary["runs"][0]
+        runs[name] = ({c["name"]: c["verdict"] for c in run["checks"]}, pd.read_csv(tmp_path / name / run["data"]),
+                      {c["name"]: c for c in run["checks"]})
+    assert runs["theirs"][0] == runs["ours"][0]
+    assert set(runs["ours"][0].values()) == {"pass"}
+    a, b = runs["ours"][1], runs["theirs"][1]
+    assert np.array_equal(a["time"], b["time"])
+    assert np.abs(a["x"] - b["x"]).max() < 1e-5 and np.abs(a["y"] - b["y"]).max() < 1e-5
+    pa = np.array(runs["ours"][2]["stability"]["details"]["poles"])
+    pb = np.array(runs["theirs"][2]["stability"]["details"]["poles"])
+    slow = np.abs(pa[:, 0]) < 100                      # the slow poles, far from the Baumgarte pair
+    assert np.allclose(pa[slow], pb[slow], rtol=1e-3, atol=1e-3)

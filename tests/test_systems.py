@@ -1,0 +1,69 @@
+"""The system registry: entry points (the bench's own and a user's package) and paths."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from importlib.metadata import entry_points
+from pathlib import Path
+
+import pytest
+
+from harness import system as systems
+from harness.errors import ScenarioError
+from harness.scenario import parse_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "planar_reach"
+
+
+def test_the_bench_registers_its_systems_as_entry_points():
+    eps = {ep.name: ep.value for ep in entry_points(group=systems.ENTRY_POINT_GROUP)}
+    assert eps == {"handwriting": "harness.systems.handwriting:SYSTEM", "finger": "harness.systems.finger:SYSTEM"}
+    assert systems.by_model("HandwritingRobot").name == "handwriting"
+    assert systems.by_model("FingerObject").name == "finger"
+
+
+def test_a_user_package_registers_a_system_by_entry_point(tmp_path):
+    """An installed distribution (a dist-info on sys.path) that declares the group: its system
+    is found by model name, with no path in the scenario."""
+    dist = tmp_path / "user_reach-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: user-reach\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text(f"[{systems.ENTRY_POINT_GROUP}]\nreach = user_reach:SYSTEM\n")
+    (tmp_path / "user_reach.py").write_text(textwrap.dedent(f"""
+        from harness.system import load_path
+        SYSTEM = load_path({str(EXAMPLE)!r})
+        """))
+    code = ("from harness import system as S; from harness.scenario import parse_scenario; "
+            "s = parse_scenario({'name': 'x', 'model': 'PlanarReach'}, 'x.toml'); "
+            "print(sorted(S.registry()), type(s).__name__, S.of(s).source.startswith('entry point'))")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                       env={**__import__("os").environ, "PYTHONPATH": str(tmp_path)})
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == ["['finger',", "'handwriting',", "'planar_reach']", "ReachScenario", "True"]
+
+
+def test_system_paths_and_their_errors(tmp_path):
+    s = parse_scenario({"name": "x", "system": str(EXAMPLE)}, str(tmp_path / "s.toml"))
+    assert type(s).__name__ == "ReachScenario" and s.model == "PlanarReach"
+    with pytest.raises(ScenarioError, match="no such system folder or .py file"):
+        parse_scenario({"name": "x", "system": "nowhere"}, str(tmp_path / "s.toml"))
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ScenarioError, match="neither system.py nor __init__.py"):
+        parse_scenario({"name": "x", "system": "empty"}, str(tmp_path / "s.toml"))
+    (tmp_path / "nosys.py").write_text("X = 1\n")
+    with pytest.raises(ScenarioError, match="defines no SYSTEM"):
+        parse_scenario({"name": "x", "system": "nosys.py"}, str(tmp_path / "s.toml"))
+    (tmp_path / "broken.py").write_text("import not_a_module_anywhere\n")
+    with pytest.raises(ScenarioError, match="cannot import the system: ModuleNotFoundError"):
+        parse_scenario({"name": "x", "system": "broken.py"}, str(tmp_path / "s.toml"))
+    with pytest.raises(ScenarioError, match="'HandwritingRobot' is not the model of system 'planar_reach'"):
+        parse_scenario({"name": "x", "system": str(EXAMPLE), "model": "HandwritingRobot"}, str(tmp_path / "s.toml"))
+
+
+def test_unknown_model_names_the_known_ones():
+    with pytest.raises(ScenarioError, match="unknown model 'FingerObjekt'.*closest: FingerObject"):
+        parse_scenario({"name": "x", "model": "FingerObjekt"}, "s.toml")
+    with pytest.raises(ScenarioError, match="missing key 'model'"):
+        parse_scenario({"name": "x"}, "s.toml")
