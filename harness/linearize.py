@@ -77,16 +77,26 @@ def linearize(fmu: FMU, controller: Controller, x: np.ndarray, start_values: dic
         controller.reset()
         u = np.asarray(controller(0.0, y), dtype=float)
         inst.set(u_vr, u)
-        n, m, p = len(x_vr), len(u_vr), len(y_vr)
+        n, m = len(x_vr), len(u_vr)
         A = np.column_stack([inst.directional_derivative(der_vr, [x_vr[j]], [1.0]) for j in range(n)])
         B = np.column_stack([inst.directional_derivative(der_vr, [u_vr[j]], [1.0]) for j in range(m)])
         C = np.column_stack([inst.directional_derivative(y_vr, [x_vr[j]], [1.0]) for j in range(n)])
     finally:
         if own:
             inst.free()
-    K = np.empty((m, p))
-    for j in range(p):
-        d = np.zeros(p)
+    return Linearization(A=A, B=B, C=C, K=controller_gain(controller, y, eps), x=np.asarray(x, float), u=u,
+                         state_names=state_names)
+
+
+def controller_gain(controller: Controller, y: np.ndarray, eps: float = 1e-7) -> np.ndarray:
+    """K = du/dy of the control law at the measurements ``y`` (central differences, each from
+    a freshly reset controller, so that its state does not enter)."""
+    y = np.asarray(y, dtype=float)
+    controller.reset()
+    m = len(np.asarray(controller(0.0, y)))
+    K = np.empty((m, len(y)))
+    for j in range(len(y)):
+        d = np.zeros(len(y))
         d[j] = eps * max(1.0, abs(y[j]))
         controller.reset()
         up = np.asarray(controller(0.0, y + d))
@@ -94,7 +104,7 @@ def linearize(fmu: FMU, controller: Controller, x: np.ndarray, start_values: dic
         um = np.asarray(controller(0.0, y - d))
         K[:, j] = (up - um) / (2 * d[j])
     controller.reset()
-    return Linearization(A=A, B=B, C=C, K=K, x=np.asarray(x, float), u=u, state_names=state_names)
+    return K
 
 
 def spectral_radius(M: np.ndarray, exclude_unit: float = 1e-6) -> float:
@@ -159,8 +169,8 @@ def linearize_cs(fmu: FMU, controller: Controller, x: np.ndarray, start_values: 
     _, y0 = probe(x, None)
     controller.reset()
     u0 = np.asarray(controller(0.0, y0), dtype=float)
-    n, m, p = len(x), len(u0), len(y0)
-    A, C, B = np.empty((n, n)), np.empty((p, n)), np.empty((n, m))
+    n, m = len(x), len(u0)
+    A, C, B = np.empty((n, n)), np.empty((len(y0), n)), np.empty((n, m))
     for j in range(n):
         d = np.zeros(n)
         d[j] = eps
@@ -171,14 +181,5 @@ def linearize_cs(fmu: FMU, controller: Controller, x: np.ndarray, start_values: 
         d = np.zeros(m)
         d[j] = eps
         B[:, j] = (probe(x, u0 + d)[0] - probe(x, u0 - d)[0]) / (2 * eps)
-    K = np.empty((m, p))
-    for j in range(p):
-        d = np.zeros(p)
-        d[j] = 1e-7 * max(1.0, abs(y0[j]))
-        controller.reset()
-        up = np.asarray(controller(0.0, y0 + d))
-        controller.reset()
-        um = np.asarray(controller(0.0, y0 - d))
-        K[:, j] = (up - um) / (2 * d[j])
-    controller.reset()
-    return Linearization(A=A, B=B, C=C, K=K, x=x, u=u0, state_names=tuple(state_names))
+    return Linearization(A=A, B=B, C=C, K=controller_gain(controller, y0), x=x, u=u0,
+                         state_names=tuple(state_names))

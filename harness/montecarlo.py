@@ -18,10 +18,9 @@ import threading
 import time
 import tomllib
 import queue as _queue
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
 
 from .errors import ScenarioError
 from .scenario import ScenarioBase, load_scenario, parse_scenario

@@ -9,14 +9,11 @@ from __future__ import annotations
 
 import base64
 import html
-import io
 import json
 import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import numpy as np
 
 from .checks import CheckResult, _num
 from .cosim import RunResult

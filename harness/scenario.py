@@ -12,7 +12,7 @@ from __future__ import annotations
 import itertools
 import math
 import tomllib
-from dataclasses import fields, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -21,13 +21,14 @@ from .errors import ScenarioError
 __all__ = ["ScenarioBase", "parse_scenario", "load_scenario"]
 
 
+@dataclass(frozen=True)
 class ScenarioBase:
-    """What every system's scenario class shares: sweeps, joint start values, validation.
+    """What every system's scenario shares: the run settings, sweeps, validation.
 
-    A system's scenario is a frozen dataclass deriving from this class, with the fields
-    ``name``, ``model``, ``description``, ``fmu``, ``fmi_version``, ``interface``, ``horizon``,
-    ``step``, ``tolerance``, ``record_every``, ``controller``, ``plant``, ``bounds``,
-    ``thresholds``, ``sweep`` and ``source``, its own initial state, and the class variables
+    A system's scenario is a frozen dataclass deriving from this one. It redeclares
+    ``model``, ``controller`` (with its controller spec as ``default_factory``) and whatever
+    defaults differ (``horizon``, ``step``), adds its initial state, and sets the class
+    variables
 
     - ``system``: the name of its :class:`~harness.system.System`;
     - ``SIZES``: fixed lengths of list fields; ``INITIAL``: keys of the ``[initial]`` table;
@@ -42,6 +43,25 @@ class ScenarioBase:
     POSITIVE: ClassVar[set] = set()
     NONNEG: ClassVar[set] = set()
     CHOICES: ClassVar[dict] = {}
+
+    name: str
+    model: str = ""
+    description: str = ""
+    #: a plant FMU exported by another tool, used instead of building ``model`` (path relative
+    #: to the scenario file); its variables must carry the model's names
+    fmu: str = ""
+    fmi_version: int = 2
+    interface: str = "CS"
+    horizon: float = 1.0
+    step: float = 1e-3
+    tolerance: float | None = None
+    record_every: int = 10
+    controller: object = None
+    plant: dict[str, float] = field(default_factory=dict)
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    thresholds: dict[str, float] = field(default_factory=dict)
+    sweep: dict[str, tuple] = field(default_factory=dict)
+    source: str = ""
 
     def validate(self) -> None:
         """Raise :class:`ScenarioError` when the run cannot be meaningful (nothing by default)."""

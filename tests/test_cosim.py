@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from harness.controller import Controller
-from harness.systems.handwriting.controllers import Eq5Controller, HandwritingGains
 from harness.cosim import bind, simulate
 from harness.errors import BindingError, ScenarioError
 from harness.fmu import FMU

@@ -139,24 +139,12 @@ class ReachScenario(ScenarioBase):
     SIZES: ClassVar[dict] = {"q0": 3, "qd0": 3}
     INITIAL: ClassVar[dict] = {"q": "q0", "qd": "qd0"}
 
-    name: str
     model: str = "PlanarReach"
-    description: str = ""
-    fmu: str = ""
-    fmi_version: int = 2
-    interface: str = "CS"
     horizon: float = 10.0
     step: float = 1e-3
-    tolerance: float | None = None
-    record_every: int = 10
     controller: ReachControllerSpec = field(default_factory=ReachControllerSpec)
     q0: tuple[float, ...] = Q0
     qd0: tuple[float, ...] = (0.0, 0.0, 0.0)
-    plant: dict[str, float] = field(default_factory=dict)
-    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
-    thresholds: dict[str, float] = field(default_factory=dict)
-    sweep: dict[str, tuple] = field(default_factory=dict)
-    source: str = ""
 
     def arm(self) -> Arm3:
         p, d = self.plant, Arm3()

@@ -49,28 +49,14 @@ class FingerScenario(ScenarioBase):
     INITIAL: ClassVar[dict] = {"q": "q0", "qd": "qd0", "theta": "theta0", "thetad": "thetad0"}
     system: ClassVar[str] = "finger"
 
-    name: str
     model: str = "FingerObject"
-    description: str = ""
-    #: a plant FMU exported by another tool, used instead of building ``model`` (path relative
-    #: to the scenario file); its variables must carry the model's names
-    fmu: str = ""
-    fmi_version: int = 2
-    interface: str = "CS"
     horizon: float = 60.0
     step: float = 1e-3
-    tolerance: float | None = None
-    record_every: int = 10
     controller: FingerControllerSpec = field(default_factory=FingerControllerSpec)
     q0: tuple[float, ...] = FINGER_Q0
     qd0: tuple[float, ...] = (0.0, 0.0, 0.0)
     theta0: float = 0.0
     thetad0: float = 0.0
-    plant: dict[str, float] = field(default_factory=dict)
-    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
-    thresholds: dict[str, float] = field(default_factory=dict)
-    sweep: dict[str, tuple] = field(default_factory=dict)
-    source: str = ""
 
     def gains(self) -> FingerGains:
         cs = self.controller

@@ -9,7 +9,7 @@ from .controllers import Eq5Controller
 class BatchEq5:
     """Eq (5) for B runs at once; per-run gains, targets and nominal models."""
 
-    def __init__(self, scenarios: list[Scenario]):
+    def __init__(self, scenarios: list):
         ctls = [s.make_controller() for s in scenarios]
         if not all(type(c) is Eq5Controller for c in ctls):
             raise ValueError("BatchEq5 handles the eq (5) law only")

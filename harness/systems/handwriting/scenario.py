@@ -61,26 +61,12 @@ class Scenario(ScenarioBase):
     INITIAL: ClassVar[dict] = {"q": "q0", "qd": "qd0"}
     system: ClassVar[str] = "handwriting"
 
-    name: str
     model: str = "HandwritingRobot"
-    description: str = ""
-    #: a plant FMU exported by another tool, used instead of building ``model`` (path relative
-    #: to the scenario file); its variables must carry the model's names
-    fmu: str = ""
-    fmi_version: int = 2
-    interface: str = "CS"
     horizon: float = 5.0
     step: float = 1e-4
-    tolerance: float | None = None
-    record_every: int = 10
     controller: ControllerSpec = field(default_factory=ControllerSpec)
     q0: tuple[float, ...] = Q0
     qd0: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
-    plant: dict[str, float] = field(default_factory=dict)
-    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
-    thresholds: dict[str, float] = field(default_factory=dict)
-    sweep: dict[str, tuple] = field(default_factory=dict)
-    source: str = ""
 
     # -- derived ------------------------------------------------------------------------
     def target(self) -> tuple[float, float]:
