@@ -51,19 +51,19 @@ def thresholds_for(scenario=None, overrides: dict[str, float] | None = None) -> 
     ``overrides``; unknown names are errors."""
     from . import system as systems
 
-    if scenario is not None:
-        th = default_thresholds(systems.of(scenario))
-    else:
-        th = default_thresholds()
-        for s in systems.registry().values():
-            th.update({k: float(v) for k, v in s.thresholds.items()})
+    every = default_thresholds()
+    for s in systems.registry().values():
+        every.update({k: float(v) for k, v in s.thresholds.items()})
+    th = default_thresholds(systems.of(scenario)) if scenario is not None else dict(every)
     for src, extra in (("scenario", scenario.thresholds if scenario else {}), ("override", overrides or {})):
-        unknown = sorted(set(extra) - set(th))
+        known = th if src == "scenario" else every
+        unknown = sorted(set(extra) - set(known))
         if unknown:
             where = f"{scenario.source}: " if src == "scenario" and getattr(scenario, "source", "") else ""
             raise ThresholdError(f"{where}unknown threshold(s) {', '.join(unknown)} ({src}); "
-                                 f"known: {', '.join(sorted(th))}")
-        th.update({k: float(v) for k, v in extra.items()})
+                                 f"known: {', '.join(sorted(known))}")
+        # an override of another system's threshold (a study of several systems) is not this run's
+        th.update({k: float(v) for k, v in extra.items() if k in th})
     return th
 
 

@@ -60,7 +60,7 @@ def verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, out_dir: Pat
             runs = [run for s in scenarios for run in runner.run_all(s)]
             records = check_runs(runs, runner, overrides)
     rep = StudyReport(name=name, description=description or "; ".join(s.description or s.name for s in scenarios),
-                      runs=records, thresholds=thresholds_for(None, overrides))
+                      runs=records, thresholds={k: v for s in scenarios for k, v in thresholds_for(s, overrides).items()})
     write_report(rep, Path(out_dir) / name)
     return rep
 

@@ -5,6 +5,7 @@ import subprocess
 import sys
 import textwrap
 from importlib.metadata import entry_points
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -67,3 +68,20 @@ def test_unknown_model_names_the_known_ones():
         parse_scenario({"name": "x", "model": "FingerObjekt"}, "s.toml")
     with pytest.raises(ScenarioError, match="missing key 'model'"):
         parse_scenario({"name": "x"}, "s.toml")
+
+
+def test_thresholds_of_a_study_of_several_systems():
+    """A system's own threshold overrides its runs only; an unknown name is an error anywhere."""
+    from harness.checks import thresholds_for
+    from harness.errors import ThresholdError
+    from harness.scenario import load_scenario
+
+    arm = load_scenario(ROOT / "scenarios" / "handwriting_eq5.toml")
+    reach = load_scenario(EXAMPLE / "reach.toml")
+    assert thresholds_for(reach, {"reach.x_err": 1e-3})["reach.x_err"] == 1e-3
+    assert "reach.x_err" not in thresholds_for(arm, {"reach.x_err": 1e-3})
+    assert thresholds_for(arm, {"m1.x_err": 1e-5})["m1.x_err"] == 1e-5
+    with pytest.raises(ThresholdError, match="unknown threshold.*m1.x_er "):
+        thresholds_for(arm, {"m1.x_er": 1.0})
+    with pytest.raises(ThresholdError, match="reach.toml.*unknown threshold.*bogus"):
+        thresholds_for(replace(reach, thresholds={"bogus": 1.0}))
