@@ -64,3 +64,10 @@ def test_debug_shows_the_traceback(tmp_path):
     sc.write_text('name = "s"\nmodel = "Nope"\n')
     p = run("verify", "--debug", "--no-build", "--out", tmp_path, "--reports", tmp_path, sc)
     assert p.returncode != 0 and "Traceback" in p.stderr and "ScenarioError" in p.stderr
+
+
+def test_unknown_system_path_is_refused(tmp_path):
+    sc = tmp_path / "s.toml"
+    sc.write_text('name = "s"\nsystem = "no_such_folder"\n')
+    one_line(run("verify", "--no-build", "--out", tmp_path, "--reports", tmp_path, sc),
+             str(sc), "no_such_folder", "no such system folder")
