@@ -33,7 +33,6 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from harness.systems.handwriting.controllers import Eq5Controller  # noqa: E402
 from harness.cosim import bind, simulate  # noqa: E402
 from harness.fmu import FMU  # noqa: E402
 from harness.systems.handwriting.kinematics import ArmModel  # noqa: E402
@@ -234,12 +233,13 @@ def main() -> int:
         u_vrs = fmu.vrs(ctl.writes)
         inst.free()
         # 2b. the harness in lockstep: B copies of the run, one vectorised controller, one C loop
+        from harness import system as systems
         from harness.batch import simulate_batch
 
         B = 32
         insts = [fmu.instantiate("CS", f"lock{i}") for i in range(B)]
         t0 = time.perf_counter()
-        rb = simulate_batch(insts, b, [s] * B)
+        rb = simulate_batch(insts, b, [s] * B, systems.of(s).batch([s] * B))
         t_batch = time.perf_counter() - t0
         for i in insts:
             i.free()

@@ -137,35 +137,47 @@ def needs_cs_probing(fmu: FMU) -> bool:
 
 
 def linearize_cs(fmu: FMU, controller: Controller, x: np.ndarray, start_values: dict | None,
-                 state_names: tuple[str, ...], eps: float = 1e-5, delta: float = 1e-6) -> Linearization:
+                 state_names: tuple[str, ...], eps: float = 1e-5, delta: float = 1e-6,
+                 instance=None) -> Linearization:
     """Linearise a Co-Simulation-only FMU at state ``x`` by probing.
 
     For each probe the FMU is initialised with the states (named ``state_names``, settable
     as start values) at ``x`` or ``x ± eps eᵢ``, the inputs are set, and two ``doStep`` of
     ``delta`` give f(x, u) ≈ (−3x + 4x(δ) − x(2δ)) / 2δ (second order in δ). A, B and
-    C = dy/dx are then central differences in ``eps``: 2n + 2m + 2 probes in all.
+    C = dy/dx are then central differences in ``eps``: 2n + 2m + 2 probes in all, on one
+    Co-Simulation instance (``instance``, or one created and freed here) reset between probes:
+    some exporters' FMUs do not survive being instantiated again after an instance was freed
+    (pythonfmu 0.7).
     """
     x = np.asarray(x, dtype=float)
     x_vr, u_vr, y_vr = fmu.vrs(state_names), fmu.vrs(controller.writes), fmu.vrs(controller.reads)
     base = dict(start_values or {})
 
+    own = instance is None
+    inst = fmu.instantiate("CS", "linearize-cs") if own else instance
+
     def probe(xp, u):
-        inst = fmu.instantiate("CS", "linearize-cs")
-        try:
-            inst.setup(values={**base, **dict(zip(state_names, map(float, xp)))})
-            if u is not None:
-                inst.set(u_vr, u)
-            y = inst.get(y_vr)
-            if u is None:
-                return None, y
-            inst.do_step(0.0, delta)
-            x1 = inst.get(x_vr)
-            inst.do_step(delta, delta)
-            x2 = inst.get(x_vr)
-        finally:
-            inst.free()
+        inst.reset()
+        inst.setup(values={**base, **dict(zip(state_names, map(float, xp)))})
+        if u is not None:
+            inst.set(u_vr, u)
+        y = inst.get(y_vr)
+        if u is None:
+            return None, y
+        inst.do_step(0.0, delta)
+        x1 = inst.get(x_vr)
+        inst.do_step(delta, delta)
+        x2 = inst.get(x_vr)
         return (-3 * xp + 4 * x1 - x2) / (2 * delta), y
 
+    try:
+        return _probe_all(probe, controller, x, eps, state_names)
+    finally:
+        if own:
+            inst.free()
+
+
+def _probe_all(probe, controller, x, eps, state_names) -> Linearization:
     _, y0 = probe(x, None)
     controller.reset()
     u0 = np.asarray(controller(0.0, y0), dtype=float)

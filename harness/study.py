@@ -66,7 +66,12 @@ class Runner:
         from .linearize import linearize, linearize_cs, needs_cs_probing
 
         if needs_cs_probing(self.fmu_of(s)):
-            return linearize_cs(self.fmu_of(s), controller, x, s.start_values(), s.state_names())
+            key = self._key(s, "CS", "probe")
+            if key not in self._instances:
+                self._instances[key] = self.fmu_of(s).instantiate("CS", f"{s.model}-probe")
+                self.instantiations += 1
+            return linearize_cs(self.fmu_of(s), controller, x, s.start_values(), s.state_names(),
+                                instance=self._instances[key])
 
         key = self._key(s, "ME")
         if key not in self._instances:
