@@ -223,8 +223,8 @@ def load_path(path, source: str = "<scenario>") -> System:
     module = importlib.util.module_from_spec(spec)
     sys.modules[modname] = module
     folder = str(file.parent)
-    if folder not in sys.path:            # the system's own helper modules next to it
-        sys.path.insert(0, folder)
+    if folder not in sys.path:            # the system's own helper modules next to it, found last
+        sys.path.append(folder)           # so that a helper named like a library does not shadow it
     try:
         spec.loader.exec_module(module)
     except ScenarioError:
