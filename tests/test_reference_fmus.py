@@ -227,3 +227,30 @@ def test_simulate_cli(tmp_path):
     p = subprocess.run([sys.executable, "-m", "harness", "simulate", str(REF / "fmi3" / "Dahlquist.fmu"),
                         "--start", "kk=2"], capture_output=True, text=True)
     assert p.returncode == 2 and "'kk'" in p.stderr and "closest: k" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_co_simulation_early_return_is_stepped_on():
+    """FMI 3 BouncingBall returns early from doStep at each bounce (earlyReturnAllowed, as it
+    offers): the importer steps on from lastSuccessfulTime and the result is the shipped one."""
+    with FMU(REF / "fmi3" / "BouncingBall.fmu") as fmu:
+        inst = fmu.instantiate("CS")
+        try:
+            early = []
+            raw = inst._f.doStep
+
+            def spy(t, h, *a):
+                out = raw(t, h, *a)
+                early.append(bool(out[2]))
+                return out
+
+            inst._f.doStep = spy
+            inst.setup()
+            header, rows = shipped("BouncingBall")
+            for k in range(1, len(rows)):
+                t_prev, t = float(rows[k - 1][0]), float(rows[k][0])
+                assert inst.do_step(t_prev, t - t_prev) == t
+                got = inst.get_values(["h", "v"])
+                assert _same(got["h"], rows[k][1]) and _same(got["v"], rows[k][2]), (t, got, rows[k])
+        finally:
+            inst.free()
+    assert sum(early) >= 5, "the ball bounces at least five times in 3 s"
