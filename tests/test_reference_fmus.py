@@ -200,8 +200,9 @@ def test_fmi3_arrays_statespace():
 
 
 def test_unsupported_features_are_refused_by_name():
-    with pytest.raises(UnsupportedFeatureError, match="Scheduled Execution.*clocks.*inClock1"):
-        simulate_fmu(REF / "fmi3" / "Clocks.fmu", "CS")
+    for kind in ("CS", "ME"):
+        with pytest.raises(UnsupportedFeatureError, match="Scheduled Execution.*clocks.*inClock1"):
+            simulate_fmu(REF / "fmi3" / "Clocks.fmu", kind)
     with pytest.raises(UnsupportedFeatureError, match="structural parameters \\(n\\)"):
         simulate_fmu(REF / "fmi3" / "StateSpace.fmu", "CS", start_values={"n": 2})
 
