@@ -132,7 +132,7 @@ def build_model(mo_file: Path, out_dir: Path, frontend: ModelicaFrontend | None 
             src.mkdir(parents=True)
             for name in generated:
                 shutil.copy(gen_dir / name, src / name)
-            runtime = ["model_core.c", "model_core.h", f"fmi{version}_api.c"]
+            runtime = ["model_core.c", "model_core.h", "linalg.c", "linalg.h", f"fmi{version}_api.c"]
             for name in runtime:
                 shutil.copy(RUNTIME / name, src / name)
             for h in fmi_headers(version):

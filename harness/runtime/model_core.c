@@ -11,6 +11,7 @@
 #include <stdio.h>
 #include <string.h>
 
+#include "linalg.h"
 #include "model_core.h"
 #include "model_gen.h"
 
@@ -129,43 +130,6 @@ CoreStatus core_get(Core *m, const unsigned int vr[], size_t n, double value[]) 
     return CORE_OK;
 }
 
-/* ---- dense LU with partial pivoting (column-major A, n x n) ---- */
-static int lu_factor(double *A, int *piv, int n) {
-    int i, j, k;
-    for (k = 0; k < n; k++) {
-        int p = k;
-        double amax = fabs(A[k + k * n]);
-        for (i = k + 1; i < n; i++)
-            if (fabs(A[i + k * n]) > amax) { amax = fabs(A[i + k * n]); p = i; }
-        piv[k] = p;
-        if (amax == 0.0 || !isfinite(amax)) return -1;
-        if (p != k)
-            for (j = 0; j < n; j++) { double t = A[k + j * n]; A[k + j * n] = A[p + j * n]; A[p + j * n] = t; }
-        for (i = k + 1; i < n; i++) A[i + k * n] /= A[k + k * n];
-        for (j = k + 1; j < n; j++) {
-            double akj = A[k + j * n];
-            if (akj != 0.0)
-                for (i = k + 1; i < n; i++) A[i + j * n] -= A[i + k * n] * akj;
-        }
-    }
-    return 0;
-}
-
-static void lu_solve(const double *A, const int *piv, int n, double *b) {
-    int i, k;
-    /* all row interchanges first: lu_factor swapped whole rows, so the stored L belongs
-     * to the fully permuted system (interleaving the swaps with the forward sweep is wrong
-     * as soon as a later pivot moves a row) */
-    for (k = 0; k < n; k++)
-        if (piv[k] != k) { double t = b[k]; b[k] = b[piv[k]]; b[piv[k]] = t; }
-    for (k = 0; k < n; k++)
-        for (i = k + 1; i < n; i++) b[i] -= A[i + k * n] * b[k];
-    for (k = n - 1; k >= 0; k--) {
-        b[k] /= A[k + k * n];
-        for (i = 0; i < k; i++) b[i] -= A[i + k * n] * b[k];
-    }
-}
-
 /* One extrapolated step of size H from (t, y). Returns 0 on success, -1 when a stage
  * failed (singular matrix, non-finite values); *err is the scaled error norm. */
 static int limex_step(Core *m, double t, const double *y, double H, double *ynew, double *err) {
@@ -182,13 +146,13 @@ static int limex_step(Core *m, double t, const double *y, double H, double *ynew
         double h = H / nj;
         for (i = 0; i < n * n; i++) W[i] = -h * J[i];
         for (i = 0; i < n; i++) W[i + i * n] += 1.0;
-        if (lu_factor(W, piv, n)) return -1;
+        if (bench_lu_factor(W, piv, n)) return -1;
         memcpy(yy, y, sizeof(double) * n);
         for (s = 0; s < nj; s++) {
             if (s == 0) memcpy(rhs, f0, sizeof(double) * n);
             else if (eval_f(m, t + s * h, yy, rhs)) return -1;
             for (i = 0; i < n; i++) rhs[i] = h * rhs[i] + h * h * ft[i];
-            lu_solve(W, piv, n, rhs);
+            bench_lu_solve(W, piv, n, rhs);
             for (i = 0; i < n; i++) yy[i] += rhs[i];
         }
         memcpy(T[j][0], yy, sizeof(double) * n);
