@@ -119,3 +119,21 @@ def test_singular_and_non_finite_matrices_are_refused(linalg):
     A = np.eye(3)
     A[1, 1] = np.nan
     assert factor(linalg, A)[2] == -1
+
+
+def test_do_step_refuses_a_communication_point_that_is_not_the_fmus_time(handwriting_fmus):
+    """FMI: currentCommunicationPoint continues where the last step ended."""
+    from harness.errors import FMUError
+    from harness.fmu import FMU
+
+    for version, path in handwriting_fmus.items():
+        with FMU(path) as fmu:
+            inst = fmu.instantiate("CS")
+            try:
+                inst.setup()
+                inst.do_step(0.0, 1e-3)
+                inst.do_step(1e-3 * (1 + 1e-14), 1e-3)          # last-bit differences are accepted
+                with pytest.raises(FMUError, match=r"communication point t = 0\.005.*FMU is at t = 0\.002"):
+                    inst.do_step(0.005, 1e-3)
+            finally:
+                inst.free()

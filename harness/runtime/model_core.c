@@ -196,6 +196,13 @@ CoreStatus core_do_step(Core *m, double t0, double H) {
     double *x = m->v + OFF_X;
     double t = t0, tend = t0 + H, h, ynew[N_X > 0 ? N_X : 1], err;
     long steps = 0;
+    /* the communication point must continue where the last step ended (FMI 2.0 4.2.2, FMI 3.0
+     * 4.2.1); a last-bit difference of the master's time arithmetic is accepted, and t0 is used */
+    if (fabs(t0 - m->time) > 1e-9 * fmax(1.0, fabs(m->time))) {
+        core_log(m, CORE_ERROR, "logStatusError",
+                 "doStep at the communication point t = %.17g, but the FMU is at t = %.17g", t0, m->time);
+        return CORE_ERROR;
+    }
 #ifdef BENCH_FAULT_KIND
     {
         int f = inject_fault(m, t0);
