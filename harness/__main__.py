@@ -52,13 +52,7 @@ def _parse_thresholds(items) -> dict[str, float]:
             out[name.strip()] = float(value)
         except ValueError:
             raise UsageError(f"--threshold {name}: {value!r} is not a number") from None
-    known = thresholds_for(None)
-    for name in out:
-        if name not in known:
-            import difflib
-
-            close = difflib.get_close_matches(name, list(known), n=3, cutoff=0.5)
-            raise UsageError(f"--threshold: unknown threshold {name!r}" + (f"; closest: {', '.join(close)}" if close else ""))
+    thresholds_for(None, out)          # ThresholdError naming an unknown one and the closest names
     return out
 
 
@@ -102,7 +96,7 @@ def _verdict(rep, reports: str) -> int:
     return 0 if rep.passed else 1
 
 
-def _build_systems(scenarios, out: Path) -> int:
+def _build_systems(scenarios, out: Path) -> None:
     """Build the model of each system the scenarios name (its ``model_file``) into ``out``."""
     from . import system as systems
     from .build import build_model
@@ -118,7 +112,6 @@ def _build_systems(scenarios, out: Path) -> int:
         res = build_model(Path(mo), out)
         for v, p in sorted(res.fmus.items()):
             print(f"built {p} (FMI {v}.0, ME+CS)", file=sys.stderr)
-    return 0
 
 
 def _cmd_verify(args) -> int:
@@ -133,9 +126,7 @@ def _cmd_verify(args) -> int:
         scen = [replace(s, fmu=str(Path(args.fmu).resolve())) for s in scen]
     overrides = _parse_thresholds(args.threshold)     # the systems of the scenarios are loaded now
     if not args.no_build:
-        rc = _build_systems([s for s in scen if not s.fmu], Path(args.out))
-        if rc:
-            return rc
+        _build_systems([s for s in scen if not s.fmu], Path(args.out))
     if any(s.fmu for s in scen):           # a missing or mistyped signal: BindingError before any run
         from .cosim import bind
         from .fmu import FMU
@@ -202,9 +193,7 @@ def _cmd_mc(args) -> int:
         spec = replace(spec, runs=args.runs)
     overrides = _parse_thresholds(args.threshold)
     if not args.no_build and not spec.base.fmu:
-        rc = _build_systems([spec.base], Path(args.out))
-        if rc:
-            return rc
+        _build_systems([spec.base], Path(args.out))
     out = run_study(spec, Path(args.out), Path(args.reports), workers=args.workers, scheduler=args.scheduler,
                     overrides=overrides)
     print(f"{spec.name}: {'PASS' if out.passed else 'FAIL'} ({out.n_runs - out.n_failed}/{out.n_runs} runs pass every "

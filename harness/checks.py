@@ -59,9 +59,14 @@ def thresholds_for(scenario=None, overrides: dict[str, float] | None = None) -> 
         known = th if src == "scenario" else every
         unknown = sorted(set(extra) - set(known))
         if unknown:
+            import difflib
+
             where = f"{scenario.source}: " if src == "scenario" and getattr(scenario, "source", "") else ""
-            raise ThresholdError(f"{where}unknown threshold(s) {', '.join(unknown)} ({src}); "
-                                 f"known: {', '.join(sorted(known))}")
+            close = list(dict.fromkeys(c for u in unknown                # best match first
+                                       for c in difflib.get_close_matches(u, list(known), n=3, cutoff=0.5)))
+            raise ThresholdError(f"{where}unknown threshold(s) {', '.join(unknown)} ({src})"
+                                 + (f"; closest: {', '.join(close)}" if close else "")
+                                 + f"; known: {', '.join(sorted(known))}")
         # an override of another system's threshold (a study of several systems) is not this run's
         th.update({k: float(v) for k, v in extra.items() if k in th})
     return th

@@ -46,6 +46,7 @@ def bind(fmu: FMU, controller: Controller, record: tuple[str, ...] | None = None
     readable = {n for n, v in fmu.variables.items() if v.causality in ("output", "local", "parameter",
                                                                         "calculatedParameter", "input")}
     ctl = type(controller).__name__
+    scalar_real = lambda n: fmu.variables[n].type in ("Real", "Float64") and not fmu.variables[n].shape
     for verb, names, causality, pool in (("reads", controller.reads, "output", fmu.outputs),
                                          ("writes", controller.writes, "input", fmu.inputs)):
         for name in names:
@@ -56,7 +57,7 @@ def bind(fmu: FMU, controller: Controller, record: tuple[str, ...] | None = None
             if v.causality != causality:
                 raise BindingError(f"controller {verb} {name!r}, but in {where} it has causality "
                                    f"{v.causality!r}, not {causality!r}{_closest(name, pool)}")
-            if v.type not in ("Real", "Float64") or v.shape:
+            if not scalar_real(name):
                 raise BindingError(f"controller {verb} {name!r}, which in {where} is of type {v.type}"
                                    f"{' (an array)' if v.shape else ''}: the closed loop exchanges scalar "
                                    "Real/Float64 signals only")
@@ -66,13 +67,12 @@ def bind(fmu: FMU, controller: Controller, record: tuple[str, ...] | None = None
             if not have:              # the FMU declares none (FMI makes units optional): nothing to compare
                 continue
             try:
-                ok = same_dimension(have or "1", unit or "1")
+                ok = same_dimension(have, unit or "1")
             except ValueError:
-                ok = (have or "") == (unit or "")
+                ok = have == (unit or "")
             if not ok:
                 raise BindingError(f"unit mismatch for {name!r}: the controller assumes {unit!r}, "
-                                   f"{where} declares {have or 'no unit'!r}")
-    scalar_real = lambda n: fmu.variables[n].type in ("Real", "Float64") and not fmu.variables[n].shape
+                                   f"{where} declares {have!r}")
     rec = tuple(record) if record is not None else tuple(n for n in fmu.outputs if scalar_real(n))
     for name in rec:
         if name not in readable:

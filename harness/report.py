@@ -73,16 +73,20 @@ def _fig_to_file(fig, path: Path) -> Path:
 
 def study_plots(rep: StudyReport, out: Path, max_runs: int = 12) -> list[tuple[str, Path]]:
     """The plots of each system in the study (its ``plots``), over its first ``max_runs`` runs."""
+    figs = []
+    for sys_, recs in by_system([r for r in rep.runs if len(r.result.t) > 1]):
+        figs += sys_.plots(recs[:max_runs], out)
+    return figs
+
+
+def by_system(records) -> list[tuple]:
+    """``records`` grouped by their scenario's system, in order of appearance: [(System, records)]."""
     from . import system as systems
 
-    runs = [r for r in rep.runs if len(r.result.t) > 1]
-    by_system: dict[str, list[RunRecord]] = {}
-    for r in runs:
-        by_system.setdefault(systems.of(r.scenario).name, []).append(r)
-    figs = []
-    for name, recs in by_system.items():
-        figs += systems.get(name).plots(recs[:max_runs], out)
-    return figs
+    groups: dict[str, list[RunRecord]] = {}
+    for r in records:
+        groups.setdefault(systems.of(r.scenario).name, []).append(r)
+    return [(systems.get(name), recs) for name, recs in groups.items()]
 
 
 def pyplot():
@@ -179,13 +183,8 @@ def write_report(rep: StudyReport, out: Path) -> Path:
     parts.append("</table>")
     parts.append("<p class='small'>Cells show the verdict and the metric; hover for the message, threshold and "
                  "where the worst value occurred.</p>")
-    from . import system as systems
-
-    seen: dict[str, list[RunRecord]] = {}
-    for r in rep.runs:
-        seen.setdefault(systems.of(r.scenario).name, []).append(r)
-    for name, recs in seen.items():
-        parts += [f"<p class='small'>{html.escape(n)}</p>" for n in systems.get(name).notes(recs)]
+    for sys_, recs in by_system(rep.runs):
+        parts += [f"<p class='small'>{html.escape(n)}</p>" for n in sys_.notes(recs)]
     if rep.notes:
         parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in rep.notes) + "</ul>")
     for caption, path in figures:

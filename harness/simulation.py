@@ -183,6 +183,12 @@ def _column_names(v: VariableInfo) -> list[str]:
     return [f"{v.name}[{','.join(str(i + 1) for i in ix)}]" for ix in idx]
 
 
+#: numpy types of FMI types in an input table (Real/Float64 otherwise)
+_NUMPY_TYPES = {"Float32": np.float32, "Boolean": np.bool_, "Int8": np.int8, "UInt8": np.uint8, "Int16": np.int16,
+                "UInt16": np.uint16, "Int32": np.int32, "UInt32": np.uint32, "Int64": np.int64,
+                "UInt64": np.uint64, "Integer": np.int32, "Enumeration": np.int64}
+
+
 def read_input_csv(path, fmu: FMU) -> np.ndarray:
     """An input table (CSV: ``time`` then one column per FMU input) as FMPy's structured array.
 
@@ -215,10 +221,7 @@ def read_input_csv(path, fmu: FMU) -> np.ndarray:
         if v.type in ("String", "Binary") or v.shape:
             raise BindingError(f"{path}: column {name!r}: {v.type}{' array' if v.shape else ''} inputs cannot "
                                "come from an input table (FMPy's Input supports numbers and Booleans)")
-        np_type = {"Float32": np.float32, "Boolean": np.bool_, "Int8": np.int8, "UInt8": np.uint8,
-                   "Int16": np.int16, "UInt16": np.uint16, "Int32": np.int32, "UInt32": np.uint32,
-                   "Int64": np.int64, "UInt64": np.uint64, "Integer": np.int32, "Enumeration": np.int64}
-        dtype.append((name, np_type.get(v.type, np.float64)))
+        dtype.append((name, _NUMPY_TYPES.get(v.type, np.float64)))
     from .fmu import _to_fmi
 
     data = []
