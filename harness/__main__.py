@@ -35,7 +35,24 @@ def _cmd_build(args) -> int:
         return 2
     if not results:
         raise UsageError(f"no .mo files in {args.models}")
+    from .ctlfmu import build_system_controllers
+
+    build_system_controllers(_systems_in(Path(args.models)), Path(args.out))
     return 0
+
+
+def _systems_in(folder: Path) -> list:
+    """The systems whose model lives in ``folder``: registered ones, and a ``system.py`` there."""
+    from . import system as systems
+
+    folder = folder.resolve()
+    found = [s for s in systems.registry().values()
+             if s.model_file is not None and Path(s.model_file).resolve().parent == folder]
+    if (folder / "system.py").exists():
+        s = systems.load_path(folder, str(folder / "system.py"))
+        if s not in found:
+            found.append(s)
+    return found
 
 
 def _parse_thresholds(items) -> dict[str, float]:
@@ -112,6 +129,12 @@ def _build_systems(scenarios, out: Path) -> None:
         res = build_model(Path(mo), out)
         for v, p in sorted(res.fmus.items()):
             print(f"built {p} (FMI {v}.0, ME+CS)", file=sys.stderr)
+    named = {systems.of(s).name: systems.of(s) for s in scenarios
+             if any(r.controller_fmu and not r.controller_fmu.endswith(".fmu") for r in s.expand())}
+    if named:
+        from .ctlfmu import build_system_controllers
+
+        build_system_controllers(named.values(), out)
 
 
 def _cmd_verify(args) -> int:

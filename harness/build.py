@@ -119,6 +119,21 @@ def build_model(mo_file: Path, out_dir: Path, frontend: ModelicaFrontend | None 
     flat = frontend.flatten(mo_file)
     em = causalize(flat)
     tool = f"manifold-stability bench {__version__} ({frontend.version()})"
+    fmus = package_fmus(em, out_dir, tool, f"Built from {mo_file.name} by {tool}.", fmi_versions=fmi_versions,
+                        extra_cflags=extra_cflags, cc=cc)
+    return BuildResult(model=flat.name, source=mo_file, fmus=fmus, token=instantiation_token(em, tool))
+
+
+def package_fmus(em: ExplicitModel, out_dir: Path, tool: str, provenance: str, *,
+                 fmi_versions: tuple[int, ...] = (2, 3), extra_cflags: tuple[str, ...] = (),
+                 model_exchange: bool = True, cc: str | None = None) -> dict[int, Path]:
+    """Generate C for ``em``, compile it with the runtime and write ``out_dir/fmi<N>/<Model>.fmu``.
+
+    Every FMU holds its C sources, an x86_64-linux binary and the modelDescription (Model
+    Exchange too unless ``model_exchange`` is false). Returns FMI version -> path.
+    """
+    cc = cc or find_compiler()
+    flat = em.flat
     token = instantiation_token(em, tool)
     fmus: dict[int, Path] = {}
     out_dir = Path(out_dir)
@@ -143,14 +158,14 @@ def build_model(mo_file: Path, out_dir: Path, frontend: ModelicaFrontend | None 
             _compile(cc, [src / n for n in sources if n.endswith(".c")], src, bin_dir / f"{flat.name}.so",
                      tuple(extra_cflags))
             (root / "modelDescription.xml").write_bytes(
-                model_description(em, version, token, tool, sources))
+                model_description(em, version, token, tool, sources, model_exchange=model_exchange))
             if version == 3:
                 (src / "buildDescription.xml").write_bytes(build_description(flat.name, sources))
             doc = root / "documentation"
             doc.mkdir()
             (doc / "index.html").write_text(
                 f"<html><body><h1>{flat.name}</h1><p>{flat.description}</p>{flat.documentation}"
-                f"<p>Built from {mo_file.name} by {tool}.</p></body></html>\n", encoding="utf-8")
+                f"<p>{provenance}</p></body></html>\n", encoding="utf-8")
             archive = tmp / f"{flat.name}.fmi{version}.fmu"
             _zip_dir(root, archive)
             fmus[version] = archive
@@ -164,7 +179,7 @@ def build_model(mo_file: Path, out_dir: Path, frontend: ModelicaFrontend | None 
             shutil.copy(archive, staging)
             os.replace(staging, dest)
             final[version] = dest
-    return BuildResult(model=flat.name, source=mo_file, fmus=final, token=token)
+    return final
 
 
 def build_all(models_dir: Path, out_dir: Path, stream=sys.stderr) -> tuple[list[BuildResult], list[str]]:

@@ -11,6 +11,10 @@ The generated functions (all with arguments ``t, x, u, p``):
     ``der(x)``, every algebraic variable and every calculated parameter.
 ``<model>_dd``
     ``d(der(x), z)/d(x, u)`` (dense): for ``GetDirectionalDerivative``.
+``<model>_disc`` (only with discrete states ``d``)
+    ``d`` after a communication step of size ``h`` (arguments ``t, x, u, p, d, h``).
+
+The arguments also take the discrete states ``d`` (empty for a plant).
 """
 from __future__ import annotations
 
@@ -32,6 +36,7 @@ class Layout:
     n_u: int
     n_z: int
     n_cp: int
+    n_d: int = 0               #: discrete states, after every declared variable (not in the modelDescription)
 
     @property
     def off_p(self) -> int:
@@ -58,13 +63,17 @@ class Layout:
         return self.off_z + self.n_z
 
     @property
-    def n_vars(self) -> int:
+    def off_d(self) -> int:
         return self.off_cp + self.n_cp
+
+    @property
+    def n_vars(self) -> int:
+        return self.off_d + self.n_d
 
 
 def layout_of(em: ExplicitModel) -> Layout:
     f = em.flat
-    return Layout(f.p.numel(), f.x.numel(), f.u.numel(), f.z.numel(), f.calculated.numel())
+    return Layout(f.p.numel(), f.x.numel(), f.u.numel(), f.z.numel(), f.calculated.numel(), em.d.numel())
 
 
 def variables(em: ExplicitModel):
@@ -111,6 +120,8 @@ def generate_sources(em: ExplicitModel, token: str, out_dir: Path) -> list[str]:
         ca.Function(f"{name}_all", args, [ca.densify(em.xdot), ca.densify(em.z), ca.densify(cp)]),
         ca.Function(f"{name}_dd", args, [dd]),
     ]
+    if lay.n_d:
+        funcs.append(ca.Function(f"{name}_disc", args + [em.h_step], [ca.densify(em.d_next)]))
     gen = ca.CodeGenerator("model_gen.c", {"with_header": True, "casadi_real": "double",
                                            "casadi_int": "long long int", "verbose": False})
     for fn in funcs:
@@ -121,6 +132,8 @@ def generate_sources(em: ExplicitModel, token: str, out_dir: Path) -> list[str]:
     all_vars = list(variables(em))
     starts = [(v.start or 0.0) if kind in ("parameter", "state", "input") else 0.0 for _, v, kind in all_vars]
     names = [f"der({v.name})" if kind == "derivative" else v.name for _, v, kind in all_vars]
+    starts += [float(v) for v in em.d_start]
+    names += [f"(discrete state {i + 1})" for i in range(lay.n_d)]
     nominals = [abs(v.nominal) if v.nominal else 1.0 for v in f.states]
     exp = f.experiment
 
@@ -138,12 +151,14 @@ def generate_sources(em: ExplicitModel, token: str, out_dir: Path) -> list[str]:
 #define N_U {lay.n_u}
 #define N_Z {lay.n_z}
 #define N_CP {lay.n_cp}
+#define N_D {lay.n_d}
 #define OFF_P {lay.off_p}
 #define OFF_X {lay.off_x}
 #define OFF_DX {lay.off_dx}
 #define OFF_U {lay.off_u}
 #define OFF_Z {lay.off_z}
 #define OFF_CP {lay.off_cp}
+#define OFF_D {lay.off_d}
 #define N_VARS {lay.n_vars}
 #define VR_TIME {lay.n_vars}
 #define SZ_ARG {max(sz['arg'], 1)}
@@ -156,6 +171,7 @@ def generate_sources(em: ExplicitModel, token: str, out_dir: Path) -> list[str]:
 #define MODEL_JAC {name}_jac
 #define MODEL_ALL {name}_all
 #define MODEL_DD {name}_dd
+{f"#define MODEL_DISC {name}_disc" if lay.n_d else ""}
 static const double START_VALUES[{max(lay.n_vars, 1)}] = {arr([_c_double(v) for v in starts])};
 static const double STATE_NOMINALS[{max(lay.n_x, 1)}] = {arr([_c_double(v) for v in nominals])};
 static const char *const VAR_NAMES[{max(lay.n_vars, 1)}] = {arr([_c_string(n) for n in names])};

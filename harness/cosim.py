@@ -153,23 +153,50 @@ def sample_problem(binding: Binding, vals: np.ndarray, bounds: list[tuple], t: f
 def simulate(instance: Instance, controller: Controller, binding: Binding, *, horizon: float, h: float,
              start_values: dict[str, float] | None = None, tolerance: float | None = None,
              record_every: int = 1, bounds: dict[str, tuple[float, float]] | None = None,
-             start_time: float = 0.0) -> RunResult:
+             start_time: float = 0.0, master: str = "sample-and-hold") -> RunResult:
     """One closed-loop run from ``start_time`` over ``horizon`` with communication step ``h``.
 
     The instance is reset and initialised with ``start_values`` first, so one instance
     serves many runs.
+
+    ``master`` is the algorithm:
+
+    ``"sample-and-hold"`` (default)
+        At t_k the controller reads the plant's outputs y_k and its inputs u_k = law(y_k) are
+        held over [t_k, t_k + h); t_k = start + k h.
+    ``"jacobi"``
+        libcosim's fixed-step algorithm: plant and controller both step from t_k, then the
+        outputs are exchanged; the inputs over [t_k+1, t_k+2) are what the controller
+        output at t_k+1 before it saw y_k+1: a direct-feedthrough law acts one step later
+        (u = law(y_k) over [t_k+1, t_k+2); at t_0 the initial exchange gives law(y_0)). Time
+        as libcosim counts it: integer nanoseconds, t_k = (k · h_ns) / 1e9 and doStep's step
+        h_ns / 1e9. A controller FMU (:class:`~harness.ctlfmu.FMUController`) steps with the
+        plant; a Python law sees y_k at t_k, its output delayed by one step.
     """
     if not (h > 0 and horizon > 0):
         raise ValueError(f"horizon and communication step must be positive (got {horizon}, {h})")
+    if master not in ("sample-and-hold", "jacobi"):
+        raise ValueError(f"unknown master algorithm {master!r} (sample-and-hold or jacobi)")
     n = int(round(horizon / h))
     if abs(n * h - horizon) > 1e-9 * horizon:
         raise ValueError(f"horizon {horizon} is not a multiple of the step {h}")
     record_every = max(1, int(record_every))
     bound_idx = bound_index(binding, bounds)
+    jacobi = master == "jacobi"
+    if jacobi:
+        h_ns, t0_ns = int(round(h * 1e9)), int(round(start_time * 1e9))
+        h_step = h_ns / 1e9
+
+        def t_of(k: int) -> float:
+            return (t0_ns + k * h_ns) / 1e9
+    else:
+        h_step = h
+
+        def t_of(k: int) -> float:
+            return start_time + k * h
+    fmu_ctl = hasattr(controller, "jacobi_step")
 
     wall = _time.perf_counter()
-    controller.reset()
-    instance.reset()
     nrec = n // record_every + 1
     T = np.empty(nrec)
     Y = np.empty((nrec, len(binding.record_vrs)))
@@ -178,7 +205,16 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
     status, reason, k_rec = "ok", "", 0
     fmu_name = instance.fmu.name
     me = instance.kind == "ME"
+
+    def measured_problem(y, t) -> str:
+        if not np.all(np.isfinite(y)):
+            bad = [nm for nm, v in zip(controller.reads, y) if not np.isfinite(v)]
+            return f"non-finite measurement {', '.join(bad)} at t = {t:.6g} s"
+        return ""
+
     try:
+        controller.reset()
+        instance.reset()
         instance.setup(start_time=start_time, tolerance=tolerance, values=start_values)
         get_y = instance.getter(binding.read_vrs)
         get_rec = instance.getter(binding.record_vrs)
@@ -188,13 +224,14 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
         else:
             set_u, step = instance.setter(binding.write_vrs), instance.stepper()
         y = get_y()
+        reason = measured_problem(y, t_of(0))
+        u = None if reason else np.asarray(controller(t_of(0), y), dtype=float)
+        pending = u
         for k in range(n + 1):
-            t = start_time + k * h
-            if not np.all(np.isfinite(y)):
-                bad = [binding_name for binding_name, v in zip(controller.reads, y) if not np.isfinite(v)]
-                status, reason = "failed", f"non-finite measurement {', '.join(bad)} at t = {t:.6g} s"
+            t = t_of(k)
+            if reason:
+                status = "failed"
                 break
-            u = np.asarray(controller(t, y), dtype=float)
             if not np.all(np.isfinite(u)):
                 status, reason = "failed", f"controller returned a non-finite input at t = {t:.6g} s"
                 break
@@ -211,9 +248,26 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
                     break
             if k == n:
                 break
-            step(t, h)
+            step(t, h_step)
+            t_next = t_of(k + 1)
+            if jacobi and fmu_ctl:
+                u = np.asarray(controller.jacobi_step(t, h_step), dtype=float)   # still with y_k
+                y = get_y()
+                reason = measured_problem(y, t_next)
+                controller.set_measurements(y)
+                continue
             y = get_y()
-            controller.observe(t + h, y, h)
+            controller.observe(t_next, y, h_step)
+            reason = measured_problem(y, t_next)
+            if reason:
+                continue
+            out = np.asarray(controller(t_next, y), dtype=float)
+            if jacobi:                        # a Python law's output arrives one step later
+                u, pending = pending, out
+            else:
+                u = out
+        if reason and status == "ok":
+            status = "failed"
     except FMUError as exc:
         status, reason = "failed", f"FMU error: {exc}"
     except Exception as exc:  # a controller that raises ends its own run, not the study

@@ -64,8 +64,12 @@ def _attrs(em: ExplicitModel, vr: int, v, kind: str, lay: Layout):
 
 
 def model_description(em: ExplicitModel, fmi_version: int, token: str, tool: str,
-                      source_files: list[str]) -> bytes:
-    """Return the ``modelDescription.xml`` of the FMU as bytes (UTF-8)."""
+                      source_files: list[str], model_exchange: bool = True) -> bytes:
+    """Return the ``modelDescription.xml`` of the FMU as bytes (UTF-8).
+
+    Co-Simulation always; Model Exchange too unless ``model_exchange`` is false (a sampled
+    controller with discrete states, which only a communication step advances).
+    """
     f = em.flat
     lay = layout_of(em)
     exp = f.experiment
@@ -89,21 +93,22 @@ def model_description(em: ExplicitModel, fmi_version: int, token: str, tool: str
     root.set("variableNamingConvention", "structured")
     if fmi_version == 2:
         root.set("numberOfEventIndicators", "0")
-        me = ET.SubElement(root, "ModelExchange", modelIdentifier=f.name,
-                           canGetAndSetFMUstate="true", canSerializeFMUstate="true",
-                           providesDirectionalDerivative="true")
+        me = [ET.SubElement(root, "ModelExchange", modelIdentifier=f.name,
+                            canGetAndSetFMUstate="true", canSerializeFMUstate="true",
+                            providesDirectionalDerivative="true")] if model_exchange else []
         cs = ET.SubElement(root, "CoSimulation", modelIdentifier=f.name,
                            canHandleVariableCommunicationStepSize="true",
                            canGetAndSetFMUstate="true", canSerializeFMUstate="true",
                            providesDirectionalDerivative="true")
-        for parent in (me, cs):
+        for parent in (*me, cs):
             sf = ET.SubElement(parent, "SourceFiles")
             for s in source_files:
                 if s.endswith(".c"):
                     ET.SubElement(sf, "File", name=s)
     else:
-        ET.SubElement(root, "ModelExchange", modelIdentifier=f.name, canGetAndSetFMUState="true",
-                      canSerializeFMUState="true", providesDirectionalDerivatives="true")
+        if model_exchange:
+            ET.SubElement(root, "ModelExchange", modelIdentifier=f.name, canGetAndSetFMUState="true",
+                          canSerializeFMUState="true", providesDirectionalDerivatives="true")
         ET.SubElement(root, "CoSimulation", modelIdentifier=f.name,
                       canHandleVariableCommunicationStepSize="true", canGetAndSetFMUState="true",
                       canSerializeFMUState="true", providesDirectionalDerivatives="true")

@@ -52,6 +52,13 @@ class ScenarioBase:
     fmu: str = ""
     fmi_version: int = 2
     interface: str = "CS"
+    #: run the law as an FMU: the name of one of the system's controller FMUs (``fmus/fmi<N>/<name>.fmu``,
+    #: its parameters from this scenario), or a path to a controller FMU (relative to the scenario file)
+    controller_fmu: str = ""
+    #: master algorithm: "sample-and-hold" (plant steps, the controller sees its fresh outputs and
+    #: acts at once) or "jacobi" (libcosim's fixed step: every unit steps, then values are
+    #: exchanged, so a direct-feedthrough controller acts one step later)
+    master: str = "sample-and-hold"
     horizon: float = 1.0
     step: float = 1e-3
     tolerance: float | None = None
@@ -109,6 +116,8 @@ def _number(v, src, key) -> float:
     return float(v)
 
 
+#: master algorithms of :func:`harness.cosim.simulate`
+MASTERS = ("sample-and-hold", "jacobi")
 #: fields every scenario shares that must be positive
 _POSITIVE = {"horizon", "step", "tolerance"}
 
@@ -159,6 +168,8 @@ def _check_field(cls, name: str, v: Any, src: str, key: str):
             raise ScenarioError(f"{src}: {key} must be one of {', '.join(choices)}, got {v!r}")
         if name == "interface" and v not in ("CS", "ME"):
             raise ScenarioError(f"{src}: {key} must be 'CS' or 'ME', got {v!r}")
+        if name == "master" and v not in MASTERS:
+            raise ScenarioError(f"{src}: {key} must be one of {', '.join(MASTERS)}, got {v!r}")
         return v
     return v
 
@@ -250,9 +261,10 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> ScenarioBase:
             kw["sweep"] = sw
         else:
             kw[key] = _check_field(cls, key, val, source, key)
-    if kw.get("fmu"):
-        f = Path(kw["fmu"])
-        kw["fmu"] = str(f if f.is_absolute() or source.startswith("<") else Path(source).parent / f)
+    for key in ("fmu", "controller_fmu"):
+        if kw.get(key) and (key == "fmu" or kw[key].endswith(".fmu")):
+            f = Path(kw[key])
+            kw[key] = str(f if f.is_absolute() or source.startswith("<") else Path(source).parent / f)
     s = cls(**kw)
     n = s.horizon / s.step
     if abs(n - round(n)) > 1e-6 * n:

@@ -24,6 +24,7 @@ class Runner:
         self.fmu_dir = Path(fmu_dir)
         self._fmus: dict[tuple, FMU] = {}
         self._instances: dict[tuple, Instance] = {}
+        self._controllers: dict[tuple, object] = {}
         self.instantiations = 0     #: FMU instances created so far (reused across runs)
 
     def fmu(self, model: str, version: int) -> FMU:
@@ -52,13 +53,30 @@ class Runner:
             self.instantiations += 1
         return self._instances[key]
 
+    def controller(self, s: ScenarioBase):
+        """The scenario's Python law, or its controller FMU (one instance per FMU, parameters per run)."""
+        if not s.controller_fmu:
+            return s.make_controller()
+        from .ctlfmu import controller_for, resolve
+
+        _, path = resolve(s, self.fmu_dir)
+        key = (str(Path(path).resolve()),)
+        ctl = self._controllers.get(key)
+        if ctl is None:
+            ctl = self._controllers[key] = controller_for(s, self.fmu_dir)
+            self.instantiations += 1
+        else:
+            spec, _ = resolve(s, self.fmu_dir)
+            ctl.parameters = spec.parameters_of(s) if spec is not None else {}
+        return ctl
+
     def run(self, s: ScenarioBase, record: tuple[str, ...] | None = None) -> RunResult:
-        controller = s.make_controller()
+        controller = self.controller(s)
         fmu = self.fmu_of(s)
         binding: Binding = bind(fmu, controller, record)
         return simulate(self.instance(s), controller, binding, horizon=s.horizon, h=s.step,
                         start_values=s.start_values(), tolerance=s.tolerance,
-                        record_every=s.record_every, bounds=s.bounds)
+                        record_every=s.record_every, bounds=s.bounds, master=s.master)
 
     def linearize(self, s: ScenarioBase, controller, x):
         """Linearise the closed loop of ``s`` at state ``x`` on a cached ME instance (an FMU
@@ -108,6 +126,9 @@ class Runner:
         return [Run(s, self.run(s)) for s in scenario.expand()]
 
     def close(self) -> None:
+        for ctl in self._controllers.values():
+            ctl.close()
+        self._controllers.clear()
         for inst in self._instances.values():
             inst.free()
         for f in self._fmus.values():

@@ -33,17 +33,31 @@ class ExplicitModel:
         Every algebraic variable as an expression of ``(t, x, u, p)``.
     blocks : tuple of tuple of str
         Names of the unknowns of each block, in solution order.
+    d : casadi.SX
+        Discrete (sampled) states, held between communication points; empty for a plant.
+        A sampled controller keeps its integrators here (:mod:`harness.ctlfmu`).
+    d_next : casadi.SX
+        ``d`` after a communication step, an expression of ``(t, x, u, p, d, h_step)``:
+        the runtime evaluates it at the start of every ``doStep``.
+    h_step : casadi.SX
+        The symbol of the communication step size in ``d_next``.
+    d_start : tuple of float
+        Start values of ``d``.
     """
 
     flat: FlatModel
     xdot: ca.SX
     z: ca.SX
     blocks: tuple[tuple[str, ...], ...]
+    d: ca.SX = ca.SX(0, 1)
+    d_next: ca.SX = ca.SX(0, 1)
+    h_step: ca.SX = ca.SX.sym("h_step")
+    d_start: tuple[float, ...] = ()
 
     @property
     def args(self) -> list[ca.SX]:
         f = self.flat
-        return [f.t, f.x, f.u, f.p]
+        return [f.t, f.x, f.u, f.p, self.d]
 
 
 def causalize(flat: FlatModel) -> ExplicitModel:

@@ -91,6 +91,9 @@ class System:
         (:func:`harness.batch.simulate_batch`), or None.
     batchable : callable
         ``batchable(spec) -> bool``: whether a study's runs may go in lockstep.
+    controller_fmus : tuple of harness.ctlfmu.ControllerFMU
+        The system's laws as Co-Simulation FMUs (``build`` writes them next to the plant's;
+        a scenario's ``controller_fmu`` runs one in the loop).
     """
 
     name: str
@@ -111,6 +114,7 @@ class System:
     mc_text: Callable = lambda spec: ""
     batch: Callable | None = None
     batchable: Callable = lambda spec: False
+    controller_fmus: tuple = ()
     source: str = ""                  #: where it was found (entry point or path)
 
 

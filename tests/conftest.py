@@ -16,11 +16,14 @@ MODELS = ROOT / "models"
 
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory) -> Path:
+    from harness import system as systems
     from harness.build import build_model
+    from harness.ctlfmu import build_system_controllers
 
     out = tmp_path_factory.mktemp("fmus")
     for mo in sorted(MODELS.glob("*.mo")):
         build_model(mo, out)
+    build_system_controllers([systems.get("handwriting"), systems.get("finger")], out)
     return out
 
 

@@ -23,6 +23,7 @@ import numpy as np
 
 from harness import checks as C
 from harness.controller import Controller, DampingWork
+from harness.ctlfmu import ControllerFMU, Parameter, Signal
 from harness.report import finish_grid, pyplot
 from harness.scenario import ScenarioBase
 from harness.system import System
@@ -110,11 +111,67 @@ class ReachController(DampingWork, Controller):
 
     def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
         g = self.gains
-        q, qd, pos = y[0:3], y[3:6], y[6:8]
         self._start(y)
         c = -g.c if self.fault == "flip_damping" else g.c
-        return (self.model.gravity(q) - c * qd
-                - self.model.jacobian(q).T @ (g.k * (pos - np.asarray(g.x_d))))
+        return np.array(reach_law(self.model, y.tolist(), g.k, c, g.x_d))
+
+
+def reach_law(model: Arm3, y, k, c, x_d, mt=math) -> list:
+    """u = g(q) − c q̇ − J_xᵀ k (x − x_d) for one sample y = (q, q̇, x, y), in scalars.
+
+    The same g(q) and J_x as :meth:`Arm3.gravity` and :meth:`Arm3.jacobian`; with ``mt=casadi``
+    and symbols it is the controller FMU's law (``python -m harness build --models`` this folder).
+    """
+    q, qd, pos = y[0:3], y[3:6], y[6:8]
+    th = (q[0], q[0] + q[1], q[0] + q[1] + q[2])
+    s, co = [mt.sin(a) for a in th], [mt.cos(a) for a in th]
+    l, m, g0 = model.l, model.m, model.g0
+    ex, ey = k * (pos[0] - x_d[0]), k * (pos[1] - x_d[1])
+    u = []
+    for j in range(3):
+        gj = 0.0                               # ∂/∂q_j of Σ m_i g0 y_ci, y_ci at mid-length of link i
+        for i in range(j, 3):
+            for kk in range(j, i + 1):
+                gj = gj + m[i] * g0 * l[kk] * (0.5 if kk == i else 1.0) * co[kk]
+        jx = -sum(l[kk] * s[kk] for kk in range(j, 3))
+        jy = sum(l[kk] * co[kk] for kk in range(j, 3))
+        u.append(gj - c * qd[j] - (jx * ex + jy * ey))
+    return u
+
+
+def _reach_fmu_law(y, p, I, mt):
+    model = Arm3(l=(p["l[1]"], p["l[2]"], p["l[3]"]), m=(p["m[1]"], p["m[2]"], p["m[3]"]), g0=p["g0"])
+    v = [y[n] for n in Q + QD + ("x", "y")]
+    return reach_law(model, v, p["k"], p["c"], (p["x_d[1]"], p["x_d[2]"]), mt), [p["c"] * sum(x * x for x in v[3:6])], [0.0]
+
+
+def _reach_python(p) -> "ReachController":
+    return ReachController(gains=ReachGains(k=p["k"], c=p["c"], x_d=(p["x_d[1]"], p["x_d[2]"])),
+                           model=Arm3(l=(p["l[1]"], p["l[2]"], p["l[3]"]), m=(p["m[1]"], p["m[2]"], p["m[3]"]),
+                                      g0=p["g0"]))
+
+
+def _reach_parameters(s) -> dict:
+    g, a = s.gains(), Arm3()
+    return {"k": g.k, "c": g.c, "x_d[1]": g.x_d[0], "x_d[2]": g.x_d[1], "g0": a.g0,
+            **{f"l[{i + 1}]": v for i, v in enumerate(a.l)}, **{f"m[{i + 1}]": v for i, v in enumerate(a.m)}}
+
+
+_A, _RG = Arm3(), ReachGains()
+REACH_FMU = ControllerFMU(
+    name="PlanarReachLaw",
+    description="u = g(q) - c qd - Jx^T k (x - x_d) for the planar 3-joint arm",
+    inputs=tuple(Signal(n, "rad", f"joint angle {n}") for n in Q) + tuple(Signal(n, "rad/s", f"joint rate {n}") for n in QD)
+    + (Signal("x", "m", "tip x"), Signal("y", "m", "tip y")),
+    outputs=tuple(Signal(n, "N.m", f"joint torque {n}") for n in U),
+    integrals=(Signal("W_c", "J", "∫ c q̇ᵀq̇ dt (trapezoid per step)"),),
+    parameters=(Parameter("k", _RG.k, "N/m", "task-space stiffness"), Parameter("c", _RG.c, "N.m.s/rad", "joint damping"),
+                Parameter("x_d[1]", 0.5, "m", "target x"), Parameter("x_d[2]", 0.1, "m", "target y"),
+                *(Parameter(f"l[{i + 1}]", v, "m", f"nominal length of link {i + 1}") for i, v in enumerate(_A.l)),
+                *(Parameter(f"m[{i + 1}]", v, "kg", f"nominal mass of link {i + 1}") for i, v in enumerate(_A.m)),
+                Parameter("g0", _A.g0, "m/s2", "gravity")),
+    law=_reach_fmu_law, python=_reach_python, parameters_of=_reach_parameters,
+    implements=lambda s: s.controller.fault == "none")
 
 
 @dataclass(frozen=True)
@@ -273,4 +330,5 @@ SYSTEM = System(
     mc_energy="E0",
     mc_state=("q0_1", "q0_2", "q0_3", "qd0_1", "qd0_2", "qd0_3"),
     mc_text=lambda spec: f"q(0) uniform within r = {spec.r:g} rad of q⁰, q̇(0) random with E(0) ≤ δ² = {spec.delta ** 2:g} J",
+    controller_fmus=(REACH_FMU,),
 )

@@ -21,6 +21,7 @@
 static const double *P(const Core *m) { return m->v + OFF_P; }
 static const double *X(const Core *m) { return m->v + OFF_X; }
 static const double *U(const Core *m) { return m->v + OFF_U; }
+static const double *DS(const Core *m) { return m->v + OFF_D; }   /* discrete states (sampled controllers) */
 
 void core_log(Core *m, int status, const char *category, const char *fmt, ...) {
     char buf[1024];
@@ -58,7 +59,7 @@ void core_init(Core *m, const char *name, int is_cs, void *env, CoreLogger logge
 
 /* f(t, x) with the inputs and parameters held in m */
 static int eval_f(Core *m, double t, const double *x, double *xdot) {
-    m->arg[0] = &t; m->arg[1] = x; m->arg[2] = U(m); m->arg[3] = P(m);
+    m->arg[0] = &t; m->arg[1] = x; m->arg[2] = U(m); m->arg[3] = P(m); m->arg[4] = DS(m);
     m->res[0] = xdot;
     m->n_f++;
     return MODEL_ODE(m->arg, m->res, m->iw, m->w, 0);
@@ -66,7 +67,7 @@ static int eval_f(Core *m, double t, const double *x, double *xdot) {
 
 /* J = df/dx (column-major, N_X x N_X) and ft = df/dt */
 static int eval_jac(Core *m, double t, const double *x, double *J, double *ft) {
-    m->arg[0] = &t; m->arg[1] = x; m->arg[2] = U(m); m->arg[3] = P(m);
+    m->arg[0] = &t; m->arg[1] = x; m->arg[2] = U(m); m->arg[3] = P(m); m->arg[4] = DS(m);
     m->res[0] = J; m->res[1] = ft;
     m->n_jac++;
     return MODEL_JAC(m->arg, m->res, m->iw, m->w, 0);
@@ -75,7 +76,7 @@ static int eval_jac(Core *m, double t, const double *x, double *J, double *ft) {
 CoreStatus core_update(Core *m) {
     double t = m->time;
     if (!m->dirty) return CORE_OK;
-    m->arg[0] = &t; m->arg[1] = X(m); m->arg[2] = U(m); m->arg[3] = P(m);
+    m->arg[0] = &t; m->arg[1] = X(m); m->arg[2] = U(m); m->arg[3] = P(m); m->arg[4] = DS(m);
     m->res[0] = m->v + OFF_DX;
     m->res[1] = m->v + OFF_Z;
     m->res[2] = m->v + OFF_CP;
@@ -214,6 +215,19 @@ CoreStatus core_do_step(Core *m, double t0, double H) {
         core_log(m, CORE_ERROR, "logStatusError", "negative communication step %g", H);
         return CORE_ERROR;
     }
+#if N_D > 0
+    {   /* discrete states: d(t0 + H) from the values at t0 (inputs as set for this step), eq of MODEL_DISC */
+        double dn[N_D], tt = t0, hh = H;
+        m->arg[0] = &tt; m->arg[1] = X(m); m->arg[2] = U(m); m->arg[3] = P(m); m->arg[4] = DS(m); m->arg[5] = &hh;
+        m->res[0] = dn;
+        if (MODEL_DISC(m->arg, m->res, m->iw, m->w, 0)) {
+            core_log(m, CORE_ERROR, "logStatusError", "evaluation of the discrete-state update failed");
+            return CORE_ERROR;
+        }
+        memcpy(m->v + OFF_D, dn, sizeof(double) * N_D);
+        m->dirty = 1;
+    }
+#endif
     if (N_X == 0 || H == 0) { m->time = tend; m->dirty = 1; return CORE_OK; }
     h = m->h_next > 0 ? fmin(m->h_next, H) : fmin(H, 1e-4);
     while (tend - t > 1e-13 * fmax(1.0, fabs(tend))) {
@@ -259,7 +273,7 @@ CoreStatus core_directional_derivative(Core *m, const unsigned int unknowns[], s
     double D[(N_X + N_Z) * (N_X + N_U) > 0 ? (N_X + N_Z) * (N_X + N_U) : 1];
     double t = m->time;
     size_t i, j;
-    m->arg[0] = &t; m->arg[1] = X(m); m->arg[2] = U(m); m->arg[3] = P(m);
+    m->arg[0] = &t; m->arg[1] = X(m); m->arg[2] = U(m); m->arg[3] = P(m); m->arg[4] = DS(m);
     m->res[0] = D;
     if (MODEL_DD(m->arg, m->res, m->iw, m->w, 0)) return CORE_ERROR;
     for (i = 0; i < n_unknowns; i++) {

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from ...system import System
 from . import checks, plots, sampling
+from .fmus import CONTROLLER_FMUS
 from .scenario import FingerScenario
 
 
@@ -39,4 +40,5 @@ SYSTEM = System(
     mc_energy="V0",
     mc_state=tuple(f"q0_{j}" for j in (1, 2, 3)) + tuple(f"qd0_{j}" for j in (1, 2, 3)) + ("theta0", "thetad0"),
     mc_text=_mc_text,
+    controller_fmus=CONTROLLER_FMUS,
 )

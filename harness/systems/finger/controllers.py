@@ -38,22 +38,22 @@ class FingerModel:
         return (l1 * math.sin(s1) + l2 * math.sin(s2) + l3 * math.sin(s3),
                 l1 * math.cos(s1) + l2 * math.cos(s2) + l3 * math.cos(s3))
 
-    def jacobian(self, q) -> tuple[list[float], list[float]]:
-        """J(q) = ∂(x0, y0)/∂q as its two rows."""
+    def jacobian(self, q, mt=math) -> tuple[list[float], list[float]]:
+        """J(q) = ∂(x0, y0)/∂q as its two rows (``mt``: :mod:`math`, or :mod:`casadi` for symbols)."""
         s1 = q[0]
         s2 = s1 + q[1]
         s3 = s2 + q[2]
         l1, l2, l3 = self.l
-        c = (l1 * math.cos(s1), l2 * math.cos(s2), l3 * math.cos(s3))
-        s = (l1 * math.sin(s1), l2 * math.sin(s2), l3 * math.sin(s3))
+        c = (l1 * mt.cos(s1), l2 * mt.cos(s2), l3 * mt.cos(s3))
+        s = (l1 * mt.sin(s1), l2 * mt.sin(s2), l3 * mt.sin(s3))
         jx = [c[0] + c[1] + c[2], c[1] + c[2], c[2]]
         jy = [-(s[0] + s[1] + s[2]), -(s[1] + s[2]), -s[2]]
         return jx, jy
 
-    def gradients(self, q, theta) -> tuple[list[float], list[float]]:
+    def gradients(self, q, theta, mt=math) -> tuple[list[float], list[float]]:
         """∂Q/∂q = −(cos θ, −sin θ) J(q) and ∂R/∂q = (sin θ, cos θ) J(q) − r eᵀ (eq 22)."""
-        jx, jy = self.jacobian(q)
-        c, s = math.cos(theta), math.sin(theta)
+        jx, jy = self.jacobian(q, mt)
+        c, s = mt.cos(theta), mt.sin(theta)
         dQ = [-(c * jx[i] - s * jy[i]) for i in range(3)]
         dR = [s * jx[i] + c * jy[i] - self.r for i in range(3)]
         return dQ, dR
@@ -127,10 +127,14 @@ class Eq24Controller(DampingWork, Controller):
 
     def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
         g = self.gains
-        v = y.tolist()
-        q, qd, theta, Y = v[0:3], v[3:6], v[6], v[7]
         c = -g.c if self.fault == "flip_damping" else g.c
         self._start(y)
-        dQ, dR = self.model.gradients(q, theta)
-        b = g.beta * (theta - g.theta_d)
-        return np.array([-c * qd[i] - dQ[i] * g.f_d - g.f_d * Y - dR[i] * b for i in range(3)])   # eq (24)
+        return np.array(eq24_scalar(self.model, y.tolist(), c, g.f_d, g.beta, g.theta_d))
+
+
+def eq24_scalar(model: FingerModel, y, c, f_d, beta, theta_d, mt=math) -> list:
+    """Eq (24) for one sample ``y = (q, q̇, θ, Y)``; ``mt=casadi`` with symbols gives the FMU's law."""
+    q, qd, theta, Y = y[0:3], y[3:6], y[6], y[7]
+    dQ, dR = model.gradients(q, theta, mt)
+    b = beta * (theta - theta_d)
+    return [-c * qd[i] - dQ[i] * f_d - f_d * Y - dR[i] * b for i in range(3)]   # eq (24)

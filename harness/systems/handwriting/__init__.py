@@ -12,6 +12,7 @@ import numpy as np
 from ...system import System
 from . import checks, plots, sampling
 from .batch import BatchEq5
+from .fmus import CONTROLLER_FMUS
 from .scenario import Scenario
 
 
@@ -43,4 +44,5 @@ SYSTEM = System(
     mc_text=_mc_text,
     batch=BatchEq5,
     batchable=sampling.batchable,
+    controller_fmus=CONTROLLER_FMUS,
 )

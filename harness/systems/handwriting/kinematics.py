@@ -23,10 +23,14 @@ class ArmModel:
     @property
     def theta(self) -> np.ndarray:
         """Θ of eq (34) with s_i = l_i / 2 (uniform rods)."""
+        return np.array(self.theta_tuple())
+
+    def theta_tuple(self) -> tuple:
+        """Θ of eq (34) as a tuple (works on symbols too)."""
         l, m = self.l, self.m
-        return np.array([m[1] * l[1] / 2 + (m[2] + m[3]) * l[1],
-                         m[2] * l[2] / 2 + m[3] * l[2],
-                         m[3] * l[3] / 2])
+        return (m[1] * l[1] / 2 + (m[2] + m[3]) * l[1],
+                m[2] * l[2] / 2 + m[3] * l[2],
+                m[3] * l[3] / 2)
 
     @staticmethod
     def _p(q):
@@ -101,32 +105,38 @@ class ArmModel:
         return np.eye(4) - Jphi[..., :, None] * Jphi[..., None, :] / (Jphi ** 2).sum(-1)[..., None, None]
 
 
-def _pen_terms(model: ArmModel, q):
-    """Sines of the absolute angles, S, dS/dq_j, dz/dq_j (j = 2..4), sin q1, cos q1 (eq 3, 4)."""
+def _pen_terms(model: ArmModel, q, mt=math):
+    """Sines of the absolute angles, S, dS/dq_j, dz/dq_j (j = 2..4), sin q1, cos q1 (eq 3, 4).
+
+    ``mt`` provides ``sin`` and ``cos``: :mod:`math` for numbers, :mod:`casadi` for the
+    symbols from which the controller FMUs' C code is generated (:mod:`harness.ctlfmu`).
+    """
     l1, l2, l3, l4 = model.l
-    q1, q2, q3, q4 = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+    q1, q2, q3, q4 = q[0], q[1], q[2], q[3]
     p3 = q2 + q3
     p4 = p3 + q4
-    s2, s3, s4 = math.sin(q2), math.sin(p3), math.sin(p4)
-    c2, c3, c4 = math.cos(q2), math.cos(p3), math.cos(p4)
+    s2, s3, s4 = mt.sin(q2), mt.sin(p3), mt.sin(p4)
+    c2, c3, c4 = mt.cos(q2), mt.cos(p3), mt.cos(p4)
     dS4 = l4 * c4
     dS3 = l3 * c3 + dS4
     dS2 = l2 * c2 + dS3
     dz4 = -l4 * s4
     dz3 = -l3 * s3 + dz4
     dz2 = -l2 * s2 + dz3
-    return (s2, s3, s4), l2 * s2 + l3 * s3 + l4 * s4, (dS2, dS3, dS4), (dz2, dz3, dz4), math.sin(q1), math.cos(q1)
+    return (s2, s3, s4), l2 * s2 + l3 * s3 + l4 * s4, (dS2, dS3, dS4), (dz2, dz3, dz4), mt.sin(q1), mt.cos(q1)
 
 
-def eq5_scalar(model: ArmModel, q, qd, pos, k: float, c: float, lambda_d: float, x_d, theta) -> list[float]:
+def eq5_scalar(model: ArmModel, q, qd, pos, k: float, c: float, lambda_d: float, x_d, theta,
+               mt=math) -> list[float]:
     """Eq (5) with gravity Z(q) Θ, for one state, in plain floats (the master loop's fast path).
 
     Same formulas as :meth:`ArmModel.jacobians` and :meth:`ArmModel.regressor`; the tests
-    hold both against the independent reference model.
+    hold both against the independent reference model. With ``mt=casadi`` and symbols it
+    gives the expressions of the controller FMU (the same operations in the same order).
     """
-    (s2, s3, s4), S, (dS2, dS3, dS4), (dz2, dz3, dz4), sn1, cs1 = _pen_terms(model, q)
-    ex = k * (float(pos[0]) - x_d[0])
-    ey = k * (float(pos[1]) - x_d[1])
+    (s2, s3, s4), S, (dS2, dS3, dS4), (dz2, dz3, dz4), sn1, cs1 = _pen_terms(model, q, mt)
+    ex = k * (pos[0] - x_d[0])
+    ey = k * (pos[1] - x_d[1])
     g0 = model.g0
     t1, t2, t3 = theta[0], theta[1], theta[2]
     g4 = -g0 * t3 * s4
@@ -141,22 +151,23 @@ def eq5_scalar(model: ArmModel, q, qd, pos, k: float, c: float, lambda_d: float,
     ]
 
 
-def adaptive_rate_scalar(model: ArmModel, q, qd, pos, k: float, x_d, alpha: float, gamma: float) -> list[float]:
+def adaptive_rate_scalar(model: ArmModel, q, qd, pos, k: float, x_d, alpha: float, gamma: float,
+                         mt=math) -> list[float]:
     """dΘ̂/dt = −Γ⁻¹ Zᵀ(q) {q̇ + α P_φ J_xᵀ K Δx} (eq 37), Γ = γ I3, in plain floats.
 
     The same quantities as :meth:`ArmModel.regressor`, :meth:`ArmModel.jacobians` and
     :meth:`ArmModel.P_phi`; the tests hold it against those.
     """
-    (s2, s3, s4), S, (dS2, dS3, dS4), (dz2, dz3, dz4), sn1, cs1 = _pen_terms(model, q)
-    ex = k * (float(pos[0]) - x_d[0])
-    ey = k * (float(pos[1]) - x_d[1])
+    (s2, s3, s4), S, (dS2, dS3, dS4), (dz2, dz3, dz4), sn1, cs1 = _pen_terms(model, q, mt)
+    ex = k * (pos[0] - x_d[0])
+    ey = k * (pos[1] - x_d[1])
     proj = sn1 * ex - cs1 * ey
     v = (S * cs1 * ex + S * sn1 * ey, proj * dS2, proj * dS3, proj * dS4)          # J_xᵀ K Δx
     jj = dz2 * dz2 + dz3 * dz3 + dz4 * dz4
     a = (dz2 * v[1] + dz3 * v[2] + dz4 * v[3]) / jj
-    w1 = float(qd[1]) + alpha * (v[1] - a * dz2)                                   # q̇ + α P_φ v
-    w2 = float(qd[2]) + alpha * (v[2] - a * dz3)
-    w3 = float(qd[3]) + alpha * (v[3] - a * dz4)
+    w1 = qd[1] + alpha * (v[1] - a * dz2)                                          # q̇ + α P_φ v
+    w2 = qd[2] + alpha * (v[2] - a * dz3)
+    w3 = qd[3] + alpha * (v[3] - a * dz4)
     g0 = model.g0
     # Zᵀ w with Z = -g0 [[0,0,0],[s2,s3,s4],[0,s3,s4],[0,0,s4]]
     return [g0 * s2 * w1 / gamma, g0 * s3 * (w1 + w2) / gamma, g0 * s4 * (w1 + w2 + w3) / gamma]
