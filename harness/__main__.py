@@ -130,7 +130,7 @@ def _build_systems(scenarios, out: Path) -> None:
         for v, p in sorted(res.fmus.items()):
             print(f"built {p} (FMI {v}.0, ME+CS)", file=sys.stderr)
     named = {systems.of(s).name: systems.of(s) for s in scenarios
-             if any(r.controller_fmu and not r.controller_fmu.endswith(".fmu") for r in s.expand())}
+             if s.controller_fmu and not s.controller_fmu.endswith(".fmu")}
     if named:
         from .ctlfmu import build_system_controllers
 
@@ -241,6 +241,26 @@ def _cmd_replay(args) -> int:
     return 0 if rep.passed else 1
 
 
+def _cmd_export_ssp(args) -> int:
+    from dataclasses import replace
+
+    from .scenario import load_scenario
+    from .ssp import export_ssp
+
+    s = load_scenario(args.scenario)
+    if args.controller_fmu:
+        s = replace(s, controller_fmu=args.controller_fmu)
+    if not args.no_build:
+        _build_systems([replace(s, controller_fmu=s.controller_fmu or "*")] if not s.fmu else [], Path(args.out))
+    out = Path(args.output) if args.output else Path(f"{s.name}.ssp")
+    exp = export_ssp(s, Path(args.out), out, version=args.ssp_version)
+    for w in exp.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    print(f"wrote {exp.path} (SSP {exp.version}: {exp.plant_fmu} + {exp.controller_fmu}, {len(exp.connections)} "
+          f"connections, {exp.stop_time:g} s at h = {exp.step:g} s)", file=sys.stderr)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m harness", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -277,6 +297,14 @@ def main(argv: list[str] | None = None) -> int:
         sp_.add_argument("--models", default="models")
         sp_.add_argument("--reports", default="reports", help="folder for reports (default: reports)")
         sp_.add_argument("--threshold", action="append", metavar="NAME=VALUE")
+    sp = sub.add_parser("export-ssp", help="write a scenario's closed loop (plant + controller FMU) as an SSP archive")
+    sp.add_argument("scenario", help="scenario file (one run: no [sweep])")
+    sp.add_argument("-o", "--output", help="the .ssp to write (default: <scenario name>.ssp)")
+    sp.add_argument("--ssp-version", choices=("1.0", "2.0"), default="1.0", help="SSP version (1.0: what libcosim reads)")
+    sp.add_argument("--controller-fmu", help="a controller FMU name of the system, or a path (default: the one for the law)")
+    sp.add_argument("--out", default="fmus", help="folder of the FMUs (default: fmus)")
+    sp.add_argument("--no-build", action="store_true", help="use the FMUs already in --out")
+    sp.set_defaults(func=_cmd_export_ssp)
     sp = sub.add_parser("simulate", help="simulate any FMU open loop and write a CSV of its outputs (like fmpy simulate)")
     sp.add_argument("fmu", help="the .fmu file")
     sp.add_argument("--interface", choices=("CS", "ME"), default="CS", help="Co-Simulation (default) or Model Exchange")

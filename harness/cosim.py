@@ -171,7 +171,9 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
         (u = law(y_k) over [t_k+1, t_k+2); at t_0 the initial exchange gives law(y_0)). Time
         as libcosim counts it: integer nanoseconds, t_k = (k · h_ns) / 1e9 and doStep's step
         h_ns / 1e9. A controller FMU (:class:`~harness.ctlfmu.FMUController`) steps with the
-        plant; a Python law sees y_k at t_k, its output delayed by one step.
+        plant; a Python law sees y_k at t_k, its output delayed by one step. Outputs are
+        recorded as libcosim's observers see them: after the step, before the exchange (an
+        output with direct feedthrough of u, like λ, still with the inputs of the step before).
     """
     if not (h > 0 and horizon > 0):
         raise ValueError(f"horizon and communication step must be positive (got {horizon}, {h})")
@@ -235,11 +237,12 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
             if not np.all(np.isfinite(u)):
                 status, reason = "failed", f"controller returned a non-finite input at t = {t:.6g} s"
                 break
-            set_u(u)                          # held over [t, t + h); outputs at t now see u(t)
+            if not jacobi:
+                set_u(u)                      # held over [t, t + h); outputs at t now see u(t)
             if k % record_every == 0 or k == n:
                 if k_rec == nrec:
                     break
-                vals = get_rec()
+                vals = get_rec()              # jacobi: sampled before the exchange, as libcosim observes
                 T[k_rec], Y[k_rec], Ui[k_rec], S[k_rec] = t, vals, u, controller.signals()
                 k_rec += 1
                 problem = sample_problem(binding, vals, bound_idx, t)
@@ -248,6 +251,8 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
                     break
             if k == n:
                 break
+            if jacobi:
+                set_u(u)
             step(t, h_step)
             t_next = t_of(k + 1)
             if jacobi and fmu_ctl:
