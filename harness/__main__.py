@@ -35,9 +35,12 @@ def _cmd_build(args) -> int:
         return 2
     if not results:
         raise UsageError(f"no .mo files in {args.models}")
+    from .crosscheck import write_system_cases
     from .ctlfmu import build_system_controllers
 
-    build_system_controllers(_systems_in(Path(args.models)), Path(args.out))
+    found = _systems_in(Path(args.models))
+    build_system_controllers(found, Path(args.out))
+    write_system_cases(found, Path(args.out))
     return 0
 
 
@@ -261,6 +264,23 @@ def _cmd_export_ssp(args) -> int:
     return 0
 
 
+def _cmd_crosscheck(args) -> int:
+    from .compare import Tolerance
+    from .crosscheck import check_tree
+
+    tol = Tolerance(abs=args.abs, rel=args.rel, time_shift=args.time_shift)
+    results = check_tree(Path(args.dir), tol, report=Path(args.report))
+    for r in results:
+        worst = max((c.max_abs_error for c in r.signals), default=float("nan"))
+        print(f"{'PASS' if r.passed else 'FAIL'}  {r.folder}  ({r.interface}; {r.message}; max error {worst:.3g})")
+        for c in r.signals:
+            if not c.passed:
+                print(f"      {c.name}: {c.message}")
+    print(f"{sum(r.passed for r in results)}/{len(results)} cross-check folders pass; verdicts in "
+          f"{Path(args.report) / 'crosscheck.json'} and a passed/failed file in each folder", file=sys.stderr)
+    return 0 if all(r.passed for r in results) else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m harness", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -305,6 +325,13 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--out", default="fmus", help="folder of the FMUs (default: fmus)")
     sp.add_argument("--no-build", action="store_true", help="use the FMUs already in --out")
     sp.set_defaults(func=_cmd_export_ssp)
+    sp = sub.add_parser("crosscheck", help="check every FMU of a folder tree that ships FMI cross-check files")
+    sp.add_argument("dir", help="a folder in the FMI cross-check layout (<Model>.fmu, _in.csv, _ref.csv, _ref.opt)")
+    sp.add_argument("--rel", type=float, default=1e-4, help="tube half-width relative to each signal's range (1e-4)")
+    sp.add_argument("--abs", type=float, default=1e-9, help="tube half-width floor (1e-9)")
+    sp.add_argument("--time-shift", type=float, default=0.0, help="tube widening along time [s] (0)")
+    sp.add_argument("--report", default="reports/crosscheck", help="folder for crosscheck.json (reports/crosscheck)")
+    sp.set_defaults(func=_cmd_crosscheck)
     sp = sub.add_parser("simulate", help="simulate any FMU open loop and write a CSV of its outputs (like fmpy simulate)")
     sp.add_argument("fmu", help="the .fmu file")
     sp.add_argument("--interface", choices=("CS", "ME"), default="CS", help="Co-Simulation (default) or Model Exchange")

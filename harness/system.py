@@ -94,6 +94,9 @@ class System:
     controller_fmus : tuple of harness.ctlfmu.ControllerFMU
         The system's laws as Co-Simulation FMUs (``build`` writes them next to the plant's;
         a scenario's ``controller_fmu`` runs one in the loop).
+    crosscheck : callable, optional
+        ``crosscheck() -> harness.crosscheck.CrossCheckCase``: a driven open-loop run with its
+        reference from an independent model, for the FMI cross-check folders ``build`` writes.
     """
 
     name: str
@@ -115,6 +118,7 @@ class System:
     batch: Callable | None = None
     batchable: Callable = lambda spec: False
     controller_fmus: tuple = ()
+    crosscheck: Callable | None = None
     source: str = ""                  #: where it was found (entry point or path)
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ...system import System
 from . import checks, plots, sampling
-from .fmus import CONTROLLER_FMUS
+from .fmus import CONTROLLER_FMUS, crosscheck_case
 from .scenario import FingerScenario
 
 
@@ -41,4 +41,5 @@ SYSTEM = System(
     mc_state=tuple(f"q0_{j}" for j in (1, 2, 3)) + tuple(f"qd0_{j}" for j in (1, 2, 3)) + ("theta0", "thetad0"),
     mc_text=_mc_text,
     controller_fmus=CONTROLLER_FMUS,
+    crosscheck=crosscheck_case,
 )

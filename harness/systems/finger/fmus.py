@@ -72,3 +72,26 @@ EQ29 = ControllerFMU(
     implements=lambda s: s.controller.law == "eq29" and s.controller.fault == "none")
 
 CONTROLLER_FMUS = (EQ24, EQ29)
+
+
+def crosscheck_case():
+    """Driven open-loop run for the FMI cross-check folders: eq (24)'s torque at the start
+    posture plus a constant push, 0.1 s; the reference from the independent numpy model."""
+    import numpy as np
+
+    from ...crosscheck import CrossCheckCase
+    from ...reference import finger as fr
+
+    z0 = np.r_[fr.Q0, 0.0]
+    u = fr.eq24_torque(z0, np.zeros(4)) + np.array([1e-3, -1e-3, 5e-4])
+    t = np.linspace(0.0, 0.1, 101)
+    ref = fr.simulate(t, u_of=lambda t, z, zd: u, rtol=1e-11, atol=1e-13)
+    names = Q3 + ("theta",)
+    table = {"time": t, **{n: ref.z[:, i] for i, n in enumerate(names)},
+             **{n: ref.zd[:, i] for i, n in enumerate(QD3 + ("thetad",))}}
+    return CrossCheckCase(model="FingerObject",
+                          description="The finger on the pivoted plate from the CONVENTIONS posture at rest, driven by "
+                                      "constant torques (eq (24)'s at t = 0 plus (1, -1, 0.5) mN m) for 0.1 s; contact "
+                                      "and rolling held by Baumgarte.",
+                          inputs={"time": np.array([0.0, 0.1]), **{n: np.array([v, v]) for n, v in zip(U3, u)}},
+                          reference=table, start_time=0.0, stop_time=0.1, step=1e-3, rel_tol=1e-10)

@@ -12,7 +12,7 @@ import numpy as np
 from ...system import System
 from . import checks, plots, sampling
 from .batch import BatchEq5
-from .fmus import CONTROLLER_FMUS
+from .fmus import CONTROLLER_FMUS, crosscheck_case
 from .scenario import Scenario
 
 
@@ -45,4 +45,5 @@ SYSTEM = System(
     batch=BatchEq5,
     batchable=sampling.batchable,
     controller_fmus=CONTROLLER_FMUS,
+    crosscheck=crosscheck_case,
 )

@@ -99,3 +99,25 @@ ADAPTIVE = ControllerFMU(
     implements=lambda s: s.controller.law == "adaptive" and s.controller.fault == "none")
 
 CONTROLLER_FMUS = (EQ5, ADAPTIVE)
+
+
+def crosscheck_case():
+    """Driven open-loop run for the FMI cross-check folders: gravity hold of the start posture
+    plus a constant push, 0.3 s; the reference from the independent numpy model."""
+    import numpy as np
+
+    from ...crosscheck import CrossCheckCase
+    from ...reference import handwriting as hw
+
+    u = hw.gravity(hw.Q0) + np.array([1e-3, -2e-3, 1e-3, 5e-4])
+    t = np.linspace(0.0, 0.3, 301)
+    ref = hw.simulate(t, u_of=lambda t, q, qd: u, rtol=1e-11, atol=1e-13)
+    xy = np.array([hw.tip(q)[:2] for q in ref.q])
+    table = {"time": t, **{n: ref.q[:, i] for i, n in enumerate(Q)}, **{n: ref.qd[:, i] for i, n in enumerate(QD)},
+             "x": xy[:, 0], "y": xy[:, 1]}
+    return CrossCheckCase(model="HandwritingRobot",
+                          description="The 4-joint arm from the CONVENTIONS posture at rest, driven by constant joint "
+                                      "torques u = g(q0) + (1, -2, 1, 0.5) mN m for 0.3 s; the pen stays on the paper "
+                                      "(phi = 0 by Baumgarte).",
+                          inputs={"time": np.array([0.0, 0.3]), **{n: np.array([v, v]) for n, v in zip(U, u)}},
+                          reference=table, start_time=0.0, stop_time=0.3, step=1e-3, rel_tol=1e-10)
