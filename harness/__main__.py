@@ -161,7 +161,12 @@ def _cmd_verify(args) -> int:
             if s.fmu:
                 with FMU(s.fmu) as f:
                     bind(f, s.make_controller())
-    rep = verify(args.study, scen, Path(args.out), Path(args.reports), overrides, isolate=args.isolate)
+    if args.accept and not args.baseline:
+        raise UsageError("--accept writes the baseline: give --baseline DIR too")
+    rep = verify(args.study, scen, Path(args.out), Path(args.reports), overrides, isolate=args.isolate,
+                 baseline=Path(args.baseline) if args.baseline else None, accept=args.accept)
+    if args.accept:
+        print(f"accepted {len(rep.runs)} run(s) as the baseline in {args.baseline}", file=sys.stderr)
     return _verdict(rep, args.reports)
 
 
@@ -296,6 +301,9 @@ def main(argv: list[str] | None = None) -> int:
             sp.add_argument("--fmu", help="a plant FMU exported by another tool, used instead of building the model")
             sp.add_argument("--isolate", action="store_true",
                             help="run every FMU in a separate process (untrusted FMUs: a crash fails one run)")
+            sp.add_argument("--baseline", metavar="DIR",
+                            help="also compare every run's trajectories with the baseline stored in DIR")
+            sp.add_argument("--accept", action="store_true", help="write the runs as the baseline in --baseline DIR")
         sp.add_argument("--models", default="models", help="folder of .mo files (default: models)")
         sp.add_argument("--out", default="fmus", help="folder for the FMUs (default: fmus)")
         sp.add_argument("--reports", default="reports", help="folder for reports (default: reports)")

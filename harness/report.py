@@ -192,6 +192,19 @@ def write_report(rep: StudyReport, out: Path) -> Path:
                      f"<figcaption>{html.escape(caption)}</figcaption></figure>")
     for caption, df in rep.tables:
         parts.append(f"<h3>{html.escape(caption)}</h3>{_table_html(df)}")
+    reg = [(r, c) for r in rep.runs for c in r.checks if c.name == "regression" and c.details.get("signals")]
+    if reg:
+        parts.append("<h2>Regression against the baseline</h2><p class='small'>Every recorded signal against the "
+                     "stored trajectory: tolerance tube (half-width w) and NRMSE.</p><table><tr><th>run</th>"
+                     "<th>signal</th><th>verdict</th><th>max error</th><th>NRMSE</th><th>w</th>"
+                     "<th>points outside</th><th>message</th></tr>")
+        for r, c in reg:
+            for sig in c.details["signals"]:
+                v = "pass" if sig["passed"] else "fail"
+                parts.append(f"<tr><td>{html.escape(r.scenario.name)}</td><td>{html.escape(sig['name'])}</td>"
+                             f"<td class='{v}'>{v}</td><td>{sig['max_abs_error']:.3g}</td><td>{sig['nrmse']:.3g}</td>"
+                             f"<td>{sig['width']:.3g}</td><td>{sig['n_outside']}</td><td>{html.escape(sig['message'])}</td></tr>")
+        parts.append("</table>")
     failing = [r for r in rep.runs if not r.passed]
     parts.append(f"<h2>Failing runs ({len(failing)})</h2>")
     if failing:
@@ -214,18 +227,33 @@ def write_report(rep: StudyReport, out: Path) -> Path:
 def write_junit(rep: StudyReport, path: Path) -> None:
     """One testcase per check per run, metrics as properties (JUnit/Surefire format)."""
     suites = ET.Element("testsuites", name=rep.name)
-    n_tests = sum(len(r.checks) for r in rep.runs)
-    n_fail = sum(not c.passed for r in rep.runs for c in r.checks)
+    def signals(c):
+        return c.details.get("signals", []) if c.name == "regression" else []
+
+    n_tests = sum(len(r.checks) + sum(len(signals(c)) for c in r.checks) for r in rep.runs)
+    n_fail = sum(not c.passed for r in rep.runs for c in r.checks) + \
+        sum(not s["passed"] for r in rep.runs for c in r.checks for s in signals(c))
     suites.set("tests", str(n_tests))
     suites.set("failures", str(n_fail))
     suites.set("errors", "0")
     for r in rep.runs:
         suite = ET.SubElement(suites, "testsuite", name=f"{rep.name}.{r.scenario.name}",
-                              tests=str(len(r.checks)), failures=str(sum(not c.passed for c in r.checks)),
+                              tests=str(len(r.checks) + sum(len(signals(c)) for c in r.checks)),
+                              failures=str(sum(not c.passed for c in r.checks)
+                                           + sum(not s["passed"] for c in r.checks for s in signals(c))),
                               errors="0", skipped="0", time=f"{r.result.wall_time:.3f}")
         props = ET.SubElement(suite, "properties")
         ET.SubElement(props, "property", name="status", value=r.result.status)
         for c in r.checks:
+            for sig in c.details.get("signals", []) if c.name == "regression" else []:
+                tc = ET.SubElement(suite, "testcase", classname=f"{rep.name}.{r.scenario.name}",
+                                   name=f"regression[{sig['name']}]", time="0")
+                tprops = ET.SubElement(tc, "properties")
+                for k in ("max_abs_error", "nrmse", "width", "n_outside"):
+                    ET.SubElement(tprops, "property", name=k, value=repr(float(sig[k])))
+                if not sig["passed"]:
+                    f = ET.SubElement(tc, "failure", message=sig["message"][:500], type="RegressionFailure")
+                    f.text = sig["message"]
             tc = ET.SubElement(suite, "testcase", classname=f"{rep.name}.{r.scenario.name}", name=c.name, time="0")
             tprops = ET.SubElement(tc, "properties")
             for k, v in (("metric", c.metric), ("threshold", c.threshold), ("where", c.where)):

@@ -37,8 +37,12 @@ def _crashed(s: ScenarioBase, reason: str, overrides) -> RunRecord:
 
 def verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, out_dir: Path,
            overrides: dict | None = None, description: str = "", isolate: bool = False,
-           timeout_s: float = 3600.0) -> StudyReport:
+           timeout_s: float = 3600.0, baseline: Path | None = None, accept: bool = False) -> StudyReport:
     """Run every scenario (sweeps expanded), check each run and write ``out_dir/name``.
+
+    With ``baseline`` each run is also compared with the stored trajectories there (a
+    ``regression`` check per run, :mod:`harness.regression`); with ``accept`` the runs are
+    written there as the new baseline instead.
 
     With ``isolate`` every run executes in a separate worker process
     (:class:`~harness.sandbox.Sandbox`): an FMU that crashes or hangs fails its run only,
@@ -59,6 +63,13 @@ def verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, out_dir: Pat
         with Runner(fmu_dir) as runner:
             runs = [run for s in scenarios for run in runner.run_all(s)]
             records = check_runs(runs, runner, overrides)
+    if baseline is not None:
+        from . import regression
+
+        if accept:
+            regression.accept(records, baseline)
+        else:
+            records = regression.compare_records(records, baseline, lambda s: thresholds_for(s, overrides))
     rep = StudyReport(name=name, description=description or "; ".join(s.description or s.name for s in scenarios),
                       runs=records, thresholds={k: v for s in scenarios for k, v in thresholds_for(s, overrides).items()})
     write_report(rep, Path(out_dir) / name)
