@@ -284,6 +284,10 @@ class Instance:
         except Exception as exc:
             raise FMUError(f"{fmu.path}: cannot instantiate ({exc}){self._log_tail()}") from None
         self._initialized = False
+        # pythonfmu binaries run their slave in this very interpreter: unloading one (FMPy's
+        # freeInstance dlcloses the library) leaves Python objects whose code is gone, and the heap
+        # is corrupted at exit ("corrupted double-linked list", seen with pythonfmu 0.7)
+        self._keep_library = "pythonfmu" in (md.generationTool or "").lower()
         self.mode = "instantiated"
         self.terminated = False           #: the FMU asked to end the simulation
         self.next_event_time: float | None = None
@@ -401,7 +405,11 @@ class Instance:
         except Exception:
             pass
         try:
-            self._f.freeInstance()
+            if self._keep_library:     # free the instance, leave the binary loaded (see __init__)
+                f = self._f
+                (f.fmi2FreeInstance if self.fmu.fmi_version == 2 else f.fmi3FreeInstance)(f.component)
+            else:
+                self._f.freeInstance()
         except Exception:
             pass
 
