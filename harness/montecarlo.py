@@ -147,10 +147,16 @@ def run_sample(runner, spec: MonteCarloSpec, row: dict, overrides: dict | None =
 
 
 def batchable(spec: MonteCarloSpec) -> bool:
-    """Whether the study's runs go in lockstep batches (the system says when its law allows it)."""
+    """Whether the study's runs go in lockstep batches (the system says when its law allows it).
+
+    Never with a controller FMU or libcosim's master: a lockstep batch runs the system's
+    vectorised Python law under sample-and-hold, which would not be what the study names.
+    """
     from . import system as systems
 
     sys_ = systems.of(spec.base)
+    if spec.base.controller_fmu or spec.base.master != "sample-and-hold":
+        return False
     return spec.batch_size > 1 and sys_.batch is not None and bool(sys_.batchable(spec))
 
 

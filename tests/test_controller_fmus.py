@@ -142,3 +142,12 @@ def test_controller_fmu_must_fit_the_law(fmu_dir):
             r.run(replace(s, controller_fmu="HandwritingAdaptive"))
         with pytest.raises(ScenarioError, match="HandwritingEq5"):
             r.run(replace(s, controller_fmu="NoSuchLaw"))
+
+
+def test_a_study_with_a_controller_fmu_never_runs_the_python_batch_law():
+    from harness.montecarlo import batchable, load_study
+
+    spec = load_study(ROOT / "studies" / "mc_eq5.toml")
+    assert batchable(spec)
+    assert not batchable(replace(spec, base=replace(spec.base, controller_fmu="HandwritingEq5")))
+    assert not batchable(replace(spec, base=replace(spec.base, master="jacobi")))
