@@ -116,8 +116,9 @@ def _verdict(rep, reports: str) -> int:
     return 0 if rep.passed else 1
 
 
-def _build_systems(scenarios, out: Path) -> None:
-    """Build the model of each system the scenarios name (its ``model_file``) into ``out``."""
+def _build_systems(scenarios, out: Path, controllers: bool = False) -> None:
+    """Build the model of each system the scenarios name (its ``model_file``) into ``out``, and
+    its controller FMUs when ``controllers`` or a scenario names one of them."""
     from . import system as systems
     from .build import build_model
 
@@ -133,7 +134,7 @@ def _build_systems(scenarios, out: Path) -> None:
         for v, p in sorted(res.fmus.items()):
             print(f"built {p} (FMI {v}.0, ME+CS)", file=sys.stderr)
     named = {systems.of(s).name: systems.of(s) for s in scenarios
-             if s.controller_fmu and not s.controller_fmu.endswith(".fmu")}
+             if controllers or (s.controller_fmu and not s.controller_fmu.endswith(".fmu"))}
     if named:
         from .ctlfmu import build_system_controllers
 
@@ -259,7 +260,7 @@ def _cmd_export_ssp(args) -> int:
     if args.controller_fmu:
         s = replace(s, controller_fmu=args.controller_fmu)
     if not args.no_build:
-        _build_systems([replace(s, controller_fmu=s.controller_fmu or "*")] if not s.fmu else [], Path(args.out))
+        _build_systems([] if s.fmu else [s], Path(args.out), controllers=True)
     out = Path(args.output) if args.output else Path(f"{s.name}.ssp")
     exp = export_ssp(s, Path(args.out), out, version=args.ssp_version)
     for w in exp.warnings:

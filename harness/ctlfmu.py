@@ -36,7 +36,7 @@ from .controller import Controller
 from .errors import BindingError, FMUError
 
 __all__ = ["Signal", "Parameter", "ControllerFMU", "explicit_model", "build_controller", "FMUController",
-           "controller_fmu_path", "build_system_controllers", "resolve", "controller_for"]
+           "controller_fmu_path", "build_system_controllers", "resolve", "parameters_for", "controller_for"]
 
 
 @dataclass(frozen=True)
@@ -264,10 +264,13 @@ def build_system_controllers(systems, out_dir: Path, stream=None) -> list[Path]:
 def resolve(scenario, fmu_dir: Path) -> tuple[ControllerFMU | None, Path]:
     """The spec (None for a foreign FMU the system does not name) and FMU path of ``scenario.controller_fmu``.
 
+    Without a ``controller_fmu``: the system's controller FMU that implements the scenario's law.
+
     Raises
     ------
     ScenarioError
-        The name is none of the system's controller FMUs, or the FMU's law is not the scenario's.
+        The name is none of the system's controller FMUs, the FMU's law is not the scenario's,
+        or (without a name) no controller FMU of the system implements it.
     """
     from . import system as systems
     from .errors import ScenarioError
@@ -275,19 +278,28 @@ def resolve(scenario, fmu_dir: Path) -> tuple[ControllerFMU | None, Path]:
     name = scenario.controller_fmu
     sys_ = systems.of(scenario)
     specs = {c.name: c for c in sys_.controller_fmus}
+    fits = [c.name for c in sys_.controller_fmus if c.implements(scenario)]
     where = scenario.source or scenario.name
     if name.endswith(".fmu"):
         path = Path(name)
         return specs.get(path.stem), path
+    if not name:
+        if not fits:
+            raise ScenarioError(f"{where}: system {sys_.name!r} has no controller FMU for this scenario's law "
+                                f"(it has: {', '.join(specs) or 'none'}; a deliberate fault has none)")
+        name = fits[0]
     if name not in specs:
         raise ScenarioError(f"{where}: controller_fmu {name!r} is not a controller FMU of system {sys_.name!r} "
                             f"(it has: {', '.join(specs) or 'none'}; or give a path to an .fmu)")
-    spec = specs[name]
-    if not spec.implements(scenario):
-        fits = [c.name for c in sys_.controller_fmus if c.implements(scenario)]
+    if name not in fits:
         raise ScenarioError(f"{where}: controller_fmu {name!r} does not implement this scenario's law"
                             f" (fits: {', '.join(fits) or 'none: a deliberate fault has no FMU'})")
-    return spec, controller_fmu_path(fmu_dir, name, scenario.fmi_version)
+    return specs[name], controller_fmu_path(fmu_dir, name, scenario.fmi_version)
+
+
+def parameters_for(spec: ControllerFMU | None, scenario) -> dict:
+    """The FMU parameter values ``scenario`` implies (none for a foreign FMU the system does not name)."""
+    return spec.parameters_of(scenario) if spec is not None else {}
 
 
 def controller_for(scenario, fmu_dir: Path) -> FMUController:
@@ -302,7 +314,5 @@ def controller_for(scenario, fmu_dir: Path) -> FMUController:
     if not path.exists():
         raise FMUError(f"controller FMU {path} does not exist (python -m harness build writes the system's)")
     py = scenario.make_controller()
-    fmu = FMU(path)
-    params = spec.parameters_of(scenario) if spec is not None else {}
-    ctl = FMUController(fmu, py.reads, py.writes, py.signal_names, params, units=py.units)
-    return ctl
+    return FMUController(FMU(path), py.reads, py.writes, py.signal_names, parameters_for(spec, scenario),
+                         units=py.units)

@@ -19,7 +19,7 @@ import shutil
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from .errors import BenchError
@@ -83,6 +83,13 @@ def _parameter_binding(parent, name: str, values: dict, version: str):
         ET.SubElement(p, _q(SSV, _real(version)), value=repr(float(v)))
 
 
+def connections(controller) -> tuple[tuple[str, str, str, str], ...]:
+    """(start element, connector, end element, connector): plant outputs the law reads to the
+    controller, its torques back to the plant (connectors named as in the plant)."""
+    return (tuple((PLANT, n, CONTROLLER, n) for n in controller.reads)
+            + tuple((CONTROLLER, n, PLANT, n) for n in controller.writes))
+
+
 def ssd_document(scenario, plant_fmu, controller_fmu, controller_params: dict, version: str = "1.0") -> bytes:
     """The ``SystemStructure.ssd`` of ``scenario`` with both FMUs (harness.fmu.FMU objects)."""
     if version not in ("1.0", "2.0"):
@@ -107,12 +114,8 @@ def ssd_document(scenario, plant_fmu, controller_fmu, controller_params: dict, v
     if controller_params:
         _parameter_binding(ct, "gains, targets and nominal model", controller_params, version)
     conns = ET.SubElement(system, _q(SSD, "Connections"))
-    for n in py.reads:
-        ET.SubElement(conns, _q(SSD, "Connection"), startElement=PLANT, startConnector=n,
-                      endElement=CONTROLLER, endConnector=n)
-    for n in py.writes:
-        ET.SubElement(conns, _q(SSD, "Connection"), startElement=CONTROLLER, startConnector=n,
-                      endElement=PLANT, endConnector=n)
+    for a, ca, b, cb in connections(py):
+        ET.SubElement(conns, _q(SSD, "Connection"), startElement=a, startConnector=ca, endElement=b, endConnector=cb)
     de = ET.SubElement(root, _q(SSD, "DefaultExperiment"), startTime="0.0", stopTime=repr(float(scenario.horizon)))
     anns = ET.SubElement(de, _q(SSD, "Annotations"))
     ann = ET.SubElement(anns, _q(SSC, "Annotation"), type="com.opensimulationplatform")
@@ -158,33 +161,23 @@ def export_ssp(scenario, fmu_dir: Path, out: Path, version: str = "1.0") -> SSPE
 
     Raises
     ------
+    ScenarioError
+        No controller FMU of the system implements the scenario's law (or the named one does not).
     SSPError
-        No controller FMU fits, an FMU is missing, or the SSD does not validate.
+        A sweep, an FMU is missing or not FMI 2.0 CS, or the SSD does not validate.
     """
-    from . import system as systems
-    from .ctlfmu import controller_fmu_path, resolve
+    from .ctlfmu import parameters_for, resolve
     from .fmu import FMU
-
-    from dataclasses import replace
 
     if len(scenario.expand()) > 1:
         raise SSPError(f"{scenario.source or scenario.name}: a sweep is many runs; export one run (no [sweep])")
     scenario = replace(scenario, fmi_version=2)
-    sys_ = systems.of(scenario)
-    if scenario.controller_fmu:
-        spec, ctl_path = resolve(scenario, fmu_dir)
-    else:
-        fits = [c for c in sys_.controller_fmus if c.implements(scenario)]
-        if not fits:
-            raise SSPError(f"{scenario.source or scenario.name}: system {sys_.name!r} has no controller FMU for this "
-                           f"scenario's law (it has: {', '.join(c.name for c in sys_.controller_fmus) or 'none'})")
-        spec = fits[0]
-        ctl_path = controller_fmu_path(fmu_dir, spec.name, 2)
+    spec, ctl_path = resolve(scenario, fmu_dir)
     plant_path = Path(scenario.fmu) if scenario.fmu else Path(fmu_dir) / "fmi2" / f"{scenario.model}.fmu"
     for p in (plant_path, ctl_path):
         if not p.exists():
             raise SSPError(f"FMU {p} does not exist (python -m harness build writes it)")
-    params = spec.parameters_of(scenario) if spec is not None else {}
+    params = parameters_for(spec, scenario)
     with FMU(plant_path) as pf, FMU(ctl_path) as cf:
         for f in (pf, cf):
             if f.fmi_version != 2 or not f.supports("CS"):
@@ -207,8 +200,7 @@ def export_ssp(scenario, fmu_dir: Path, out: Path, version: str = "1.0") -> SSPE
             z.write(plant_path, f"resources/{plant_path.name}")
             z.write(ctl_path, f"resources/{ctl_path.name}")
     shutil.move(tmp.name, out)
-    py = scenario.make_controller()
-    conns = tuple((PLANT, n, CONTROLLER, n) for n in py.reads) + tuple((CONTROLLER, n, PLANT, n) for n in py.writes)
+    conns = connections(scenario.make_controller())
     return SSPExport(path=out, version=version, plant_fmu=plant_path.name, controller_fmu=ctl_path.name,
                      connections=conns, parameters={PLANT: scenario.start_values(), CONTROLLER: params},
                      start_time=0.0, stop_time=float(scenario.horizon), step=float(scenario.step),

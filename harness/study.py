@@ -57,17 +57,16 @@ class Runner:
         """The scenario's Python law, or its controller FMU (one instance per FMU, parameters per run)."""
         if not s.controller_fmu:
             return s.make_controller()
-        from .ctlfmu import controller_for, resolve
+        from .ctlfmu import controller_for, parameters_for, resolve
 
-        _, path = resolve(s, self.fmu_dir)
+        spec, path = resolve(s, self.fmu_dir)
         key = (str(Path(path).resolve()),)
         ctl = self._controllers.get(key)
         if ctl is None:
             ctl = self._controllers[key] = controller_for(s, self.fmu_dir)
             self.instantiations += 1
         else:
-            spec, _ = resolve(s, self.fmu_dir)
-            ctl.parameters = spec.parameters_of(s) if spec is not None else {}
+            ctl.parameters = parameters_for(spec, s)
         return ctl
 
     def run(self, s: ScenarioBase, record: tuple[str, ...] | None = None) -> RunResult:
