@@ -19,21 +19,45 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 
 from .errors import BindingError, FMUError, FMUModeError, UnsupportedFeatureError
+from .mdcheck import DEFAULT_LIMITS, ArchiveLimits, archive_problems, semantic_problems
 
 
-def _safe_extract(archive: Path, dest: Path) -> None:
-    """Extract an FMU, refusing members that would land outside ``dest`` (zip-slip)."""
+def _open_archive(archive: Path, limits: ArchiveLimits) -> bytes:
+    """Check the archive (:func:`~harness.mdcheck.archive_problems`) and its
+    modelDescription.xml (:func:`~harness.mdcheck.semantic_problems`) before anything is
+    decompressed beyond that one file; return the modelDescription's bytes."""
+    import xml.etree.ElementTree as ET
+
     try:
         zf = zipfile.ZipFile(archive)
     except (zipfile.BadZipFile, OSError) as exc:
         raise FMUError(f"{archive}: not a readable FMU archive ({exc})") from None
     with zf:
-        for info in zf.infolist():
-            name = info.filename
-            parts = PurePosixPath(name.replace("\\", "/")).parts
-            if name.startswith(("/", "\\")) or (parts and (":" in parts[0])) or ".." in parts:
-                raise FMUError(f"{archive}: refusing archive member {name!r} (absolute path or '..')")
-        zf.extractall(dest)
+        bad = archive_problems(zf, limits, archive.stat().st_size)
+        if bad:
+            raise FMUError(f"{archive}: refusing the archive: {'; '.join(bad)}")
+        try:
+            xml = zf.read("modelDescription.xml")
+        except KeyError:
+            raise FMUError(f"{archive}: not an FMU: the archive has no modelDescription.xml") from None
+        except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
+            raise FMUError(f"{archive}: cannot read modelDescription.xml from the archive ({exc})") from None
+    try:
+        bad = semantic_problems(xml)
+    except ET.ParseError as exc:
+        raise FMUError(f"{archive}: modelDescription.xml is not well-formed XML: {exc}") from None
+    if bad:
+        raise FMUError(f"{archive}: invalid modelDescription.xml: {'; '.join(bad)}")
+    return xml
+
+
+def _safe_extract(archive: Path, dest: Path) -> None:
+    """Extract an FMU already checked by :func:`_open_archive`."""
+    try:
+        with zipfile.ZipFile(archive) as zf:
+            zf.extractall(dest)
+    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        raise FMUError(f"{archive}: cannot extract the archive into {dest}: {exc}") from None
 
 
 #: FMI 3 types (FMI 2's Real, Integer, Boolean, String and Enumeration map onto them)
@@ -82,15 +106,18 @@ class FMU:
     ----------
     path : str or Path
         The ``.fmu`` file.
+    limits : ArchiveLimits, optional
+        Sizes beyond which the archive is refused unopened (zip bombs).
     """
 
-    def __init__(self, path):
+    def __init__(self, path, limits: ArchiveLimits = DEFAULT_LIMITS):
         import fmpy
         from fmpy.model_description import ValidationError
 
         self.path = Path(path)
         if not self.path.is_file():
             raise FMUError(f"{self.path}: no such FMU file")
+        _open_archive(self.path, limits)
         try:
             self.model_description = fmpy.read_model_description(str(self.path), validate=True)
         except ValidationError as exc:
