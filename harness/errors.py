@@ -68,3 +68,18 @@ class ThresholdError(ScenarioError, KeyError):
 
     def __str__(self) -> str:
         return str(self.args[0]) if self.args else ""
+
+
+class StorageError(BenchError, OSError):
+    """A result store or report cannot be written: disk full, read-only or missing folder.
+
+    ``str()`` names the path and the cause; finished work is kept, and running the same
+    command again once the cause is gone resumes it.
+    """
+
+    def __str__(self) -> str:
+        return self.strerror or super().__str__()
+
+
+class StudyLockedError(BenchError, RuntimeError):
+    """Another live process is running the same study folder (the message names its pid)."""

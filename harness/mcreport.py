@@ -98,14 +98,23 @@ def _plots(sys_, res, smp, out: Path) -> list[tuple[str, Path]]:
 
 
 def write_mc_report(outcome) -> Path:
-    spec, out = outcome.spec, outcome.folder
-    store = ResultStore(out / "results.sqlite")
+    """Write the study's report files beside its results store, each file replaced whole
+    (:func:`~harness.atomic.atomic_files`); returns the path of ``index.html``."""
+    from .atomic import atomic_files
+
+    store = ResultStore(outcome.folder / "results.sqlite")
     try:
         res = store.results()
         smp = store.samples()
     finally:
         store.close()
-    out.mkdir(parents=True, exist_ok=True)
+    with atomic_files(outcome.folder) as stage:
+        _write_mc_files(outcome, res, smp, stage)
+    return outcome.folder / "index.html"
+
+
+def _write_mc_files(outcome, res, smp, out: Path) -> None:
+    spec = outcome.spec
     smp.to_csv(out / "samples.csv", index=False)
     res.to_csv(out / "results.csv", index=False)
     from . import system as systems
@@ -175,9 +184,7 @@ def write_mc_report(outcome) -> Path:
     parts.append("<p class='small'>Data: <a href='samples.csv'>samples.csv</a> (one row per sample), "
                  "<a href='results.csv'>results.csv</a>, <a href='summary.json'>summary.json</a>, "
                  "<a href='junit.xml'>junit.xml</a>; all results are also in results.sqlite.</p></body></html>")
-    index = out / "index.html"
-    index.write_text("\n".join(parts), encoding="utf-8")
-    return index
+    (out / "index.html").write_text("\n".join(parts), encoding="utf-8")
 
 
 def _junit(name: str, res, path: Path, checks) -> None:

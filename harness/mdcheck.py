@@ -3,7 +3,7 @@
 Two kinds of hostile or broken input are refused here, each by name:
 
 * **archives** whose members would expand past a limit (a zip bomb: gigabytes from a few
-  kB), that have too many members, link members, duplicate names or paths that leave the
+  kB), that have too many members, link members, one name for two different contents or paths that leave the
   extraction folder (:func:`archive_problems`); nothing is decompressed to find out, the
   sizes are read from the central directory, and extraction never writes more than those
   declared sizes (:mod:`zipfile` stops at a member's declared size and checks its CRC);
@@ -48,7 +48,7 @@ def archive_problems(zf: zipfile.ZipFile, limits: ArchiveLimits = DEFAULT_LIMITS
     infos = zf.infolist()
     if len(infos) > limits.max_members:
         out.append(f"{len(infos)} members (the limit is {limits.max_members})")
-    total, seen = 0, set()
+    total, seen = 0, {}
     for info in infos:
         name = info.filename
         total += info.file_size
@@ -59,9 +59,9 @@ def archive_problems(zf: zipfile.ZipFile, limits: ArchiveLimits = DEFAULT_LIMITS
         if info.create_system == 3 and stat.S_IFMT(mode) and not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
             kind = "a symbolic link" if stat.S_ISLNK(mode) else "not a regular file or folder"
             out.append(f"member {name!r} is {kind}")
-        if name in seen:
-            out.append(f"member {name!r} appears twice")
-        seen.add(name)
+        if name in seen and seen[name] != (info.CRC, info.file_size):   # identical copies are harmless
+            out.append(f"member {name!r} appears twice, with different contents")
+        seen.setdefault(name, (info.CRC, info.file_size))
         if name == "modelDescription.xml" and info.file_size > limits.max_description_bytes:
             out.append(f"modelDescription.xml expands to {info.file_size:,} bytes "
                        f"(the limit is {limits.max_description_bytes:,})")

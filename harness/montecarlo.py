@@ -218,23 +218,51 @@ def _failed_row(row: dict, reason: str, checks: tuple[str, ...]) -> dict:
 # --------------------------------------------------------------------------------------
 # the store: one SQLite file per study, a row per finished run
 # --------------------------------------------------------------------------------------
+def _store_error(path: Path, exc: Exception, what: str) -> Exception:
+    """A failed write of the results store as one error naming the file and the cause."""
+    import errno
+
+    from .atomic import storage_error
+
+    if isinstance(exc, OSError):
+        return storage_error(path, exc, what)
+    name = getattr(exc, "sqlite_errorname", "")
+    code = {"SQLITE_FULL": errno.ENOSPC, "SQLITE_READONLY": errno.EROFS, "SQLITE_CANTOPEN": errno.EACCES}.get(
+        name, errno.EIO)
+    return storage_error(path, OSError(code, str(exc)), what)
+
+
 class ResultStore:
-    """Results written run by run; a study started again skips the finished runs."""
+    """Results written run by run; a study started again skips the finished runs.
+
+    Every write is its own transaction, so the file stays consistent when a write fails
+    (full disk, read-only folder): :class:`~harness.errors.StorageError` names the file,
+    and the runs already stored are kept for the next start.
+    """
 
     def __init__(self, path: Path):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.db = sqlite3.connect(str(self.path), timeout=60, isolation_level=None, check_same_thread=False)
-        self.db.execute("PRAGMA journal_mode=WAL")
-        self.db.execute("PRAGMA synchronous=FULL")
-        self.db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)")
-        self.db.execute("CREATE TABLE IF NOT EXISTS samples (run_id INTEGER PRIMARY KEY, row TEXT)")
-        self.db.execute("CREATE TABLE IF NOT EXISTS results (run_id INTEGER PRIMARY KEY, passed INTEGER, row TEXT)")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.db = sqlite3.connect(str(self.path), timeout=60, isolation_level=None, check_same_thread=False)
+            self.db.execute("PRAGMA journal_mode=WAL")
+            self.db.execute("PRAGMA synchronous=FULL")
+            self.db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)")
+            self.db.execute("CREATE TABLE IF NOT EXISTS samples (run_id INTEGER PRIMARY KEY, row TEXT)")
+            self.db.execute("CREATE TABLE IF NOT EXISTS results (run_id INTEGER PRIMARY KEY, passed INTEGER, row TEXT)")
+        except (sqlite3.Error, OSError) as exc:
+            raise _store_error(self.path, exc, "open the results store") from None
+
+    def _write(self, sql: str, args: tuple) -> None:
+        try:
+            self.db.execute(sql, args)
+        except (sqlite3.Error, OSError) as exc:
+            raise _store_error(self.path, exc, "write to") from None
 
     def check_meta(self, key: str, value: str) -> None:
         cur = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
         if cur is None:
-            self.db.execute("INSERT INTO meta VALUES (?, ?)", (key, value))
+            self._write("INSERT INTO meta VALUES (?, ?)", (key, value))
         elif cur[0] != value:
             raise ScenarioError(f"{self.path}: holds a study with a different {key}; use another --reports "
                                 f"folder or delete {self.path} to start over")
@@ -243,11 +271,15 @@ class ResultStore:
         return {r[0] for r in self.db.execute("SELECT run_id FROM results")}
 
     def add_sample(self, row: dict) -> None:
-        self.db.execute("INSERT OR IGNORE INTO samples VALUES (?, ?)", (row["run_id"], json.dumps(row)))
+        self._write("INSERT OR IGNORE INTO samples VALUES (?, ?)", (row["run_id"], json.dumps(row)))
 
     def add_result(self, row: dict) -> None:
-        self.db.execute("INSERT OR REPLACE INTO results VALUES (?, ?, ?)",
-                        (row["run_id"], int(bool(row.get("passed"))), json.dumps(row)))
+        self._write("INSERT OR REPLACE INTO results VALUES (?, ?, ?)",
+                    (row["run_id"], int(bool(row.get("passed"))), json.dumps(row)))
+
+    def integrity(self) -> str:
+        """SQLite's own ``PRAGMA integrity_check`` (``"ok"`` when the file is sound)."""
+        return "; ".join(r[0] for r in self.db.execute("PRAGMA integrity_check"))
 
     def samples(self):
         import pandas as pd
@@ -432,8 +464,32 @@ class StudyOutcome:
 def run_study(spec: MonteCarloSpec, fmu_dir: Path, reports_dir: Path, *, workers: int | None = None,
               scheduler: str | None = None, overrides: dict | None = None, stream=sys.stderr,
               write_html: bool = True) -> StudyOutcome:
-    """Run (or resume) a study; results go to ``reports_dir/<name>/results.sqlite``."""
+    """Run (or resume) a study; results go to ``reports_dir/<name>/results.sqlite``.
+
+    The study folder is locked while it runs (:class:`~harness.lock.StudyLock`): a second
+    process on the same folder gets :class:`~harness.errors.StudyLockedError` naming the
+    holder. A full disk stops the study with :class:`~harness.errors.StorageError`; the
+    runs stored until then are kept and the same call resumes it.
+    """
+    from .lock import StudyLock
+
     folder = Path(reports_dir) / spec.name
+    lock = StudyLock(folder).acquire()
+    if lock.took_over:
+        stream.write(f"note: took over the lock of {folder} from pid {lock.took_over.get('pid')}, "
+                     f"which is no longer running; resuming its study\n")
+    try:
+        outcome = _run_locked(spec, folder, fmu_dir, workers, scheduler, overrides, stream)
+        if write_html:
+            from .mcreport import write_mc_report
+
+            write_mc_report(outcome)
+    finally:
+        lock.release()
+    return outcome
+
+
+def _run_locked(spec, folder, fmu_dir, workers, scheduler, overrides, stream) -> StudyOutcome:
     store = ResultStore(folder / "results.sqlite")
     t0 = time.monotonic()
     try:
@@ -466,12 +522,7 @@ def run_study(spec: MonteCarloSpec, fmu_dir: Path, reports_dir: Path, *, workers
         n, nf = store.counts()
     finally:
         store.close()
-    outcome = StudyOutcome(spec, folder, n, nf, time.monotonic() - t0)
-    if write_html:
-        from .mcreport import write_mc_report
-
-        write_mc_report(outcome)
-    return outcome
+    return StudyOutcome(spec, folder, n, nf, time.monotonic() - t0)
 
 
 def replay(folder: Path, run_id: int, fmu_dir: Path, spec: MonteCarloSpec):

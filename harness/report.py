@@ -137,8 +137,20 @@ def _table_html(df, max_rows: int = 200) -> str:
 
 
 def write_report(rep: StudyReport, out: Path) -> Path:
-    """Write the report into ``out``; returns the path of ``index.html``."""
-    out = Path(out)
+    """Write the report into ``out``; returns the path of ``index.html``.
+
+    The report is built in a staging folder and swapped into place in one step
+    (:func:`~harness.atomic.atomic_folder`): a process killed while writing leaves the
+    previous report whole.
+    """
+    from .atomic import atomic_folder
+
+    with atomic_folder(out) as stage:
+        _write_report_files(rep, stage)
+    return Path(out) / "index.html"
+
+
+def _write_report_files(rep: StudyReport, out: Path) -> None:
     (out / "runs").mkdir(parents=True, exist_ok=True)
     figures = list(rep.figures)
     figures = study_plots(rep, out) + figures
@@ -219,9 +231,7 @@ def write_report(rep: StudyReport, out: Path) -> Path:
     parts.append("<h2>Thresholds</h2><table><tr><th>name</th><th>value</th></tr>"
                  + "".join(f"<tr><td>{html.escape(k)}</td><td>{v:g}</td></tr>" for k, v in sorted(rep.thresholds.items()))
                  + "</table></body></html>")
-    index = out / "index.html"
-    index.write_text("\n".join(parts), encoding="utf-8")
-    return index
+    (out / "index.html").write_text("\n".join(parts), encoding="utf-8")
 
 
 def write_junit(rep: StudyReport, path: Path) -> None:

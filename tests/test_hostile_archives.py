@@ -100,7 +100,7 @@ def test_duplicate_member_is_refused(handwriting_fmus, tmp_path):
     path = _write(tmp_path / "dup.fmu", _members(handwriting_fmus[2]))
     with zipfile.ZipFile(path, "a") as zf, pytest.warns(UserWarning):
         zf.writestr("modelDescription.xml", b"<fmiModelDescription fmiVersion='2.0'/>")
-    with pytest.raises(FMUError, match="'modelDescription.xml' appears twice"):
+    with pytest.raises(FMUError, match="'modelDescription.xml' appears twice, with different contents"):
         FMU(path)
 
 
