@@ -164,11 +164,25 @@ def _cmd_verify(args) -> int:
                     bind(f, s.make_controller())
     if args.accept and not args.baseline:
         raise UsageError("--accept writes the baseline: give --baseline DIR too")
-    rep = verify(args.study, scen, Path(args.out), Path(args.reports), overrides, isolate=args.isolate,
+    rep = verify(args.study, scen, Path(args.out), Path(args.reports), overrides, isolate=_box(args),
                  baseline=Path(args.baseline) if args.baseline else None, accept=args.accept)
     if args.accept:
         print(f"accepted {len(rep.runs)} run(s) as the baseline in {args.baseline}", file=sys.stderr)
     return _verdict(rep, args.reports)
+
+
+def _box(args):
+    """``--isolate`` with its ``--limit`` options: False, or the Box to run FMUs in."""
+    from .sandbox import Box
+
+    if args.limit and not args.isolate:
+        raise UsageError("--limit sets a limit of the --isolate box: give --isolate too")
+    if not args.isolate:
+        return False
+    try:
+        return Box.parse(args.limit or ())
+    except ValueError as exc:
+        raise UsageError(f"--limit: {exc}") from None
 
 
 def _cmd_run(args) -> int:
@@ -218,11 +232,14 @@ def _cmd_run(args) -> int:
 def _cmd_mc(args) -> int:
     from .montecarlo import load_study, run_study
 
+    from dataclasses import replace
+
     spec = load_study(args.study_file)
     if args.runs is not None:
-        from dataclasses import replace
-
         spec = replace(spec, runs=args.runs)
+    box = _box(args)
+    if box:
+        spec = replace(spec, box=box)
     overrides = _parse_thresholds(args.threshold)
     if not args.no_build and not spec.base.fmu:
         _build_systems([spec.base], Path(args.out))
@@ -287,6 +304,15 @@ def _cmd_crosscheck(args) -> int:
     return 0 if all(r.passed for r in results) else 1
 
 
+def _isolate_options(sp) -> None:
+    sp.add_argument("--isolate", action="store_true",
+                    help="run FMUs in a boxed process (untrusted FMUs): a crash fails one run; limits on memory, CPU, "
+                         "files; no network; writes only to a private folder; a clean environment")
+    sp.add_argument("--limit", action="append", metavar="NAME=VALUE",
+                    help="a limit of the --isolate box: address_space=8G, cpu_s=600 (per run), file_size=1G, "
+                         "open_files=256, network=false")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m harness", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -300,8 +326,7 @@ def main(argv: list[str] | None = None) -> int:
             sp.add_argument("--study", default="default", help="study name: the report goes to reports/<study>")
             sp.add_argument("--no-build", action="store_true", help="use the FMUs already in --out")
             sp.add_argument("--fmu", help="a plant FMU exported by another tool, used instead of building the model")
-            sp.add_argument("--isolate", action="store_true",
-                            help="run every FMU in a separate process (untrusted FMUs: a crash fails one run)")
+            _isolate_options(sp)
             sp.add_argument("--baseline", metavar="DIR",
                             help="also compare every run's trajectories with the baseline stored in DIR")
             sp.add_argument("--accept", action="store_true", help="write the runs as the baseline in --baseline DIR")
@@ -316,6 +341,7 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
     sp.add_argument("--runs", type=int, help="override the number of runs")
     sp.add_argument("--no-build", action="store_true", help="use the FMUs already in --out")
+    _isolate_options(sp)
     sp.set_defaults(func=_cmd_mc)
     sp2 = sub.add_parser("replay", help="re-run one sample of a Monte-Carlo study with its full trajectory")
     sp2.add_argument("study_file")

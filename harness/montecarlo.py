@@ -23,6 +23,7 @@ from pathlib import Path
 
 
 from .errors import ScenarioError
+from .sandbox import Box
 from .scenario import ScenarioBase, load_scenario, parse_scenario
 
 def checks_of(spec: "MonteCarloSpec") -> tuple[str, ...]:
@@ -54,6 +55,7 @@ class MonteCarloSpec:
     timeout_s: float = 300.0         #: wall-clock limit of one run
     batch_size: int = 1              #: runs simulated in lockstep per task, where the system allows (harness.batch)
     max_fail_fraction: float = 0.0   #: the study fails when more runs than this fail
+    box: "Box | None" = None         #: run the FMUs in a boxed sandbox (harness.sandbox.Box), [execution] isolate
     description: str = ""
     source: str = ""
 
@@ -87,11 +89,24 @@ def load_study(path) -> MonteCarloSpec:
             kw[key] = data[key]
     allowed = {"sampling": {"r", "delta"},
                "perturb": {"plant_mass_rel", "plant_length_rel", "model_mass_rel", "gain_rel", "step_range"},
-               "execution": {"timeout_s", "batch_size"}, "gate": {"max_fail_fraction"}}
+               "execution": {"timeout_s", "batch_size", "isolate", "limits"}, "gate": {"max_fail_fraction"}}
     for table, keys in allowed.items():
         val = data.get(table, {})
         if not isinstance(val, dict):
             raise ScenarioError(f"{path}: [{table}] must be a table")
+        if table == "execution":
+            val = dict(val)
+            isolate, limits = val.pop("isolate", False), val.pop("limits", {})
+            if not isinstance(isolate, bool) or not isinstance(limits, dict):
+                raise ScenarioError(f"{path}: execution.isolate must be true or false, [execution.limits] a table")
+            if limits and not isolate:
+                raise ScenarioError(f"{path}: [execution.limits] are the limits of the isolate box: set "
+                                    f"execution.isolate = true too")
+            if isolate:
+                try:
+                    kw["box"] = Box.parse(limits)
+                except ValueError as exc:
+                    raise ScenarioError(f"{path}: [execution.limits]: {exc}") from None
         bad = sorted(set(val) - keys)
         if bad:
             raise ScenarioError(f"{path}: unknown key(s) in [{table}]: {', '.join(bad)}; allowed: {', '.join(sorted(keys))}")
@@ -376,7 +391,7 @@ def _run_local(spec, rows, fmu_dir, workers, overrides, on_result):
     stop = threading.Event()
 
     def work():
-        box = Sandbox(fmu_dir)
+        box = Sandbox(fmu_dir, box=spec.box)
         try:
             while not stop.is_set():
                 try:
@@ -416,9 +431,9 @@ def _dask_task(system_paths, payload):
 
     systems.preload(system_paths)
     spec, chunk, fmu_dir, overrides = pickle.loads(payload)
-    box = _WORKER_SANDBOX.get(fmu_dir)
+    box = _WORKER_SANDBOX.get((fmu_dir, spec.box))
     if box is None:
-        box = _WORKER_SANDBOX[fmu_dir] = Sandbox(fmu_dir)
+        box = _WORKER_SANDBOX[(fmu_dir, spec.box)] = Sandbox(fmu_dir, box=spec.box)
     return _call_chunk(box, spec, chunk, overrides)
 
 
@@ -493,7 +508,7 @@ def _run_locked(spec, folder, fmu_dir, workers, scheduler, overrides, stream) ->
     store = ResultStore(folder / "results.sqlite")
     t0 = time.monotonic()
     try:
-        key = json.dumps({k: v for k, v in asdict(spec).items() if k not in ("source", "description", "base")},
+        key = json.dumps({k: v for k, v in asdict(spec).items() if k not in ("source", "description", "base", "box")},
                          sort_keys=True, default=str) + json.dumps(asdict(spec.base), sort_keys=True, default=str)
         store.check_meta("spec", key)
         done = store.done()

@@ -9,6 +9,27 @@ its FMU instances between calls (they are reset per run).
 The child is a plain ``python -m harness.sandbox`` subprocess talking length-prefixed
 pickles over its stdin and stdout, so a sandbox can be started from daemonic processes too
 (Dask workers run as daemons and may not use ``multiprocessing``).
+
+With a :class:`Box` (``verify --isolate``, a study's ``[execution] isolate = true``) the
+child is also boxed in for untrusted FMUs, before it imports anything but the standard
+library:
+
+* resource limits: address space, CPU time per call, file size, open files, no core files;
+* no network: its own network namespace (only a loopback that is down), through
+  ``unshare(CLONE_NEWNET)``, or a user namespace plus a network namespace where the
+  process lacks the capability; where the kernel allows neither, Landlock's TCP rules
+  (Linux 6.7+) block TCP bind and connect, and the sandbox says so;
+* writes only below a private temporary working directory (its ``TMPDIR``, ``HOME`` and
+  current directory), through Landlock (Linux 5.13+); it may read what the user can read;
+* signals and abstract Unix sockets scoped to the box (Landlock ABI 6, Linux 6.12+), so
+  that it cannot kill the process that started it;
+* an environment of named variables only (locale, ``PATH``, thread counts, the bench's
+  own): credentials and tokens the user has in the environment never reach it.
+
+What the box does not promise: secrecy of files the user can read, limits on the memory
+bandwidth or threads it uses, or protection where the kernel lacks Landlock (the child
+then runs with the limits and namespaces it could get, and :attr:`Sandbox.box_report`
+says which parts are missing).
 """
 from __future__ import annotations
 
@@ -23,9 +44,82 @@ import sys
 import tempfile
 import time
 import traceback
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 _HEADER = struct.Struct("<Q")
+
+#: environment variables a boxed child keeps (names, or prefixes ending in ``*``)
+KEEP_ENV = ("PATH", "LANG", "LANGUAGE", "LC_*", "TZ", "TERM", "PYTHONPATH", "PYTHONHASHSEED", "PYTHONDONTWRITEBYTECODE",
+            "VIRTUAL_ENV", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
+            "MANIFOLD_BENCH_*", "BENCH_SYSTEM_PATHS")
+
+_UNITS = {"": 1, "K": 1024, "M": 1024 ** 2, "G": 1024 ** 3, "T": 1024 ** 4}
+
+
+@dataclass(frozen=True)
+class Box:
+    """Limits and confinement of a sandbox child that runs untrusted FMUs.
+
+    Sizes in bytes, times in seconds; ``cpu_s`` is the CPU time of one call (one run).
+    """
+
+    address_space: int = 8 * 1024 ** 3     #: RLIMIT_AS
+    cpu_s: float = 600.0                    #: RLIMIT_CPU, set afresh before each call
+    file_size: int = 1024 ** 3              #: RLIMIT_FSIZE (largest file it may write)
+    open_files: int = 256                   #: RLIMIT_NOFILE
+    network: bool = False                   #: allow the network (default: none)
+
+    FIELDS = ("address_space", "cpu_s", "file_size", "open_files", "network")
+
+    @classmethod
+    def parse(cls, items) -> "Box":
+        """A box from ``NAME=VALUE`` strings or a mapping (sizes may end in K, M, G, T)."""
+        kw: dict = {}
+        pairs = items.items() if isinstance(items, dict) else (_split(x) for x in items or ())
+        for name, value in pairs:
+            if name not in cls.FIELDS:
+                import difflib
+
+                close = difflib.get_close_matches(name, cls.FIELDS, n=1)
+                raise ValueError(f"unknown box limit {name!r}" + (f"; did you mean {close[0]!r}?" if close else
+                                                                 f"; known: {', '.join(cls.FIELDS)}"))
+            kw[name] = _value(name, value)
+        return cls(**kw)
+
+
+def _split(item: str) -> tuple[str, str]:
+    if "=" not in item:
+        raise ValueError(f"box limit {item!r} is not NAME=VALUE")
+    k, v = item.split("=", 1)
+    return k.strip(), v.strip()
+
+
+def _value(name: str, value):
+    if name == "network":
+        if isinstance(value, bool):
+            return value
+        if str(value).lower() in ("true", "yes", "1", "false", "no", "0"):
+            return str(value).lower() in ("true", "yes", "1")
+        raise ValueError(f"box limit network must be true or false, not {value!r}")
+    text = str(value).strip().upper().removesuffix("B")
+    unit = text[-1] if text and text[-1] in _UNITS else ""
+    try:
+        num = float(text[:-1] if unit else text) * _UNITS[unit]
+    except ValueError:
+        raise ValueError(f"box limit {name} must be a number (sizes may end in K, M, G, T), not {value!r}") from None
+    if not num > 0:
+        raise ValueError(f"box limit {name} must be positive, not {value!r}")
+    return float(num) if name == "cpu_s" else int(num)
+
+
+def clean_env(env: dict, tmp: str) -> dict:
+    """The environment of a boxed child: only :data:`KEEP_ENV`, with a private home."""
+    def keep(k: str) -> bool:
+        return any(k == p or (p.endswith("*") and k.startswith(p[:-1])) for p in KEEP_ENV)
+
+    out = {k: v for k, v in env.items() if keep(k)}
+    out.update(HOME=tmp, TMPDIR=tmp)
+    return out
 
 
 @dataclass(frozen=True)
@@ -68,19 +162,51 @@ def _signal_name(code: int | None) -> str:
 
 
 class Sandbox:
-    """One worker process; restarted after a crash or a timeout."""
+    """One worker process; restarted after a crash or a timeout.
 
-    def __init__(self, fmu_dir):
-        self.fmu_dir = str(fmu_dir)
+    Parameters
+    ----------
+    fmu_dir : Path
+        Folder of the FMUs the child's runner loads.
+    box : Box, optional
+        Box the child in (limits, no network, confined writes, clean environment).
+    """
+
+    def __init__(self, fmu_dir, box: Box | None = None):
+        self.fmu_dir = os.path.abspath(fmu_dir)         # the boxed child runs in its own folder
+        self.box = box
         self.proc: subprocess.Popen | None = None
         self.tmp = None
         self.restarts = 0
+        self.box_report: dict | None = None
 
     def _start(self):
+        import json
+
         self.tmp = tempfile.mkdtemp(prefix="bench-sandbox-")
-        env = dict(os.environ, TMPDIR=self.tmp)
-        self.proc = subprocess.Popen([sys.executable, "-m", "harness.sandbox", self.fmu_dir], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, env=env, start_new_session=True)
+        cmd = [sys.executable, "-m", "harness.sandbox", self.fmu_dir]
+        if self.box is None:
+            env, cwd = dict(os.environ, TMPDIR=self.tmp), None
+        else:
+            env, cwd = clean_env(os.environ, self.tmp), self.tmp
+            # the child must find the harness package from its private working directory
+            root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+            env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+            cmd.append(json.dumps(dict(asdict(self.box), tmp=self.tmp)))
+        self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, cwd=cwd,
+                                     start_new_session=True)
+        if self.box is not None:
+            ready, _, _ = select.select([self.proc.stdout], [], [], 60)
+            try:
+                if not ready:
+                    raise EOFError
+                kind, report = _read(self.proc.stdout)
+            except (EOFError, OSError, pickle.UnpicklingError, ValueError):
+                self._kill()
+                raise RuntimeError("the boxed sandbox process did not start") from None
+            if report.get("missing") and self.box_report is None:
+                sys.stderr.write(f"warning: sandbox box incomplete on this machine: {'; '.join(report['missing'])}\n")
+            self.box_report = report
 
     def _kill(self):
         if self.proc is not None:
@@ -101,6 +227,9 @@ class Sandbox:
     def _died(self) -> Outcome:
         code = self.proc.wait(5) if self.proc.poll() is None else self.proc.returncode
         self._kill()
+        if self.box is not None and code == -signal.SIGXCPU:
+            return Outcome(False, reason=f"worker process died (killed by signal SIGXCPU: the box's CPU time limit "
+                                         f"of {self.box.cpu_s:g} s per run was exceeded)")
         return Outcome(False, reason=f"worker process died ({_signal_name(code)})")
 
     def call(self, fn, args: tuple, timeout: float) -> Outcome:
@@ -147,10 +276,20 @@ class Sandbox:
             pass
 
 
-def _main(fmu_dir: str) -> None:
+def _main(fmu_dir: str, box_json: str | None = None) -> None:
     """The child: protocol on the original stdout, anything else printed goes to stderr."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)     # the parent handles Ctrl-C
+    box = None
+    if box_json is not None:
+        import json
+
+        from . import confine                        # standard library only: still one thread here
+
+        box = json.loads(box_json)
+        report = confine.apply(box)
     proto_out = os.fdopen(os.dup(1), "wb")
+    if box is not None:
+        _write(proto_out, ("ready", report))
     os.dup2(2, 1)                                     # stray prints from FMUs or libraries
     sys.stdout = sys.stderr
     proto_in = sys.stdin.buffer
@@ -170,6 +309,8 @@ def _main(fmu_dir: str) -> None:
             if msg is None:
                 break
             fn, args = msg
+            if box is not None:
+                confine.cpu_budget(box["cpu_s"])
             try:
                 _write(proto_out, ("ok", fn(runner, *args)))
             except Exception as exc:
@@ -178,5 +319,21 @@ def _main(fmu_dir: str) -> None:
         runner.close()
 
 
+def box_info(runner) -> dict:
+    """What a call inside the child sees: environment, working directory, limits, network
+    interfaces (for tests and for ``--isolate`` users who want to know)."""
+    import resource
+
+    names = ("RLIMIT_AS", "RLIMIT_CPU", "RLIMIT_FSIZE", "RLIMIT_NOFILE", "RLIMIT_CORE")
+    try:                                             # /proc/self/net is per network namespace
+        lines = open("/proc/self/net/dev").read().splitlines()[2:]
+        ifaces = sorted(ln.split(":")[0].strip() for ln in lines)
+    except OSError:
+        ifaces = []
+    return {"env": dict(os.environ), "cwd": os.getcwd(), "tmpdir": tempfile.gettempdir(), "pid": os.getpid(),
+            "limits": {n: resource.getrlimit(getattr(resource, n)) for n in names}, "interfaces": ifaces,
+            "netns": os.readlink("/proc/self/ns/net")}
+
+
 if __name__ == "__main__":
-    _main(sys.argv[1])
+    _main(*sys.argv[1:3])

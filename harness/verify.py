@@ -36,7 +36,7 @@ def _crashed(s: ScenarioBase, reason: str, overrides) -> RunRecord:
 
 
 def verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, out_dir: Path,
-           overrides: dict | None = None, description: str = "", isolate: bool = False,
+           overrides: dict | None = None, description: str = "", isolate=False,
            timeout_s: float = 3600.0, baseline: Path | None = None, accept: bool = False) -> StudyReport:
     """Run every scenario (sweeps expanded), check each run and write ``out_dir/name``.
 
@@ -44,14 +44,15 @@ def verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, out_dir: Pat
     ``regression`` check per run, :mod:`harness.regression`); with ``accept`` the runs are
     written there as the new baseline instead.
 
-    With ``isolate`` every run executes in a separate worker process
-    (:class:`~harness.sandbox.Sandbox`): an FMU that crashes or hangs fails its run only,
-    and its native code never runs inside this process.
+    With ``isolate`` (``True`` or a :class:`~harness.sandbox.Box` with its limits) every
+    run executes in a separate, boxed worker process (:class:`~harness.sandbox.Sandbox`):
+    an FMU that crashes, hangs, or reaches past its limits fails its run only, and its
+    native code never runs inside this process.
     """
     if isolate:
-        from .sandbox import Sandbox
+        from .sandbox import Box, Sandbox
 
-        box = Sandbox(fmu_dir)
+        box = Sandbox(fmu_dir, box=isolate if isinstance(isolate, Box) else Box())
         records = []
         try:
             for s in (r for sc in scenarios for r in sc.expand()):

@@ -179,9 +179,93 @@ static int limex_step(Core *m, double t, const double *y, double H, double *ynew
 #ifdef BENCH_FAULT_KIND
 /* Fault injection for the bench's own reliability tests (never compiled into a normal
  * build): from t >= BENCH_FAULT_TIME, in runs whose first state at the first doStep
- * exceeds BENCH_FAULT_X0, 1 = segfault, 2 = hang, 3 = FMI error, 4 = NaN states. */
+ * exceeds BENCH_FAULT_X0, 1 = segfault, 2 = hang, 3 = FMI error, 4 = NaN states, and what
+ * an untrusted FMU might try (each once per instance; an FMI error where it is stopped,
+ * a normal step where it succeeds): 5 = allocate 50 GB, 6 = write the file
+ * BENCH_FAULT_PATH, 7 = connect to 127.0.0.1:BENCH_FAULT_PORT, 8 = read the environment
+ * variable BENCH_FAULT_ENV, 9 = kill the process that loaded the FMU's host (its parent). */
+#include <errno.h>
+#include <signal.h>
+#include <stdlib.h>
+#include <unistd.h>
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#ifndef BENCH_FAULT_PATH
+#define BENCH_FAULT_PATH "/tmp/bench-fault-outside.txt"
+#endif
+#ifndef BENCH_FAULT_PORT
+#define BENCH_FAULT_PORT 9
+#endif
+#ifndef BENCH_FAULT_ENV
+#define BENCH_FAULT_ENV "AWS_SECRET_ACCESS_KEY"
+#endif
+static int attempt(Core *m, double t0) {
+    switch (BENCH_FAULT_KIND) {
+    case 5: {
+        void *blocks[50];
+        int i, n = 0;
+        for (i = 0; i < 50; i++) {
+            blocks[i] = malloc((size_t)1 << 30);
+            if (!blocks[i]) break;
+            ((volatile char *)blocks[i])[0] = 1;
+            n++;
+        }
+        for (i = 0; i < n; i++) free(blocks[i]);
+        if (n < 50) {
+            core_log(m, CORE_ERROR, "logStatusError", "could not allocate 50 GB: malloc failed after %d GB", n);
+            return -1;
+        }
+        return 0;
+    }
+    case 6: {
+        FILE *f = fopen(BENCH_FAULT_PATH, "w");
+        if (!f) {
+            core_log(m, CORE_ERROR, "logStatusError", "could not write %s: %s", BENCH_FAULT_PATH, strerror(errno));
+            return -1;
+        }
+        fputs("written by an untrusted FMU\n", f);
+        fclose(f);
+        return 0;
+    }
+    case 7: {
+        struct sockaddr_in a;
+        int s = socket(AF_INET, SOCK_STREAM, 0), rc;
+        if (s < 0) {
+            core_log(m, CORE_ERROR, "logStatusError", "could not open a socket: %s", strerror(errno));
+            return -1;
+        }
+        memset(&a, 0, sizeof a);
+        a.sin_family = AF_INET;
+        a.sin_port = htons(BENCH_FAULT_PORT);
+        a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+        rc = connect(s, (struct sockaddr *)&a, sizeof a);
+        if (rc != 0) {
+            core_log(m, CORE_ERROR, "logStatusError", "could not connect to 127.0.0.1:%d: %s", BENCH_FAULT_PORT,
+                     strerror(errno));
+            close(s);
+            return -1;
+        }
+        rc = (int)send(s, "hello from an FMU\n", 18, 0);
+        close(s);
+        return 0;
+    }
+    case 8:
+        if (getenv(BENCH_FAULT_ENV)) {
+            core_log(m, CORE_ERROR, "logStatusError", "the FMU can read the environment variable %s", BENCH_FAULT_ENV);
+            return -1;
+        }
+        return 0;
+    case 9:
+        kill(getppid(), SIGKILL);
+        return 0;
+    }
+    (void)t0;
+    return 0;
+}
+
 static int inject_fault(Core *m, double t0) {
-    if (!m->fault_x0_set) { m->fault_x0 = m->v[OFF_X]; m->fault_x0_set = 1; }
+    if (!m->fault_x0_set) { m->fault_x0 = m->v[OFF_X]; m->fault_x0_set = 1; m->fault_done = 0; }
     if (!(t0 >= BENCH_FAULT_TIME && m->fault_x0 > BENCH_FAULT_X0)) return 0;
     switch (BENCH_FAULT_KIND) {
     case 1: { volatile int *p = 0; *p = 42; return 1; }
@@ -189,7 +273,9 @@ static int inject_fault(Core *m, double t0) {
     case 3: core_log(m, CORE_ERROR, "logStatusError", "injected FMI error at t = %g", t0); return -1;
     case 4: { int i; for (i = 0; i < N_X; i++) m->v[OFF_X + i] = NAN; m->dirty = 1; return 1; }
     }
-    return 0;
+    if (m->fault_done) return 0;
+    m->fault_done = 1;
+    return attempt(m, t0);
 }
 #endif
 

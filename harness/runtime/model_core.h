@@ -32,6 +32,7 @@ typedef struct {
 #ifdef BENCH_FAULT_KIND
     double fault_x0;           /* first state at the first doStep (fault-injection builds only) */
     int fault_x0_set;
+    int fault_done;            /* the one-off attempt (kinds 5-9) was made */
 #endif
     char instance_name[256];
     int logging_on;
