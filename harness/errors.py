@@ -83,3 +83,7 @@ class StorageError(BenchError, OSError):
 
 class StudyLockedError(BenchError, RuntimeError):
     """Another live process is running the same study folder (the message names its pid)."""
+
+
+class StudyError(BenchError, RuntimeError):
+    """A study cannot go on (a Dask cluster without workers, ...); finished runs are kept."""

@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 
-from .errors import ScenarioError
+from .errors import ScenarioError, StudyError
 from .sandbox import Box
 from .scenario import ScenarioBase, load_scenario, parse_scenario
 
@@ -437,8 +437,22 @@ def _dask_task(system_paths, payload):
     return _call_chunk(box, spec, chunk, overrides)
 
 
-def _run_dask(spec, rows, fmu_dir, scheduler, overrides, on_result):
-    from distributed import Client, as_completed
+#: how long a Dask study waits for a cluster that has no worker at all before it stops [s]
+NO_WORKER_TIMEOUT_S = 300.0
+
+
+def _run_dask(spec, rows, fmu_dir, scheduler, overrides, on_result, no_worker_timeout_s=NO_WORKER_TIMEOUT_S):
+    """Runs on a Dask cluster, a task per chunk.
+
+    A worker lost mid-task (killed, out of memory) is Dask's to handle: the scheduler
+    gives the task to another worker. A task that was running on workers that died
+    ``distributed.scheduler.allowed-failures`` times fails with ``KilledWorker``; its runs
+    are then tried once more, each alone, so that a run that merely shared a worker with
+    a culprit gets its result, and a run that takes its worker down every time is
+    recorded as failed with the reason. The study never waits for ever: a cluster with no
+    worker for ``no_worker_timeout_s`` stops it with an error (the finished runs are kept).
+    """
+    from distributed import Client, wait
 
     import pickle
 
@@ -446,17 +460,43 @@ def _run_dask(spec, rows, fmu_dir, scheduler, overrides, on_result):
 
     paths = systems.loaded_paths()
     with Client(scheduler, timeout="30s") as client:
-        futures = {client.submit(_dask_task, paths, pickle.dumps((spec, chunk, str(fmu_dir), overrides)), pure=False,
-                                 key=f"{spec.name}-{spec.seed}-{chunk[0]['run_id']}-{time.time_ns()}"): chunk
-                   for chunk in _chunks(spec, rows)}
-        for fut in as_completed(futures):
-            chunk = futures[fut]
+        def submit(chunk, attempt):
+            key = f"{spec.name}-{spec.seed}-{chunk[0]['run_id']}-{attempt}-{time.time_ns()}"
+            return client.submit(_dask_task, paths, pickle.dumps((spec, chunk, str(fmu_dir), overrides)),
+                                 pure=False, key=key)
+
+        futures = {submit(chunk, 0): (chunk, 0) for chunk in _chunks(spec, rows)}
+        no_workers_since = None
+        while futures:
             try:
-                for res in fut.result():
+                done, _ = wait(list(futures), timeout=5.0, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                done = ()
+            if not done:                              # the watchdog: a cluster without workers
+                if client.scheduler_info().get("workers"):
+                    no_workers_since = None
+                elif no_workers_since is None:
+                    no_workers_since = time.monotonic()
+                elif time.monotonic() - no_workers_since > no_worker_timeout_s:
+                    raise StudyError(f"the Dask cluster at {scheduler} has had no worker for "
+                                     f"{no_worker_timeout_s:g} s with {len(futures)} task(s) left; the finished "
+                                     f"runs are stored: start workers and run the same command again")
+                continue
+            for fut in done:
+                chunk, attempt = futures.pop(fut)
+                try:
+                    results = fut.result()
+                except Exception as exc:              # KilledWorker after repeated worker loss, ...
+                    err = f"{type(exc).__name__}: {exc}"
+                    if attempt == 0:
+                        for row in chunk:             # once more, each run alone
+                            futures[submit([row], 1)] = ([row], 1)
+                        continue
+                    results = [_failed_row(row, f"the run failed on the Dask cluster twice, each time after Dask's "
+                                                f"own retries (does it take its worker down?): {err}",
+                                           checks_of(spec)) for row in chunk]
+                for res in results:
                     on_result(res)
-            except Exception as exc:                  # e.g. KilledWorker after repeated worker loss
-                for row in chunk:
-                    on_result(_failed_row(row, f"Dask task failed: {type(exc).__name__}: {exc}", checks_of(spec)))
 
 
 @dataclass(frozen=True)
