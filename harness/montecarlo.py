@@ -446,10 +446,11 @@ def _run_dask(spec, rows, fmu_dir, scheduler, overrides, on_result, no_worker_ti
 
     A worker lost mid-task (killed, out of memory) is Dask's to handle: the scheduler
     gives the task to another worker. A task that was running on workers that died
-    ``distributed.scheduler.allowed-failures`` times fails with ``KilledWorker``; its runs
-    are then tried once more, each alone, so that a run that merely shared a worker with
-    a culprit gets its result, and a run that takes its worker down every time is
-    recorded as failed with the reason. The study never waits for ever: a cluster with no
+    ``distributed.scheduler.allowed-failures`` times fails with ``KilledWorker`` (Dask
+    blames every task a dying worker held, so an innocent run beside a culprit can be
+    among them). Those runs are tried once more at the end, one at a time with nothing
+    else on the cluster: a run that merely shared a worker with a culprit gets its result,
+    and a run that takes its worker down every time is recorded as failed with the reason. The study never waits for ever: a cluster with no
     worker for ``no_worker_timeout_s`` stops it with an error (the finished runs are kept).
     """
     from distributed import Client, wait
@@ -466,8 +467,12 @@ def _run_dask(spec, rows, fmu_dir, scheduler, overrides, on_result, no_worker_ti
                                  pure=False, key=key)
 
         futures = {submit(chunk, 0): (chunk, 0) for chunk in _chunks(spec, rows)}
+        retry: list[dict] = []
         no_workers_since = None
-        while futures:
+        while futures or retry:
+            if not futures:
+                row = retry.pop(0)
+                futures[submit([row], 1)] = ([row], 1)
             try:
                 done, _ = wait(list(futures), timeout=5.0, return_when="FIRST_COMPLETED")
             except TimeoutError:
@@ -489,8 +494,7 @@ def _run_dask(spec, rows, fmu_dir, scheduler, overrides, on_result, no_worker_ti
                 except Exception as exc:              # KilledWorker after repeated worker loss, ...
                     err = f"{type(exc).__name__}: {exc}"
                     if attempt == 0:
-                        for row in chunk:             # once more, each run alone
-                            futures[submit([row], 1)] = ([row], 1)
+                        retry.extend(chunk)           # once more at the end, each run alone
                         continue
                     results = [_failed_row(row, f"the run failed on the Dask cluster twice, each time after Dask's "
                                                 f"own retries (does it take its worker down?): {err}",

@@ -5,12 +5,8 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
-import subprocess
-import sys
 import threading
 import time
-from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
@@ -18,6 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from dask_helpers import dask_cluster
 from harness.build import build_model
 from harness.errors import StudyError
 from harness.montecarlo import MonteCarloSpec, ResultStore, _run_dask, run_study, sample
@@ -32,45 +29,6 @@ COMPARE = ["status", "passed", "t_end", "m1.x_err", "m1.y_err", "lyapunov.metric
 def _spec(runs: int, name: str, horizon: float = 0.3) -> MonteCarloSpec:
     return MonteCarloSpec(name=name, base=replace(load_scenario(EQ5), horizon=horizon), runs=runs, seed=11, r=0.1,
                           delta=0.2, max_fail_fraction=1.0)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@contextmanager
-def _cluster(logs: Path, nanny: bool, allowed_failures: int = 3):
-    port = _free_port()
-    addr = f"tcp://127.0.0.1:{port}"
-    dask = str(Path(sys.executable).parent / "dask")
-    env = dict(os.environ, DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES=str(allowed_failures))
-    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
-                              stdout=open(logs / "s.log", "w"), stderr=subprocess.STDOUT, env=env)]
-    workers = []
-    try:
-        time.sleep(2)
-        for i in range(2):
-            cmd = [dask, "worker", addr, "--nthreads", "1", "--no-dashboard", "--name", f"w{i}"]
-            cmd += [] if nanny else ["--no-nanny"]
-            workers.append(subprocess.Popen(cmd, stdout=open(logs / f"w{i}.log", "w"), stderr=subprocess.STDOUT,
-                                            env=env, start_new_session=True))
-        procs += workers
-        from distributed import Client
-
-        with Client(addr, timeout="60s") as c:
-            c.wait_for_workers(2, timeout=120)
-        yield addr, workers
-    finally:
-        for p in procs[::-1]:
-            if p.poll() is None:
-                p.terminate()
-        for p in procs:
-            try:
-                p.wait(20)
-            except subprocess.TimeoutExpired:
-                p.kill()
 
 
 def _stored(folder: Path) -> pd.DataFrame:
@@ -90,7 +48,7 @@ def test_worker_killed_mid_study_loses_nothing(fmu_dir, tmp_path):
     want = _stored(run_study(sp, fmu_dir, tmp_path / "local", workers=2, write_html=False).folder)
     logs = tmp_path / "logs"
     logs.mkdir()
-    with _cluster(logs, nanny=False) as (addr, workers):
+    with dask_cluster(logs, nanny=False) as (addr, workers):
         out: dict = {}
 
         def study():
@@ -130,7 +88,7 @@ def test_run_that_kills_its_worker_every_time_fails_after_bounded_tries(fmu_dir,
     want = _stored(run_study(sp, fmu_dir, tmp_path / "local", workers=2, write_html=False).folder)
     logs = tmp_path / "logs"
     logs.mkdir()
-    with _cluster(logs, nanny=True, allowed_failures=1) as (addr, _):
+    with dask_cluster(logs, nanny=True, allowed_failures=1) as (addr, _):
         t0 = time.monotonic()
         res = run_study(sp, fmus, tmp_path / "dask", scheduler=addr, write_html=False)
         took = time.monotonic() - t0
@@ -148,7 +106,7 @@ def test_cluster_without_workers_stops_the_study_instead_of_waiting_for_ever(fmu
     logs = tmp_path / "logs"
     logs.mkdir()
     sp = _spec(4, "orphan", horizon=0.05)
-    with _cluster(logs, nanny=False) as (addr, workers):
+    with dask_cluster(logs, nanny=False) as (addr, workers):
         for w in workers:
             os.kill(w.pid, signal.SIGKILL)
             w.wait(30)
