@@ -407,5 +407,27 @@ def _user_errors() -> tuple:
 USER_ERRORS = _user_errors()
 
 
+def cli(argv: list[str] | None = None) -> int:
+    """The program (``manifold-bench``, ``python -m harness``): :func:`main`, then exit.
+
+    When an FMU whose binary runs Python in this interpreter was loaded (pythonfmu), the
+    process ends with ``os._exit`` after flushing its output: that binary's C++ statics
+    would otherwise be destroyed after the interpreter and corrupt the heap at exit. All of
+    the bench's own clean-up has run by then (FMU folders, reports, stores, Dask clients).
+    """
+    rc = main(argv)
+    from .fmu import shares_interpreter
+
+    if shares_interpreter():
+        import logging
+        import os
+
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
+    return rc
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli())

@@ -67,12 +67,15 @@ class _Lockstep:
         self.comps = (ctypes.c_void_p * B)(*[inst._f.component for inst in instances])
         self.wvr = (ctypes.c_uint * len(binding.write_vrs))(*binding.write_vrs)
         self.rvr = (ctypes.c_uint * len(binding.read_vrs))(*binding.read_vrs)
-        self.nw, self.nr = len(binding.write_vrs), len(binding.read_vrs)
+        self.tvr = (ctypes.c_uint * max(1, len(binding.track_vrs)))(*binding.track_vrs)
+        self.nw, self.nr, self.nt = len(binding.write_vrs), len(binding.read_vrs), len(binding.track_vrs)
+        self.Tr = np.zeros((len(instances), max(1, self.nt)))
         self.status = np.zeros(B, dtype=np.int32)
         self.B = B
         self.ct = ctypes
 
     def __call__(self, active: np.ndarray, U: np.ndarray, t: float, h: float, Y: np.ndarray) -> np.ndarray:
+        """Set ``U``, read the tracked outputs into ``self.Tr``, doStep, read ``Y``."""
         ct = self.ct
         act = np.ascontiguousarray(active, dtype=np.int32)
         U = np.ascontiguousarray(U, dtype=np.float64)
@@ -80,6 +83,7 @@ class _Lockstep:
         self.call(ct.c_int(self.B), self.comps, act.ctypes.data_as(ct.c_void_p), self.fns[0], self.fns[1],
                   self.fns[2], self.wvr, ct.c_int(self.nw), U.ctypes.data_as(ct.c_void_p), ct.c_double(t),
                   ct.c_double(h), self.rvr, ct.c_int(self.nr), Y.ctypes.data_as(ct.c_void_p),
+                  self.tvr, ct.c_int(self.nt), self.Tr.ctypes.data_as(ct.c_void_p),
                   self.status.ctypes.data_as(ct.c_void_p))
         return self.status
 
@@ -101,11 +105,14 @@ def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list,
     Y = np.empty((B, nrec, len(binding.record_vrs)))
     Ui = np.empty((B, nrec, len(binding.write_vrs)))
     S = np.empty((B, nrec, len(ctl.signal_names)))
+    nt = len(binding.track_vrs)
+    D = np.empty((B, n + 1, nt))
+    k_trk = np.zeros(B, dtype=int)
     status = ["ok"] * B
     reason = [""] * B
     k_rec = np.zeros(B, dtype=int)
     active = np.ones(B, dtype=bool)
-    gets, recs, sets, steps = [], [], [], []
+    gets, recs, sets, steps, trks = [], [], [], [], []
     for i, (inst, s) in enumerate(zip(instances, scenarios)):
         inst.reset()
         try:
@@ -114,6 +121,7 @@ def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list,
             active[i], status[i], reason[i] = False, "failed", f"FMU error: {exc}"
         gets.append(inst.getter(binding.read_vrs))
         recs.append(inst.getter(binding.record_vrs))
+        trks.append(inst.getter(binding.track_vrs) if nt else None)
         sets.append(inst.setter(binding.write_vrs))
         steps.append(inst.stepper())
     Yr = np.zeros((B, len(binding.read_vrs)))
@@ -138,6 +146,9 @@ def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list,
                 try:
                     sets[i](U[i])                    # outputs at t see u(t), as in simulate()
                     vals = recs[i]()
+                    if nt and k == n:                # the last point: no doStep reads it
+                        D[i, k_trk[i]] = trks[i]()
+                        k_trk[i] += 1
                 except FMUError as exc:
                     fail(i, f"FMU error: {exc}")
                     continue
@@ -149,7 +160,12 @@ def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list,
                     fail(i, problem)
         if k == n or not active.any():
             break
-        st = lock(active, U, t, h, Yr)           # set u, doStep, get y for every active run
+        was = active.copy()
+        st = lock(active, U, t, h, Yr)           # set u, read tracked, doStep, get y for every active run
+        if nt:
+            for i in np.nonzero(was & (st <= 1))[0]:
+                D[i, k_trk[i]] = lock.Tr[i, :nt]
+                k_trk[i] += 1
         for i in np.nonzero(active & (st > 1))[0]:
             fail(i, f"FMU error: doStep at t = {t:.9g} s returned status {st[i]}"
                     f"{instances[i]._log_tail()}")
@@ -157,5 +173,6 @@ def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list,
     wall = _time.perf_counter() - wall
     return [RunResult(t=T[:k_rec[i]].copy(), names=binding.record_names, values=Y[i, :k_rec[i]].copy(),
                       inputs=Ui[i, :k_rec[i]].copy(), input_names=tuple(ctl.writes), signals=S[i, :k_rec[i]].copy(),
-                      signal_names=tuple(ctl.signal_names), status=status[i], reason=reason[i], wall_time=wall / B)
+                      signal_names=tuple(ctl.signal_names), status=status[i], reason=reason[i], wall_time=wall / B,
+                      track_names=binding.track_names, track_t=np.arange(k_trk[i]) * h, track=D[i, :k_trk[i]].copy())
             for i in range(B)]

@@ -199,7 +199,12 @@ def bounded(t: np.ndarray, residuals: dict[str, np.ndarray], limit: str, th: dic
 
 def stays_above(t: np.ndarray, signal: np.ndarray, lim: float, *, sym: str, what: str, unit: str = "N",
                 name: str = "contact") -> CheckResult:
-    """A signal that must stay above ``lim`` (a contact force): its minimum, and how long it was not."""
+    """A signal that must stay above ``lim`` (a contact force): its minimum, and how long it was not.
+
+    Give it the signal at every communication step (:meth:`~harness.cosim.RunResult.every_step`)
+    so that a dip between recorded samples is not missed; the time below counts each
+    sample as held until the next one.
+    """
     k = int(np.argmin(signal))
     below = signal <= lim
     t_below = float(np.diff(t, append=t[-1])[below].sum())
@@ -208,7 +213,8 @@ def stays_above(t: np.ndarray, signal: np.ndarray, lim: float, *, sym: str, what
            f"{sym} <= {lim:g} {unit} for {t_below * 1e3:.3g} ms (min {signal[k]:.4g} {unit} at t = {t[k]:.4g} s): {what}")
     return CheckResult(name, ok, float(signal[k]), lim, where=float(t[k]), message=msg,
                        details={"time_below_s": t_below,
-                                "first_below_s": float(t[np.argmax(below)]) if below.any() else None})
+                                "first_below_s": float(t[np.argmax(below)]) if below.any() else None,
+                                "samples": len(t)})
 
 
 def nullspace(t: np.ndarray, q: np.ndarray, qd: np.ndarray, projector: Callable[[np.ndarray], np.ndarray],

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import difflib
 import time as _time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -27,6 +27,8 @@ class Binding:
     write_vrs: tuple[int, ...]
     record_names: tuple[str, ...]
     record_vrs: tuple[int, ...]
+    track_names: tuple[str, ...] = ()     #: read at every communication step (RunResult.every_step)
+    track_vrs: tuple[int, ...] = ()
 
 
 def _closest(name: str, pool) -> str:
@@ -34,8 +36,12 @@ def _closest(name: str, pool) -> str:
     return f"; closest: {', '.join(close)}" if close else ""
 
 
-def bind(fmu: FMU, controller: Controller, record: tuple[str, ...] | None = None) -> Binding:
+def bind(fmu: FMU, controller: Controller, record: tuple[str, ...] | None = None,
+         track: tuple[str, ...] = ()) -> Binding:
     """Check a controller's names, causalities and units against the modelDescription.
+
+    ``record``: the variables recorded every ``record_every`` steps (default: every scalar
+    Real output); ``track``: those read at every communication step as well.
 
     Raises
     ------
@@ -74,14 +80,14 @@ def bind(fmu: FMU, controller: Controller, record: tuple[str, ...] | None = None
                 raise BindingError(f"unit mismatch for {name!r}: the controller assumes {unit!r}, "
                                    f"{where} declares {have!r}")
     rec = tuple(record) if record is not None else tuple(n for n in fmu.outputs if scalar_real(n))
-    for name in rec:
+    for name in rec + tuple(track):
         if name not in readable:
             raise BindingError(f"cannot record {name!r}: {where} has no such variable{_closest(name, readable)}")
         if not scalar_real(name):
             raise BindingError(f"cannot record {name!r}: in {where} it is of type {fmu.variables[name].type}; "
                                "the closed loop records scalar Real/Float64 signals")
     return Binding(tuple(fmu.vrs(controller.reads)), tuple(fmu.vrs(controller.writes)), rec,
-                   tuple(fmu.vrs(rec)))
+                   tuple(fmu.vrs(rec)), tuple(track), tuple(fmu.vrs(track)))
 
 
 @dataclass(frozen=True)
@@ -98,6 +104,9 @@ class RunResult:
     status: str                          #: "ok" or "failed"
     reason: str = ""                     #: why a failed run stopped
     wall_time: float = 0.0
+    track_names: tuple[str, ...] = ()    #: outputs read at every communication step
+    track_t: np.ndarray = field(default_factory=lambda: np.zeros(0))      #: every communication point [s]
+    track: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))   #: shape (len(track_t), len(track_names))
 
     @property
     def ok(self) -> bool:
@@ -113,6 +122,14 @@ class RunResult:
         if name == "time":
             return self.t
         raise KeyError(f"run has no signal {name!r}{_closest(name, self.names + self.input_names + self.signal_names)}")
+
+    def every_step(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """``(t, values)`` of ``name`` at every communication step where it was tracked
+        (read as the recorder reads it: after the step's inputs are set), else at the
+        recorded samples."""
+        if name in self.track_names:
+            return self.track_t, self.track[:, self.track_names.index(name)]
+        return self.t, self[name]
 
     def stack(self, names) -> np.ndarray:
         """The signals ``names`` as columns, shape (len(t), len(names))."""
@@ -204,7 +221,9 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
     Y = np.empty((nrec, len(binding.record_vrs)))
     Ui = np.empty((nrec, len(binding.write_vrs)))
     S = np.empty((nrec, len(controller.signal_names)))
-    status, reason, k_rec = "ok", "", 0
+    Tt = np.empty(n + 1)
+    D = np.empty((n + 1, len(binding.track_vrs)))
+    status, reason, k_rec, k_trk = "ok", "", 0, 0
     fmu_name = instance.fmu.name
     me = instance.kind == "ME"
 
@@ -220,6 +239,7 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
         instance.setup(start_time=start_time, tolerance=tolerance, values=start_values)
         get_y = instance.getter(binding.read_vrs)
         get_rec = instance.getter(binding.record_vrs)
+        get_trk = instance.getter(binding.track_vrs) if binding.track_vrs else None
         if me:
             me_stepper = _MEStepper(instance, tolerance, binding.write_vrs)
             set_u, step = me_stepper.set_inputs, me_stepper.step
@@ -239,6 +259,9 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
                 break
             if not jacobi:
                 set_u(u)                      # held over [t, t + h); outputs at t now see u(t)
+            if get_trk is not None:           # every step, where the recorder would read them
+                Tt[k_trk], D[k_trk] = t, get_trk()
+                k_trk += 1
             if k % record_every == 0 or k == n:
                 if k_rec == nrec:
                     break
@@ -280,7 +303,8 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
     return RunResult(t=T[:k_rec].copy(), names=binding.record_names, values=Y[:k_rec].copy(),
                      inputs=Ui[:k_rec].copy(), input_names=tuple(controller.writes),
                      signals=S[:k_rec].copy(), signal_names=tuple(controller.signal_names),
-                     status=status, reason=reason, wall_time=_time.perf_counter() - wall)
+                     status=status, reason=reason, wall_time=_time.perf_counter() - wall,
+                     track_names=binding.track_names, track_t=Tt[:k_trk].copy(), track=D[:k_trk].copy())
 
 
 class _MEStepper:

@@ -60,6 +60,17 @@ def _safe_extract(archive: Path, dest: Path) -> None:
         raise FMUError(f"{archive}: cannot extract the archive into {dest}: {exc}") from None
 
 
+#: FMUs loaded whose binary runs Python code in this interpreter (pythonfmu): their C++
+#: statics are torn down by ``exit()`` after the interpreter is gone, which can corrupt the
+#: heap ("corrupted double-linked list"); :func:`harness.__main__.cli` then ends with ``_exit``
+_SHARED_INTERPRETER: set[str] = set()
+
+
+def shares_interpreter() -> bool:
+    """Whether an FMU binary that runs in this Python interpreter was loaded (see above)."""
+    return bool(_SHARED_INTERPRETER)
+
+
 #: FMI 3 types (FMI 2's Real, Integer, Boolean, String and Enumeration map onto them)
 FLOAT_TYPES = ("Real", "Float64", "Float32")
 INT_TYPES = ("Integer", "Enumeration", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64")
@@ -315,6 +326,8 @@ class Instance:
         # freeInstance dlcloses the library) leaves Python objects whose code is gone, and the heap
         # is corrupted at exit ("corrupted double-linked list", seen with pythonfmu 0.7)
         self._keep_library = "pythonfmu" in (md.generationTool or "").lower()
+        if self._keep_library:
+            _SHARED_INTERPRETER.add(str(fmu.path))
         self.mode = "instantiated"
         self.terminated = False           #: the FMU asked to end the simulation
         self.next_event_time: float | None = None

@@ -70,9 +70,11 @@ class Runner:
         return ctl
 
     def run(self, s: ScenarioBase, record: tuple[str, ...] | None = None) -> RunResult:
+        from . import system as systems
+
         controller = self.controller(s)
         fmu = self.fmu_of(s)
-        binding: Binding = bind(fmu, controller, record)
+        binding: Binding = bind(fmu, controller, record, track=systems.of(s).every_step)
         return simulate(self.instance(s), controller, binding, horizon=s.horizon, h=s.step,
                         start_values=s.start_values(), tolerance=s.tolerance,
                         record_every=s.record_every, bounds=s.bounds, master=s.master)
@@ -118,7 +120,7 @@ class Runner:
         sys_ = systems.of(s0)
         if sys_.batch is None:
             raise ValueError(f"system {sys_.name!r} has no vectorised controller for lockstep batches")
-        binding = bind(self.fmu_of(s0), s0.make_controller())
+        binding = bind(self.fmu_of(s0), s0.make_controller(), track=sys_.every_step)
         return simulate_batch(self.batch_instances(s0, len(scenarios)), binding, scenarios, sys_.batch(scenarios))
 
     def run_all(self, scenario: ScenarioBase) -> list[Run]:

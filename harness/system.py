@@ -97,6 +97,10 @@ class System:
     crosscheck : callable, optional
         ``crosscheck() -> harness.crosscheck.CrossCheckCase``: a driven open-loop run with its
         reference from an independent model, for the FMI cross-check folders ``build`` writes.
+    every_step : tuple of str
+        FMU outputs read at every communication step, not only at recorded samples, for
+        the checks that need their true extremes (a contact force's sign):
+        :meth:`harness.cosim.RunResult.every_step`.
     """
 
     name: str
@@ -119,6 +123,7 @@ class System:
     batchable: Callable = lambda spec: False
     controller_fmus: tuple = ()
     crosscheck: Callable | None = None
+    every_step: tuple = ()
     source: str = ""                  #: where it was found (entry point or path)
 
 

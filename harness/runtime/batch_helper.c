@@ -1,4 +1,5 @@
-/* Lockstep helper of harness/batch.py: one call sets the inputs, steps and reads the
+/* Lockstep helper of harness/batch.py: one call sets the inputs, reads the signals tracked
+ * at every step (after the inputs, as the recorder reads them), steps and reads the
  * measurements of B instances of one FMU (any exporter), through the FMU's own FMI
  * functions. Compiled on first use; it only loops, all the work is the FMU's. */
 #include <stddef.h>
@@ -12,12 +13,13 @@ typedef int (*step3_t)(void *, double, double, int, int *, int *, int *, double 
 
 void batch_step2(int B, void **comps, const int *active, void *set, void *step, void *get,
                  const unsigned *wvr, int nw, const double *U, double t, double h,
-                 const unsigned *rvr, int nr, double *Y, int *status) {
+                 const unsigned *rvr, int nr, double *Y, const unsigned *tvr, int nt, double *Tr, int *status) {
     int i;
     for (i = 0; i < B; i++) {
         int st;
         if (!active[i]) continue;
         st = ((set2_t)set)(comps[i], wvr, (size_t)nw, U + (size_t)i * nw);
+        if (st <= 1 && nt > 0) st = ((get2_t)get)(comps[i], tvr, (size_t)nt, Tr + (size_t)i * nt);
         if (st <= 1) st = ((step2_t)step)(comps[i], t, h, 1);
         if (st <= 1) st = ((get2_t)get)(comps[i], rvr, (size_t)nr, Y + (size_t)i * nr);
         status[i] = st;
@@ -26,13 +28,14 @@ void batch_step2(int B, void **comps, const int *active, void *set, void *step, 
 
 void batch_step3(int B, void **comps, const int *active, void *set, void *step, void *get,
                  const unsigned *wvr, int nw, const double *U, double t, double h,
-                 const unsigned *rvr, int nr, double *Y, int *status) {
+                 const unsigned *rvr, int nr, double *Y, const unsigned *tvr, int nt, double *Tr, int *status) {
     int i, a, b, c;
     double last;
     for (i = 0; i < B; i++) {
         int st;
         if (!active[i]) continue;
         st = ((set3_t)set)(comps[i], wvr, (size_t)nw, U + (size_t)i * nw, (size_t)nw);
+        if (st <= 1 && nt > 0) st = ((get3_t)get)(comps[i], tvr, (size_t)nt, Tr + (size_t)i * nt, (size_t)nt);
         if (st <= 1) st = ((step3_t)step)(comps[i], t, h, 1, &a, &b, &c, &last);
         if (st <= 1) st = ((get3_t)get)(comps[i], rvr, (size_t)nr, Y + (size_t)i * nr, (size_t)nr);
         status[i] = st;

@@ -42,4 +42,5 @@ SYSTEM = System(
     mc_text=_mc_text,
     controller_fmus=CONTROLLER_FMUS,
     crosscheck=crosscheck_case,
+    every_step=("f",),                 # the contact check's sign condition, at every step
 )

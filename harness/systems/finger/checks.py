@@ -86,7 +86,7 @@ def rolling(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
 
 
 def contact(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
-    return C.stays_above(r.t, r["f"], th["contact.min_f"], sym="f", what="the finger would lift off the object")
+    return C.stays_above(*r.every_step("f"), th["contact.min_f"], sym="f", what="the finger would lift off the object")
 
 
 def friction(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:

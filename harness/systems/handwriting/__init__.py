@@ -46,4 +46,5 @@ SYSTEM = System(
     batchable=sampling.batchable,
     controller_fmus=CONTROLLER_FMUS,
     crosscheck=crosscheck_case,
+    every_step=("lambda",),            # the contact check's sign condition, at every step
 )

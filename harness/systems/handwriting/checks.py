@@ -53,7 +53,7 @@ def constraint(r: RunResult, s: Scenario, th: dict) -> C.CheckResult:
 
 
 def contact(r: RunResult, s: Scenario, th: dict) -> C.CheckResult:
-    return C.stays_above(r.t, r["lambda"], th["contact.min_lambda"], sym="lambda",
+    return C.stays_above(*r.every_step("lambda"), th["contact.min_lambda"], sym="lambda",
                          what="the pen would lift off the paper")
 
 

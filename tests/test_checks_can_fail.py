@@ -1,0 +1,144 @@
+"""Every check can be seen to fail: runs of the handwriting robot built to violate exactly
+one criterion of one check, while that check's other criterion still holds, and the
+generic checks on signals built to break one criterion each."""
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from harness import checks as C
+from harness.checks import thresholds_for
+from harness.cosim import bind, simulate
+from harness.scenario import load_scenario
+from harness.study import Runner
+from harness.systems.handwriting import checks as hw
+from harness.systems.handwriting.controllers import Eq5Controller
+
+ROOT = Path(__file__).resolve().parents[1]
+EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"
+
+
+def _run(runner, s, ctl):
+    b = bind(runner.fmu_of(s), ctl, track=("lambda",))
+    r = simulate(runner.instance(s), ctl, b, horizon=s.horizon, h=s.step, start_values=s.start_values(),
+                 tolerance=s.tolerance, record_every=s.record_every)
+    assert r.ok, r.reason
+    return r
+
+
+class SilentDamping(Eq5Controller):
+    """Eq (5) as it is, but it reports no damping work (W_c = 0): E falls, the balance is open."""
+
+    def signals(self) -> np.ndarray:
+        return np.zeros(1)
+
+
+@pytest.fixture(scope="module")
+def runner(fmu_dir):
+    with Runner(fmu_dir) as r:
+        yield r
+
+
+def test_lyapunov_fails_on_a_rise_alone(runner):
+    """Negative damping c = −0.05 with its work reported exactly: E rises, the balance closes."""
+    s = replace(load_scenario(EQ5), horizon=1.0)
+    ctl = Eq5Controller(gains=replace(s.gains(), c=-0.05), model=s.arm_model())
+    c = hw.lyapunov(_run(runner, s, ctl), s, thresholds_for(s))
+    assert not c.passed
+    assert c.metric > 10 * c.threshold                                   # the rise criterion fails
+    assert c.details["identity_residual_rel"] <= c.details["identity_threshold"]   # the balance holds
+
+
+def test_lyapunov_fails_on_an_open_balance_alone(runner):
+    s = replace(load_scenario(EQ5), horizon=1.0)
+    c = hw.lyapunov(_run(runner, s, SilentDamping(gains=s.gains(), model=s.arm_model())), s, thresholds_for(s))
+    assert not c.passed
+    assert c.metric <= c.threshold                                       # E never rises
+    assert c.details["identity_residual_rel"] > 10 * c.details["identity_threshold"]
+
+
+def test_constraint_fails_with_a_weak_baumgarte_gain(runner):
+    """γ_f = 2 1/s and a start velocity across the paper (J_φ q̇(0) ≠ 0): φ leaves 0."""
+    base = load_scenario(EQ5)
+    s = replace(base, horizon=1.0, qd0=(0.0, 0.0, 0.05, 0.0), plant={**base.plant, "gamma_f": 2.0})
+    strong = replace(s, plant={**base.plant, "gamma_f": 1000.0})
+    th = thresholds_for(s)
+    weak_c = hw.constraint(_run(runner, s, s.make_controller()), s, th)
+    strong_c = hw.constraint(_run(runner, strong, strong.make_controller()), strong, th)
+    assert not weak_c.passed and weak_c.metric > 100 * weak_c.threshold
+    assert strong_c.metric < weak_c.metric / 100                        # the gain is what made it fail
+
+
+def test_nullspace_fails_on_null_space_motion(runner):
+    """A joint spring along the null space of J = [J_x; J_φ]: the pen converges, the arm folds."""
+    s = replace(load_scenario(EQ5), horizon=2.0)
+    model = s.arm_model()
+    q_ref = np.asarray(s.q0) + np.array([0.0, 0.3, -0.3, 0.3])
+
+    class NullSpring(Eq5Controller):
+        def __call__(self, t, y):
+            q = np.asarray(y[0:4])
+            N = model.nullspace_projector(q[None, :])[0]
+            return super().__call__(t, y) - N @ (0.05 * (q - q_ref) + 0.005 * np.asarray(y[4:8]))
+
+    ctl = NullSpring(gains=s.gains(), model=model)
+    th = thresholds_for(s)
+    r = _run(runner, s, ctl)
+    c = hw.nullspace(r, s, th)
+    plain = hw.nullspace(_run(runner, s, s.make_controller()), s, th)
+    assert plain.passed
+    assert not c.passed and c.metric > th["nullspace.share_max"]
+
+
+# ---- the generic checks, one criterion at a time, on signals ------------------------------------
+T = np.linspace(0.0, 1.0, 1001)
+TH = {"lyapunov.max_rise_rel": 1e-3, "lyapunov.identity_residual_rel": 1e-2, "nullspace.share_max": 0.25,
+      "nullspace.range_ratio_max": 0.1, "constraint.max_phi": 1e-6, "m1.x_err": 1e-4, "m1.y_err": 1e-4}
+
+
+def test_generic_lyapunov_criteria_each_fail_alone():
+    V = 1.0 + 0.1 * np.sin(6 * T)                       # rises and falls; D balances it exactly
+    c = C.lyapunov(T, V, -(V - V[0]), TH)
+    assert not c.passed and c.metric > TH["lyapunov.max_rise_rel"] and c.details["identity_residual_rel"] < 1e-12
+    V = np.exp(-T)                                      # falls; nothing declared dissipated
+    c = C.lyapunov(T, V, np.zeros_like(T), TH)
+    assert not c.passed and c.metric == 0.0 and c.details["identity_residual_rel"] > 0.5
+    c = C.lyapunov(T, V, 1.0 - V, TH)                   # falls and balances: passes
+    assert c.passed
+
+
+def test_generic_nullspace_criteria_each_fail_alone():
+    P = np.diag([1.0, 0.0])                             # null space: the first coordinate
+    proj = lambda q: np.repeat(P[None], len(q), axis=0)
+    # share alone: fast null-space oscillation of small amplitude on a large task-space ramp
+    q = np.column_stack([1e-3 * np.sin(400 * T), 10 * T])
+    qd = np.column_stack([0.4 * np.cos(400 * T), 10 * np.ones_like(T)])
+    c = C.nullspace(T, q, qd, proj, TH)
+    assert not c.passed and c.metric > TH["nullspace.share_max"] and c.details["range_ratio"] <= 0.1
+    # range ratio alone: a slow null-space offset, a fast task-space motion
+    q = np.column_stack([1.0 + 0.5 * T, 0.1 * np.sin(50 * T)])
+    qd = np.column_stack([0.5 * np.ones_like(T), 5 * np.cos(50 * T)])
+    c = C.nullspace(T, q, qd, proj, TH)
+    assert not c.passed and c.metric <= TH["nullspace.share_max"] and c.details["range_ratio"] > 0.1
+    c = C.nullspace(T, np.column_stack([np.zeros_like(T), T]), np.column_stack([np.zeros_like(T), np.ones_like(T)]),
+                    proj, TH)
+    assert c.passed and c.metric == 0.0
+
+
+def test_generic_bounded_stays_above_and_converges_fail():
+    phi = np.where(T > 0.5, 2e-6, 0.0)
+    c = C.bounded(T, {"phi": phi}, "constraint.max_phi", TH)
+    assert not c.passed and c.metric == 2e-6 and c.where > 0.5
+    assert C.bounded(T, {"phi": phi / 4}, "constraint.max_phi", TH).passed
+    lam = 0.5 - np.where((T > 0.3) & (T < 0.31), 1.0, 0.0)
+    c = C.stays_above(T, lam, 0.0, sym="lambda", what="lift-off")
+    assert not c.passed and c.metric == -0.5 and np.isclose(c.details["time_below_s"], 0.009, atol=1.5e-3)
+    assert C.stays_above(T, lam + 1.0, 0.0, sym="lambda", what="lift-off").passed
+    for worst in ("x_err", "y_err"):
+        finals = {"x_err": 1e-5, "y_err": 1e-5, worst: 2e-4}
+        c = C.converges(T, finals, "m1", TH)
+        assert not c.passed and c.details["worst"] == worst
+    assert C.converges(T, {"x_err": 1e-5, "y_err": 1e-5}, "m1", TH).passed
