@@ -42,11 +42,40 @@ def runner(fmu_dir):
         yield r
 
 
+class Injecting(Eq5Controller):
+    """Eq (5) plus a smooth torque pulse on joint 1 that does work on the arm, and that work
+    reported in W_c (so W_c = ∫q̇ᵀC1q̇ dt − ∫q̇ᵀτ dt): E rises, the balance closes. (Negative
+    damping would do the same in principle, but it destabilises the loop's fast mode at
+    −c/I ≈ 500 1/s within a fraction of a second.)"""
+
+    A, T0, T1 = 0.05, 0.3, 0.5           #: [N m], [s], [s]: E rises by 0.12 E(0)
+
+    def tau(self, t: float) -> np.ndarray:
+        on = self.T0 <= t <= self.T1
+        return np.array([self.A * np.sin(np.pi * (t - self.T0) / (self.T1 - self.T0)) ** 2 if on else 0.0, 0, 0, 0])
+
+    def reset(self) -> None:
+        super().reset()
+        self._inj, self._qd, self._tau = 0.0, None, np.zeros(4)
+
+    def __call__(self, t, y):
+        u = super().__call__(t, y)
+        self._qd, self._tau = np.asarray(y[4:8], dtype=float), self.tau(t)
+        return u + self._tau
+
+    def observe(self, t, y, h):
+        super().observe(t, y, h)
+        qd = np.asarray(y[4:8], dtype=float)
+        self._inj += 0.5 * h * float((self._qd + qd) @ self._tau)      # the held torque's work over the step
+
+    def signals(self) -> np.ndarray:
+        return np.array([self._w - self._inj])
+
+
 def test_lyapunov_fails_on_a_rise_alone(runner):
-    """Negative damping c = −0.05 with its work reported exactly: E rises, the balance closes."""
+    """Energy put in by a torque pulse and reported: E rises, the balance closes."""
     s = replace(load_scenario(EQ5), horizon=1.0)
-    ctl = Eq5Controller(gains=replace(s.gains(), c=-0.05), model=s.arm_model())
-    c = hw.lyapunov(_run(runner, s, ctl), s, thresholds_for(s))
+    c = hw.lyapunov(_run(runner, s, Injecting(gains=s.gains(), model=s.arm_model())), s, thresholds_for(s))
     assert not c.passed
     assert c.metric > 10 * c.threshold                                   # the rise criterion fails
     assert c.details["identity_residual_rel"] <= c.details["identity_threshold"]   # the balance holds
@@ -114,8 +143,8 @@ def test_generic_nullspace_criteria_each_fail_alone():
     P = np.diag([1.0, 0.0])                             # null space: the first coordinate
     proj = lambda q: np.repeat(P[None], len(q), axis=0)
     # share alone: fast null-space oscillation of small amplitude on a large task-space ramp
-    q = np.column_stack([1e-3 * np.sin(400 * T), 10 * T])
-    qd = np.column_stack([0.4 * np.cos(400 * T), 10 * np.ones_like(T)])
+    q = np.column_stack([0.05 * np.sin(400 * T), 10 * T])
+    qd = np.column_stack([20 * np.cos(400 * T), 10 * np.ones_like(T)])
     c = C.nullspace(T, q, qd, proj, TH)
     assert not c.passed and c.metric > TH["nullspace.share_max"] and c.details["range_ratio"] <= 0.1
     # range ratio alone: a slow null-space offset, a fast task-space motion
