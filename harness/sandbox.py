@@ -53,6 +53,8 @@ KEEP_ENV = ("PATH", "LANG", "LANGUAGE", "LC_*", "TZ", "TERM", "PYTHONPATH", "PYT
             "VIRTUAL_ENV", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
             "MANIFOLD_BENCH_*", "BENCH_SYSTEM_PATHS")
 
+_WARNED = False          #: the incomplete-box warning was printed (once per process)
+
 _UNITS = {"": 1, "K": 1024, "M": 1024 ** 2, "G": 1024 ** 3, "T": 1024 ** 4}
 
 
@@ -204,7 +206,9 @@ class Sandbox:
             except (EOFError, OSError, pickle.UnpicklingError, ValueError):
                 self._kill()
                 raise RuntimeError("the boxed sandbox process did not start") from None
-            if report.get("missing") and self.box_report is None:
+            global _WARNED
+            if report.get("missing") and not _WARNED:
+                _WARNED = True
                 sys.stderr.write(f"warning: sandbox box incomplete on this machine: {'; '.join(report['missing'])}\n")
             self.box_report = report
 
@@ -238,7 +242,13 @@ class Sandbox:
             if self.proc is not None:
                 self.restarts += 1
                 self._kill()
-            self._start()
+            try:
+                self._start()
+            except (OSError, RuntimeError) as exc:
+                self.proc = None
+                if self.tmp:
+                    shutil.rmtree(self.tmp, ignore_errors=True)
+                return Outcome(False, reason=f"could not start the worker process: {exc}")
         try:
             _write(self.proc.stdin, (fn, args))
         except (BrokenPipeError, OSError):
