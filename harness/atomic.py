@@ -4,8 +4,9 @@
 swaps it into place in one step: Linux's ``renameat2(RENAME_EXCHANGE)`` exchanges the two
 folders atomically, so a process killed at any point leaves either the previous report
 or the new one, complete. (Where the call is missing, two renames are used and the
-window between them is a few microseconds long.) :func:`atomic_path` does the same for
-one file: write a temporary file in the same folder, then :func:`os.replace` it.
+window between them is a few microseconds long.) :func:`atomic_files` does the same file
+by file, for a folder that holds more than the report: each file is written in a staging
+folder beside it, then :func:`os.replace`-d into place.
 
 Both protect against a killed process, not against power loss (nothing is fsync'ed).
 Staging folders left by a killed writer are removed by the next writer of the same
@@ -23,7 +24,7 @@ from pathlib import Path
 
 from .errors import StorageError
 
-__all__ = ["atomic_folder", "atomic_files", "atomic_path", "storage_error"]
+__all__ = ["atomic_folder", "atomic_files", "storage_error"]
 
 _RENAME_EXCHANGE = 2
 _STAGE = ".{name}.staging-{pid}-"
@@ -139,25 +140,3 @@ def atomic_files(folder, last: str = "index.html"):
         raise storage_error(folder, exc) from None
     finally:
         shutil.rmtree(stage, ignore_errors=True)
-
-
-@contextlib.contextmanager
-def atomic_path(final):
-    """Yield a temporary path beside ``final``; on success it replaces ``final``."""
-    final = Path(final)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent)
-        os.close(fd)
-    except OSError as exc:
-        raise storage_error(final.parent, exc) from None
-    try:
-        yield Path(tmp)
-        os.replace(tmp, final)
-    except OSError as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise storage_error(final, exc) from None
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise

@@ -54,6 +54,11 @@ class CrossCheckCase:
     start_values: dict = field(default_factory=dict)
 
 
+def constant_inputs(names, values, start_time: float, stop_time: float) -> dict:
+    """An ``_in.csv`` table that holds each input ``names[i]`` at ``values[i]`` over the run."""
+    return {"time": np.array([start_time, stop_time]), **{n: np.array([v, v]) for n, v in zip(names, values)}}
+
+
 @dataclass(frozen=True)
 class CrossCheckResult:
     """One folder checked."""

@@ -14,7 +14,7 @@ import shutil
 import tempfile
 import zipfile
 from dataclasses import dataclass
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 
 import numpy as np
 
@@ -22,10 +22,10 @@ from .errors import BindingError, FMUError, FMUModeError, UnsupportedFeatureErro
 from .mdcheck import DEFAULT_LIMITS, ArchiveLimits, archive_problems, semantic_problems
 
 
-def _open_archive(archive: Path, limits: ArchiveLimits) -> bytes:
+def _check_archive(archive: Path, limits: ArchiveLimits) -> None:
     """Check the archive (:func:`~harness.mdcheck.archive_problems`) and its
     modelDescription.xml (:func:`~harness.mdcheck.semantic_problems`) before anything is
-    decompressed beyond that one file; return the modelDescription's bytes."""
+    decompressed beyond that one file."""
     import xml.etree.ElementTree as ET
 
     try:
@@ -48,11 +48,10 @@ def _open_archive(archive: Path, limits: ArchiveLimits) -> bytes:
         raise FMUError(f"{archive}: modelDescription.xml is not well-formed XML: {exc}") from None
     if bad:
         raise FMUError(f"{archive}: invalid modelDescription.xml: {'; '.join(bad)}")
-    return xml
 
 
 def _safe_extract(archive: Path, dest: Path) -> None:
-    """Extract an FMU already checked by :func:`_open_archive`."""
+    """Extract an FMU already checked by :func:`_check_archive`."""
     try:
         with zipfile.ZipFile(archive) as zf:
             zf.extractall(dest)
@@ -128,7 +127,7 @@ class FMU:
         self.path = Path(path)
         if not self.path.is_file():
             raise FMUError(f"{self.path}: no such FMU file")
-        _open_archive(self.path, limits)
+        _check_archive(self.path, limits)
         try:
             self.model_description = fmpy.read_model_description(str(self.path), validate=True)
         except ValidationError as exc:

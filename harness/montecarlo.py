@@ -450,8 +450,9 @@ def _run_dask(spec, rows, fmu_dir, scheduler, overrides, on_result, no_worker_ti
     blames every task a dying worker held, so an innocent run beside a culprit can be
     among them). Those runs are tried once more at the end, one at a time with nothing
     else on the cluster: a run that merely shared a worker with a culprit gets its result,
-    and a run that takes its worker down every time is recorded as failed with the reason. The study never waits for ever: a cluster with no
-    worker for ``no_worker_timeout_s`` stops it with an error (the finished runs are kept).
+    and a run that takes its worker down every time is recorded as failed with the reason.
+    The study never waits for ever: a cluster with no worker for ``no_worker_timeout_s``
+    stops it with an error (the finished runs are kept).
     """
     from distributed import Client, wait
 

@@ -44,7 +44,7 @@ import sys
 import tempfile
 import time
 import traceback
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 _HEADER = struct.Struct("<Q")
 
@@ -71,20 +71,19 @@ class Box:
     open_files: int = 256                   #: RLIMIT_NOFILE
     network: bool = False                   #: allow the network (default: none)
 
-    FIELDS = ("address_space", "cpu_s", "file_size", "open_files", "network")
-
     @classmethod
     def parse(cls, items) -> "Box":
         """A box from ``NAME=VALUE`` strings or a mapping (sizes may end in K, M, G, T)."""
+        names = tuple(f.name for f in fields(cls))
         kw: dict = {}
         pairs = items.items() if isinstance(items, dict) else (_split(x) for x in items or ())
         for name, value in pairs:
-            if name not in cls.FIELDS:
+            if name not in names:
                 import difflib
 
-                close = difflib.get_close_matches(name, cls.FIELDS, n=1)
+                close = difflib.get_close_matches(name, names, n=1)
                 raise ValueError(f"unknown box limit {name!r}" + (f"; did you mean {close[0]!r}?" if close else
-                                                                 f"; known: {', '.join(cls.FIELDS)}"))
+                                                                 f"; known: {', '.join(names)}"))
             kw[name] = _value(name, value)
         return cls(**kw)
 

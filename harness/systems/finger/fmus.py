@@ -79,7 +79,7 @@ def crosscheck_case():
     posture plus a constant push, 0.1 s; the reference from the independent numpy model."""
     import numpy as np
 
-    from ...crosscheck import CrossCheckCase
+    from ...crosscheck import CrossCheckCase, constant_inputs
     from ...reference import finger as fr
 
     z0 = np.r_[fr.Q0, 0.0]
@@ -93,5 +93,5 @@ def crosscheck_case():
                           description="The finger on the pivoted plate from the CONVENTIONS posture at rest, driven by "
                                       "constant torques (eq (24)'s at t = 0 plus (1, -1, 0.5) mN m) for 0.1 s; contact "
                                       "and rolling held by Baumgarte.",
-                          inputs={"time": np.array([0.0, 0.1]), **{n: np.array([v, v]) for n, v in zip(U3, u)}},
+                          inputs=constant_inputs(U3, u, 0.0, 0.1),
                           reference=table, start_time=0.0, stop_time=0.1, step=1e-3, rel_tol=1e-10)

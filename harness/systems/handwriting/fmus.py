@@ -106,7 +106,7 @@ def crosscheck_case():
     plus a constant push, 0.3 s; the reference from the independent numpy model."""
     import numpy as np
 
-    from ...crosscheck import CrossCheckCase
+    from ...crosscheck import CrossCheckCase, constant_inputs
     from ...reference import handwriting as hw
 
     u = hw.gravity(hw.Q0) + np.array([1e-3, -2e-3, 1e-3, 5e-4])
@@ -119,5 +119,5 @@ def crosscheck_case():
                           description="The 4-joint arm from the CONVENTIONS posture at rest, driven by constant joint "
                                       "torques u = g(q0) + (1, -2, 1, 0.5) mN m for 0.3 s; the pen stays on the paper "
                                       "(phi = 0 by Baumgarte).",
-                          inputs={"time": np.array([0.0, 0.3]), **{n: np.array([v, v]) for n, v in zip(U, u)}},
+                          inputs=constant_inputs(U, u, 0.0, 0.3),
                           reference=table, start_time=0.0, stop_time=0.3, step=1e-3, rel_tol=1e-10)
