@@ -3,8 +3,13 @@
 
 A system composes them with its own signals (``harness/systems/*/checks.py``):
 
-:func:`lyapunov`        a Lyapunov-like function V non-increasing, and its energy identity
-                        V(t) − V(0) + D(t) = 0 with the dissipated energy D the system declares.
+:func:`energy_balance`  the plant's energy balance E_m(t) − E_m(0) = W_in − W_d + W_con from its
+                        own work integrals: a physics test of any plant FMU, for any input.
+:func:`lyapunov_split`  a Lyapunov-like function V non-increasing, and its change split exactly
+                        into dissipation, sampling work, constraint work and model-error work.
+:func:`lyapunov`        the same for a plant without work integrals: V non-increasing, and the
+                        identity V(t) − V(0) + D(t) = 0 with a dissipated energy D the system
+                        declares (a quadrature: O(h) under sample-and-hold).
 :func:`converges`       named residuals at the end of the horizon against thresholds, with
                         settle times of a named error signal.
 :func:`bounded`         the largest |residual| over the run (constraint residuals).
@@ -33,7 +38,7 @@ from .errors import ThresholdError
 
 __all__ = ["CheckResult", "default_thresholds", "thresholds_for", "run_checks", "run_completed", "lyapunov",
            "converges", "bounded", "stays_above", "nullspace", "stability", "failed", "settle_time", "trapezoid",
-           "damping_work"]
+           "damping_work", "energy_balance", "lyapunov_split", "missing_outputs"]
 
 DEFAULTS_FILE = Path(__file__).with_name("thresholds.toml")
 
@@ -166,6 +171,114 @@ def lyapunov(t: np.ndarray, V: np.ndarray, dissipated: np.ndarray, th: dict, *, 
                                 "identity_threshold": th["lyapunov.identity_residual_rel"]})
 
 
+def _scale(*terms) -> float:
+    """The largest magnitude among arrays (and numbers) ``terms``: what a balance is relative to."""
+    return float(max((np.max(np.abs(np.asarray(x, dtype=float))) for x in terms), default=0.0))
+
+
+def energy_balance(t: np.ndarray, mechanical: np.ndarray, supplied: np.ndarray, dissipated: np.ndarray,
+                   constraint_work: np.ndarray, th: dict, *, details: dict | None = None) -> CheckResult:
+    """The plant's energy balance, for any input: E_m(t) − E_m(0) = W_in − W_d + W_con.
+
+    A physics test of a plant FMU (ours or another tool's) from its own outputs: the
+    mechanical energy E_m (kinetic plus potential) and the work integrals it integrates as
+    states, so that nothing here depends on the communication step or the recording.
+
+    Parameters
+    ----------
+    t : array
+        Sample times.
+    mechanical : array
+        E_m(t), kinetic plus potential energy.
+    supplied, dissipated, constraint_work : arrays
+        ∫q̇ᵀu dt, ∫q̇ᵀC0q̇ dt and the work of the constraint forces (e.g. ∫λφ̇ dt), from t = 0.
+    th : dict
+        ``energy.balance_rel``: the largest |residual| relative to the largest magnitude of
+        any term of the balance (the integrator's tolerance sets it).
+    """
+    dE = mechanical - mechanical[0]
+    resid = dE - (supplied - dissipated + constraint_work)
+    scale = _scale(dE, supplied, dissipated, constraint_work) or 1.0
+    j = int(np.argmax(np.abs(resid)))
+    rel = float(abs(resid[j]) / scale)
+    lim = th["energy.balance_rel"]
+    return CheckResult("energy_balance", bool(rel <= lim), rel, lim, where=float(t[j]),
+                       message=f"ΔE_m = W_in − W_d + W_con to {rel:.3g} of the largest term ({scale:.3g} J); "
+                               f"W_in {supplied[-1]:.4g} J, W_d {dissipated[-1]:.4g} J, W_con {constraint_work[-1]:.3g} J",
+                       details={"residual_J": float(resid[j]), "scale_J": scale, "W_in_end": float(supplied[-1]),
+                                "W_d_end": float(dissipated[-1]), "W_con_end": float(constraint_work[-1]),
+                                **(details or {})})
+
+
+def missing_outputs(r: RunResult, names, check: str) -> CheckResult | None:
+    """A failed ``check`` naming the outputs the plant FMU lacks, or None when it has them all."""
+    lack = [n for n in names if n not in r.names]
+    if not lack:
+        return None
+    return CheckResult(check, False, float("nan"), float("nan"),
+                       message=f"the plant FMU has no output {', '.join(lack)}: its energy cannot be accounted for")
+
+
+def lyapunov_split(t: np.ndarray, V: np.ndarray, dissipation: np.ndarray, sampling_work: np.ndarray,
+                   constraint_work: np.ndarray, th: dict, *, model_work: np.ndarray | None = None,
+                   label: str = "V", sym: str = "V", note: str = "", details: dict | None = None) -> CheckResult:
+    """``V`` non-increasing, and its change split exactly into the flows that make it.
+
+    V(t) − V(0) = −D(t) + S(t) + W_con(t) + G(t), with D the dissipation (∫q̇ᵀ(C + C0)q̇ dt),
+    S = ∫q̇ᵀ(u_k − u(t)) dt the work of the held input against the continuous law (the effect
+    of sampling), W_con the work of the constraint forces beyond the law's own (∫Δλφ̇ dt) and
+    G the work of the law's model error (∫q̇ᵀ(ĝ − g) dt). Each term comes from the plant's
+    work integrals and from functions of the state, not from a quadrature at the
+    communication step, so the balance closes to the integrator's tolerance for any h.
+
+    Parameters
+    ----------
+    t, V : arrays
+        Sample times and the Lyapunov-like function at them.
+    dissipation, sampling_work, constraint_work : arrays
+        D(t), S(t), W_con(t) from t = 0.
+    th : dict
+        ``lyapunov.max_rise_rel``: the largest rise V(t) − min_{s≤t} V(s), relative to V(0);
+        ``lyapunov.balance_rel``: the largest |residual| of the split, relative to the
+        largest magnitude among V(0) and the terms.
+    model_work : array, optional
+        G(t); zero when the law's model is the plant's.
+
+    Returns
+    -------
+    CheckResult
+        ``metric`` is the relative rise; ``details`` hold the balance residual, S and D at
+        the end, ``S_over_D_end`` = S(T)/D(T) and ``S_over_D_max``, the largest S(t)/D(t)
+        where D(t) is at least 1 % of D(T) (before that both are 0/0-like).
+    """
+    G = np.zeros_like(V) if model_work is None else model_work
+    V0 = float(V[0])
+    L0 = V0 if V0 > 0 else float(np.abs(V).max() or 1.0)
+    rise = V - np.minimum.accumulate(V)
+    k = int(np.argmax(rise))
+    resid = (V - V0) - (-dissipation + sampling_work + constraint_work + G)
+    scale = _scale(L0, dissipation, sampling_work, constraint_work, G) or 1.0
+    j = int(np.argmax(np.abs(resid)))
+    bal, rise_rel = float(abs(resid[j]) / scale), float(rise[k] / L0)
+    D_end, S_end = float(dissipation[-1]), float(sampling_work[-1])
+    ratio_end = S_end / D_end if D_end > 0 else float("inf") if S_end > 0 else 0.0
+    grown = dissipation >= 0.01 * D_end if D_end > 0 else np.zeros(len(t), bool)
+    ratio_max = float(np.max(sampling_work[grown] / dissipation[grown])) if grown.any() else ratio_end
+    ok = rise_rel <= th["lyapunov.max_rise_rel"] and bal <= th["lyapunov.balance_rel"]
+    return CheckResult("lyapunov", bool(ok), rise_rel, th["lyapunov.max_rise_rel"], where=float(t[k]),
+                       message=f"max rise of {label} {rise_rel:.3g} {sym}(0); {sym}(T) − {sym}(0) = "
+                               f"−{D_end:.4g} J dissipated + {S_end:.3g} J sampling work"
+                               f" + {float(constraint_work[-1]):.3g} J constraint work"
+                               + (f" + {float(G[-1]):.3g} J model-error work" if model_work is not None else "")
+                               + f" (S/D = {ratio_end:.3g}), balance closed to {bal:.3g}" + note,
+                       details={f"{sym}0": L0, f"{sym}_end": float(V[-1]), **(details or {}),
+                                "dissipation_end": D_end, "sampling_work_end": S_end,
+                                "constraint_work_end": float(constraint_work[-1]), "model_work_end": float(G[-1]),
+                                "S_over_D_end": _num(ratio_end), "S_over_D_max": _num(ratio_max),
+                                "balance_rel": bal, "balance_where": float(t[j]),
+                                "balance_threshold": th["lyapunov.balance_rel"]})
+
+
 def converges(t: np.ndarray, finals: dict[str, float], check: str, th: dict, *,
               error: np.ndarray | None = None, details: dict | None = None) -> CheckResult:
     """Final values ``finals`` against the thresholds ``<check>.<name>``; the worst ratio decides.
@@ -265,7 +378,7 @@ def _stability(r, s, th, linearizer, note) -> CheckResult:
     if callable(linearizer):
         lin = linearizer(s, s.make_controller(), x_end)
     else:
-        lin = linearize(linearizer, s.make_controller(), x_end, s.start_values())
+        lin = linearize(linearizer, s.make_controller(), x_end, s.start_values(), state_names=s.state_names())
     sys_ = lin.state_space()
     poles = np.asarray(control.poles(sys_))
     wn, zeta, _ = control.damp(sys_, doprint=False)

@@ -54,25 +54,37 @@ class Linearization:
 
 
 def linearize(fmu: FMU, controller: Controller, x: np.ndarray, start_values: dict | None = None,
-              eps: float = 1e-7, instance=None) -> Linearization:
+              eps: float = 1e-7, instance=None, state_names: tuple[str, ...] | None = None) -> Linearization:
     """Linearise plant (FMU, by directional derivatives) and controller at state ``x``.
 
-    ``instance``: a Model Exchange instance to reuse (reset by the caller); otherwise one
-    is created and freed.
+    ``state_names``: the states ``x`` gives, a subset of the FMU's (default: all, in the
+    order of its ModelStructure). The others keep their start values and are left out of
+    the linearisation: they must not feed back into the named ones (e.g. the plant's work
+    integrals W_in, ∫q̇ᵢ²dt, whose derivatives depend on the state but which no equation
+    reads), so that the named states' poles are those of the whole loop minus their zero
+    modes. ``instance``: a Model Exchange instance to reuse (reset by the caller); otherwise
+    one is created and freed.
     """
     md = fmu.model_description
     ders = [d.variable for d in md.derivatives]
     states = [d.derivative for d in ders]
-    state_names = tuple(s.name for s in states)
-    x_vr = [s.valueReference for s in states]
-    der_vr = [d.valueReference for d in ders]
+    all_names = tuple(s.name for s in states)
+    names = all_names if state_names is None else tuple(state_names)
+    missing = [n for n in names if n not in all_names]
+    if missing:
+        raise KeyError(f"FMU '{fmu.name}' has no continuous state named {', '.join(missing)}")
+    pick = [all_names.index(n) for n in names]
+    x_vr = [states[i].valueReference for i in pick]
+    der_vr = [ders[i].valueReference for i in pick]
     u_vr = fmu.vrs(controller.writes)
     y_vr = fmu.vrs(controller.reads)
     own = instance is None
     inst = fmu.instantiate("ME", "linearize") if own else instance
     try:
         inst.setup(values=start_values)
-        inst.set_states(np.asarray(x, dtype=float))
+        x_all = inst.states(len(all_names))
+        x_all[pick] = np.asarray(x, dtype=float)
+        inst.set_states(x_all)
         y = inst.get(y_vr)
         controller.reset()
         u = np.asarray(controller(0.0, y), dtype=float)
@@ -85,7 +97,7 @@ def linearize(fmu: FMU, controller: Controller, x: np.ndarray, start_values: dic
         if own:
             inst.free()
     return Linearization(A=A, B=B, C=C, K=controller_gain(controller, y, eps), x=np.asarray(x, float), u=u,
-                         state_names=state_names)
+                         state_names=names)
 
 
 def controller_gain(controller: Controller, y: np.ndarray, eps: float = 1e-7) -> np.ndarray:

@@ -98,7 +98,7 @@ class Runner:
             self.instantiations += 1
         inst = self._instances[key]
         inst.reset()
-        return linearize(self.fmu_of(s), controller, x, s.start_values(), instance=inst)
+        return linearize(self.fmu_of(s), controller, x, s.start_values(), instance=inst, state_names=s.state_names())
 
     def batch_instances(self, s: ScenarioBase, n: int) -> list[Instance]:
         """``n`` Co-Simulation instances of the scenario's FMU for lockstep runs (cached)."""

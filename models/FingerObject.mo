@@ -32,6 +32,13 @@ model FingerObject
   output Real theta(unit = "rad", start = 0, fixed = true) "Rotation angle of the object about O_m";
   output Real thetad(unit = "rad/s", start = 0, fixed = true) "Angular velocity of the object";
 
+  // ---- power flows, integrated as states from t = 0 (the energy balance of any input) ----
+  output Real W_in(unit = "J", start = 0, fixed = true) "Work of the joint torques u since t = 0, integral of qd'u dt";
+  output Real W_damp(unit = "J", start = 0, fixed = true) "Energy taken out by the joint damping C0 since t = 0, integral of qd'C0 qd dt";
+  output Real W_f(unit = "J", start = 0, fixed = true) "Work of the normal contact force since t = 0, integral of f dQ/dt dt";
+  output Real W_lambda(unit = "J", start = 0, fixed = true) "Work of the tangential contact force since t = 0, integral of lambda dR/dt dt";
+  output Real qd2int[3](each unit = "rad2/s", start = {0, 0, 0}, each fixed = true) "Integral of qd_i^2 dt since t = 0 (the dissipation of a diagonal damping law c I is c sum qd2int)";
+
   // ---- outputs ----
   output Real x0(unit = "m") "Centre O0 of the tip hemisphere, x";
   output Real y0(unit = "m") "Centre O0 of the tip hemisphere, y";
@@ -156,6 +163,15 @@ equation
   // Baumgarte stabilisation of both constraints
   Qdd + gamma_f * Qd + gamma_f ^ 2 / 4 * Q = 0;
   Rdd + gamma_f * Rd + gamma_f ^ 2 / 4 * R = 0;
+
+  // power flows: dEkin/dt = qd'u - qd'C0 qd + f dQ/dt + lambda dR/dt (no gravity)
+  der(W_in) = qd[1] * u[1] + qd[2] * u[2] + qd[3] * u[3];
+  der(W_damp) = C0_1 * qd[1] ^ 2 + C0_2 * qd[2] ^ 2 + C0_3 * qd[3] ^ 2;
+  der(W_f) = f * Qd;
+  der(W_lambda) = lambda * Rd;
+  for i in 1:3 loop
+    der(qd2int[i]) = qd[i] ^ 2;
+  end for;
 
   // kinetic energy (eq 14)
   Ekin = 0.5 * (mu11 * w1 ^ 2 + mu22 * w2 ^ 2 + mu33 * w3 ^ 2) + mu12 * cos(psi1 - psi2) * w1 * w2

@@ -31,6 +31,12 @@ model HandwritingRobot
   output Real q[4](each unit = "rad", start = {0, -1.221719190373, -1.593618307854, -0.326255155362}, each fixed = true) "Joint angles";
   output Real qd[4](each unit = "rad/s", start = {0, 0, 0, 0}, each fixed = true) "Joint angular velocities";
 
+  // ---- power flows, integrated as states from t = 0 (the energy balance of any input) ----
+  output Real W_in(unit = "J", start = 0, fixed = true) "Work of the joint torques u since t = 0, integral of qd'u dt";
+  output Real W_damp(unit = "J", start = 0, fixed = true) "Energy taken out by the joint damping C0 since t = 0, integral of qd'C0 qd dt";
+  output Real W_lambda(unit = "J", start = 0, fixed = true) "Work of the constraint force since t = 0, integral of lambda dphi/dt dt";
+  output Real qd2int[4](each unit = "rad2/s", start = {0, 0, 0, 0}, each fixed = true) "Integral of qd_i^2 dt since t = 0 (the dissipation of a diagonal damping law c I is c sum qd2int)";
+
   // ---- outputs ----
   output Real x(unit = "m") "Pen tip position x (eq 3)";
   output Real y(unit = "m") "Pen tip position y (eq 3)";
@@ -133,6 +139,14 @@ equation
   // Baumgarte stabilisation of the constraint z = 0 (eq 31)
   zdd = J2 * a2 + J3 * a3 + J4 * a4 - l2 * cos(p2) * w2 ^ 2 - l3 * cos(p3) * w3 ^ 2 - l4 * cos(p4) * w4 ^ 2;
   zdd + gamma_f * phid + gamma_f ^ 2 / 4 * z = 0;
+
+  // power flows: d(Ekin + Epot)/dt = qd'u - qd'C0 qd + lambda dphi/dt
+  der(W_in) = qd[1] * u[1] + qd[2] * u[2] + qd[3] * u[3] + qd[4] * u[4];
+  der(W_damp) = C0_1 * qd[1] ^ 2 + C0_2 * qd[2] ^ 2 + C0_3 * qd[3] ^ 2 + C0_4 * qd[4] ^ 2;
+  der(W_lambda) = lambda * phid;
+  for i in 1:4 loop
+    der(qd2int[i]) = qd[i] ^ 2;
+  end for;
 
   // energies
   Ekin = 0.5 * H11 * qd[1] ^ 2 + 0.5 * (mu22 * w2 ^ 2 + mu33 * w3 ^ 2 + mu44 * w4 ^ 2)

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 
 from harness import checks as C
+from harness.build import build_model
+from harness.fmu import FMU
 from harness.checks import thresholds_for
 from harness.cosim import bind, simulate
 from harness.scenario import load_scenario
@@ -27,13 +29,6 @@ def _run(runner, s, ctl):
                  tolerance=s.tolerance, record_every=s.record_every)
     assert r.ok, r.reason
     return r
-
-
-class SilentDamping(Eq5Controller):
-    """Eq (5) as it is, but it reports no damping work (W_c = 0): E falls, the balance is open."""
-
-    def signals(self) -> np.ndarray:
-        return np.zeros(1)
 
 
 @pytest.fixture(scope="module")
@@ -78,15 +73,38 @@ def test_lyapunov_fails_on_a_rise_alone(runner):
     c = hw.lyapunov(_run(runner, s, Injecting(gains=s.gains(), model=s.arm_model())), s, thresholds_for(s))
     assert not c.passed
     assert c.metric > 10 * c.threshold                                   # the rise criterion fails
-    assert c.details["identity_residual_rel"] <= c.details["identity_threshold"]   # the balance holds
+    assert c.details["balance_rel"] <= c.details["balance_threshold"]   # the balance holds
+    assert c.details["sampling_work_end"] > 0.1 * c.details["E0"]      # the pulse shows as work of the held input
 
 
-def test_lyapunov_fails_on_an_open_balance_alone(runner):
-    s = replace(load_scenario(EQ5), horizon=1.0)
-    c = hw.lyapunov(_run(runner, s, SilentDamping(gains=s.gains(), model=s.arm_model())), s, thresholds_for(s))
+@pytest.fixture(scope="module")
+def silent_damping(tmp_path_factory):
+    """The handwriting plant with joint damping C0 that it leaves out of its W_damp output."""
+    src = (ROOT / "models" / "HandwritingRobot.mo").read_text()
+    bad = src.replace("der(W_damp) = C0_1 *", "der(W_damp) = 0 * C0_1 *")
+    assert bad != src
+    d = tmp_path_factory.mktemp("silent_damping")
+    (d / "HandwritingRobot.mo").write_text(bad)
+    build_model(d / "HandwritingRobot.mo", d / "out", fmi_versions=(2,))
+    return FMU(d / "out" / "fmi2" / "HandwritingRobot.fmu")
+
+
+def test_lyapunov_fails_on_an_open_balance_alone(runner, silent_damping):
+    """Unreported joint damping: E falls (faster), the split does not close."""
+    base = load_scenario(EQ5)
+    s = replace(base, horizon=1.0, plant={**base.plant, **{f"C0_{i}": 0.005 for i in range(1, 5)}})
+    ctl = s.make_controller()
+    inst = silent_damping.instantiate("CS", "silent")
+    try:
+        r = simulate(inst, ctl, bind(silent_damping, ctl), horizon=s.horizon, h=s.step,
+                     start_values=s.start_values(), tolerance=s.tolerance, record_every=s.record_every)
+    finally:
+        inst.free()
+    assert r.ok, r.reason
+    c = hw.lyapunov(r, s, thresholds_for(s))
     assert not c.passed
     assert c.metric <= c.threshold                                       # E never rises
-    assert c.details["identity_residual_rel"] > 10 * c.details["identity_threshold"]
+    assert c.details["balance_rel"] > 1e3 * c.details["balance_threshold"]
 
 
 def test_constraint_fails_with_a_weak_baumgarte_gain(runner):
@@ -124,7 +142,8 @@ def test_nullspace_fails_on_null_space_motion(runner):
 
 # ---- the generic checks, one criterion at a time, on signals ------------------------------------
 T = np.linspace(0.0, 1.0, 1001)
-TH = {"lyapunov.max_rise_rel": 1e-3, "lyapunov.identity_residual_rel": 1e-2, "nullspace.share_max": 0.25,
+TH = {"lyapunov.max_rise_rel": 1e-3, "lyapunov.identity_residual_rel": 1e-2, "lyapunov.balance_rel": 1e-7,
+      "energy.balance_rel": 1e-7, "nullspace.share_max": 0.25,
       "nullspace.range_ratio_max": 0.1, "constraint.max_phi": 1e-6, "m1.x_err": 1e-4, "m1.y_err": 1e-4}
 
 
@@ -137,6 +156,28 @@ def test_generic_lyapunov_criteria_each_fail_alone():
     assert not c.passed and c.metric == 0.0 and c.details["identity_residual_rel"] > 0.5
     c = C.lyapunov(T, V, 1.0 - V, TH)                   # falls and balances: passes
     assert c.passed
+
+
+def test_generic_lyapunov_split_criteria_each_fail_alone():
+    z = np.zeros_like(T)
+    V = 1.0 + 0.1 * np.sin(6 * T)                      # rises and falls, all of it sampling work: closes
+    c = C.lyapunov_split(T, V, z, V - V[0], z, TH)
+    assert not c.passed and c.metric > TH["lyapunov.max_rise_rel"] and c.details["balance_rel"] < 1e-12
+    V = np.exp(-T)                                     # falls; the dissipation reported is 1 % short
+    c = C.lyapunov_split(T, V, 0.99 * (1.0 - V), z, z, TH)
+    assert not c.passed and c.metric == 0.0 and c.details["balance_rel"] > 1e-3
+    c = C.lyapunov_split(T, V, 1.2 * (1.0 - V), 0.2 * (1.0 - V), z, TH)   # closes with S/D = 1/6
+    assert c.passed and abs(c.details["S_over_D_end"] - 1 / 6) < 1e-12
+    c = C.lyapunov_split(T, V, 1.0 - V, z, z, TH, model_work=1e-3 * T)    # an unaccounted model-error work
+    assert not c.passed and c.metric == 0.0
+
+
+def test_generic_energy_balance_fails_on_a_missing_term():
+    Em = 0.5 * np.sin(3 * T) ** 2
+    Win, Wd = Em + 0.1 * T, 0.1 * T
+    assert C.energy_balance(T, Em, Win, Wd, np.zeros_like(T), TH).passed
+    c = C.energy_balance(T, Em, Win, Wd * (1 + 1e-5), np.zeros_like(T), TH)
+    assert not c.passed and 1e-7 < c.metric < 1e-5
 
 
 def test_generic_nullspace_criteria_each_fail_alone():

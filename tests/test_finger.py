@@ -88,7 +88,9 @@ def test_fmu_declares_the_issue_outputs_with_units(finger_fmus, version):
             assert v[name].causality == "output" and v[name].unit == unit, name
         assert all(v[n].causality == "input" for n in U)
         assert v["gamma_f"].causality == "parameter"
-        assert [d.variable.name for d in fmu.model_description.derivatives] == [f"der({s})" for s in STATES]
+        work = ("W_in", "W_damp", "W_f", "W_lambda", "qd2int[1]", "qd2int[2]", "qd2int[3]")
+        assert [d.variable.name for d in fmu.model_description.derivatives] == [f"der({s})" for s in STATES + work]
+        assert all(v[n].causality == "output" and v[n].unit in ("J", "rad2/s") for n in work)
 
 
 @pytest.mark.parametrize("version", (2, 3))
@@ -367,5 +369,5 @@ def test_finger_report_explains_v0(fmu_dir, tmp_path):
     summary = json.loads((tmp_path / "finger_short" / "summary.json").read_text())
     assert summary["thresholds"]["friction.mu_max"] == "inf"
     assert [c["name"] for c in summary["runs"][0]["checks"]] == [
-        "run", "lyapunov", "rest", "constraint", "rolling", "contact", "friction", "stability"]
+        "run", "energy_balance", "lyapunov", "rest", "constraint", "rolling", "contact", "friction", "stability"]
     assert not rep.passed                                    # 0.2 s: the object has not stopped yet

@@ -34,13 +34,16 @@ def test_gravity_compensated_motion_conserves_kinetic_energy(handwriting_fmus, v
             vu = fmu.vrs(U)
             vy = fmu.vrs(["Ekin", "z"])
 
+            nx = len(fmu.model_description.derivatives)      # q, qd and the work integrals W_in, ...
+            assert nx == 15
+
             def f(t, x):
                 inst.set_time(t)
                 inst.set_states(x)
                 inst.set(vu, hw.gravity(x[:4]))
-                return inst.derivatives(8)
+                return inst.derivatives(nx)
 
-            x0 = inst.states(8)
+            x0 = inst.states(nx)
             sol = solve_ivp(f, (0, 1.0), x0, method="DOP853", rtol=1e-12, atol=1e-14,
                             t_eval=np.linspace(0, 1, 201))
             assert sol.success

@@ -42,7 +42,7 @@ def test_default_study_passes_and_writes_every_artefact(default_report):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["passed"] and summary["n_runs"] == 1
     checks = {c["name"]: c for c in summary["runs"][0]["checks"]}
-    assert set(checks) == {"run", "lyapunov", "m1", "constraint", "contact", "nullspace", "stability"}
+    assert set(checks) == {"run", "energy_balance", "lyapunov", "m1", "constraint", "contact", "nullspace", "stability"}
     assert all(c["verdict"] == "pass" for c in checks.values())
     assert checks["contact"]["metric"] > 0.15                     # λ(0+) ≈ 0.20 N (Table 3)
     assert checks["m1"]["details"]["settle_2pct_s"] < 5.0
@@ -59,7 +59,7 @@ def test_junit_is_valid_and_has_one_testcase_per_check(default_report):
     doc = etree.parse(str(out / "junit.xml"))
     assert schema.validate(doc), schema.error_log
     cases = doc.findall(".//testcase")
-    assert len(cases) == 7
+    assert len(cases) == 8
     props = {p.get("name") for p in cases[0].findall("properties/property")}
     assert {"metric", "threshold", "where"} <= props
 

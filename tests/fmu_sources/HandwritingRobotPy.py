@@ -4,7 +4,8 @@ Coriolis terms, eq (1) with Baumgarte's eq (31) solved as one KKT system).
 
 Nothing here comes from ``models/HandwritingRobot.mo`` or the bench's FMU runtime: doStep
 integrates with classical Runge-Kutta (RK4), ``substeps`` per communication step. The
-variable names are the Modelica model's, so the bench's controllers bind to it.
+variable names are the Modelica model's, so the bench's controllers bind to it. Like the
+Modelica model it integrates its power flows (W_in, W_damp, W_lambda, ∫q̇ᵢ²dt) as states.
 """
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 
@@ -20,7 +21,7 @@ class HandwritingRobotPy(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.P = hw.ArmParameters()
-        self.s = np.r_[hw.Q0, np.zeros(4)]
+        self.s = np.r_[hw.Q0, np.zeros(4), np.zeros(7)]      # q, qd, W_in, W_damp, W_lambda, ∫qd_i^2
         self.u = np.zeros(4)
         self.substeps = 1
         self._lam = 0.0
@@ -35,10 +36,13 @@ class HandwritingRobotPy(Fmi2Slave):
                                         getter=lambda i=i: float(self.s[i]),
                                         setter=lambda v, i=i: self.s.__setitem__(i, v)))
         outputs = {"x": lambda: self._tip()[0], "y": lambda: self._tip()[1], "z": lambda: self._tip()[2],
-                   "phid": lambda: float(hw.constraint(self.s[:4], self.s[4:], self.P)[2]),
+                   "phid": lambda: float(hw.constraint(self.s[:4], self.s[4:8], self.P)[2]),
                    "lambda": self._lambda,
-                   "Ekin": lambda: float(0.5 * self.s[4:] @ hw.inertia(self.s[:4], self.P) @ self.s[4:]),
-                   "Epot": lambda: hw.potential(self.s[:4], self.P)}
+                   "Ekin": lambda: float(0.5 * self.s[4:8] @ hw.inertia(self.s[:4], self.P) @ self.s[4:8]),
+                   "Epot": lambda: hw.potential(self.s[:4], self.P),
+                   "W_in": lambda: float(self.s[8]), "W_damp": lambda: float(self.s[9]),
+                   "W_lambda": lambda: float(self.s[10]),
+                   **{f"qd2int[{i + 1}]": (lambda i=i: float(self.s[11 + i])) for i in range(4)}}
         for name, getter in outputs.items():
             self.register_variable(Real(name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
                                         initial=Fmi2Initial.calculated, getter=getter))
@@ -50,11 +54,13 @@ class HandwritingRobotPy(Fmi2Slave):
         return hw.tip(self.s[:4], self.P)
 
     def _lambda(self):
-        return float(hw.accelerations(self.s[:4], self.s[4:], self.u, self.P)[1])
+        return float(hw.accelerations(self.s[:4], self.s[4:8], self.u, self.P)[1])
 
     def _f(self, s):
-        qdd, _ = hw.accelerations(s[:4], s[4:], self.u, self.P)
-        return np.r_[s[4:], qdd]
+        q, qd = s[:4], s[4:8]
+        qdd, lam = hw.accelerations(q, qd, self.u, self.P)
+        phid = hw.constraint(q, qd, self.P)[2]
+        return np.r_[qd, qdd, qd @ self.u, np.asarray(self.P.C0) @ qd ** 2, lam * phid, qd ** 2]
 
     def do_step(self, current_time, step_size):
         n = max(1, int(self.substeps))

@@ -1,6 +1,8 @@
 """Checks of the finger and the pivoted object (Section 3): the generic checks with its signals.
 
-``lyapunov``      V of eq (27) (eq 24) or V0 of eq (30) (eq 29) non-increasing, dV/dt = −q̇ᵀCq̇.
+``energy_balance`` the plant's kinetic energy against its work integrals (any input).
+``lyapunov``      V of eq (27) (eq 24) or V0 of eq (30) (eq 29) non-increasing, its change split
+                  exactly into dissipation, sampling work and constraint work.
 ``posture``       eq (24): θ → θ_d, Y → 0, f → f_d, at rest, at the end of the horizon.
 ``rest``          eq (29): finger and object at rest at the end of the horizon.
 ``constraint``    max |Q|, |R| over the run.
@@ -22,7 +24,7 @@ from ...cosim import RunResult
 from .controllers import QD3
 from .scenario import FingerScenario
 
-NAMES = ("run", "lyapunov", "posture", "rest", "constraint", "rolling", "contact", "friction", "stability")
+NAMES = ("run", "energy_balance", "lyapunov", "posture", "rest", "constraint", "rolling", "contact", "friction", "stability")
 
 
 def finger_V(r: RunResult, s: FingerScenario) -> np.ndarray:
@@ -32,14 +34,51 @@ def finger_V(r: RunResult, s: FingerScenario) -> np.ndarray:
             + 0.5 * g.f_d / pm.r * r["Y"] ** 2)
 
 
+WORK = ("W_in", "W_damp", "W_f", "W_lambda") + tuple(f"qd2int[{i}]" for i in (1, 2, 3))
+
+
+def energy_balance(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
+    """Ekin − Ekin(0) = W_in − W_damp + W_f + W_lambda (no gravity acts on finger or object; the plant, any input)."""
+    lack = C.missing_outputs(r, ("Ekin",) + WORK[:4], "energy_balance")
+    return lack or C.energy_balance(r.t, r["Ekin"], r["W_in"], r["W_damp"], r["W_f"] + r["W_lambda"], th)
+
+
+def _split_terms(r: RunResult, s: FingerScenario):
+    """The exact and the constraint-violation parts of q̇ᵀu_c for eq (24).
+
+    With Q̇ = Q_q q̇ + Y θ̇, Ṙ = R_q q̇ + (r − Dn) θ̇, Σq̇ = θ̇ + (Ẏ − Ṙ)/r and r − Dn = −l − Q,
+    q̇ᵀu_c = −c q̇ᵀq̇ − f_d Q̇ − d/dt[½(f_d/r)Y² + ½βlΔθ²] + ((f_d/r)Y − βΔθ) Ṙ − βQΔθθ̇.
+    The last two terms vanish on Q = R = 0 (they are products with the constraints' residuals,
+    ~1e-10 here) and are integrated by the trapezoid over the recorded samples; the others are
+    exact. Returns (exact part of W_u, the residual-product integral).
+    """
+    g, pm = s.gains(), s.plant_model()
+    c = -g.c if s.controller.fault == "flip_damping" else g.c
+    dth = r["theta"] - g.theta_d
+    pot = 0.5 * g.f_d / pm.r * r["Y"] ** 2 + 0.5 * g.beta * pm.l_obj * dth ** 2
+    exact = (-c * sum(r[f"qd2int[{i}]"] for i in (1, 2, 3)) - g.f_d * (r["Q"] - r["Q"][0]) - (pot - pot[0]))
+    small = C.trapezoid(r.t, (g.f_d / pm.r * r["Y"] - g.beta * dth) * r["Rd"] - g.beta * r["Q"] * dth * r["thetad"])
+    return exact, small, c
+
+
 def lyapunov(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
-    """V (eq 27) or V0 (eq 30) non-increasing; identity V(t) − V(0) + ∫q̇ᵀ(C + C0)q̇ dt = 0."""
+    """V (eq 27) or V0 (eq 30) non-increasing, and V(t) − V(0) = −D + S + W_con exactly.
+
+    D = c Σ∫q̇ᵢ²dt + ∫q̇ᵀC0q̇ dt; S = W_in − ∫q̇ᵀu_c dt, the held input's work against the
+    continuous law of eq (24); W_con = ∫(f − f_d)Q̇ dt + ∫λṘ dt + the terms of q̇ᵀu_c that are
+    products with the constraint residuals (:func:`_split_terms`).
+    """
+    lack = C.missing_outputs(r, ("Ekin",) + WORK, "lyapunov")
+    if lack:
+        return lack
     name = "V0 (eq 30)" if s.gains().beta == 0 else "V (eq 27)"
     note = ("; V0 is not positive definite on M4 (no term in theta), so it shows the object stops, not where"
             if s.gains().beta == 0 else "")
-    c0 = np.array([s.plant.get(f"C0_{i}", 0.0) for i in (1, 2, 3)])
-    return C.lyapunov(r.t, finger_V(r, s), C.damping_work(r, r.stack(QD3), c0), th, label=name, sym="V", note=note,
-                      details={"function": name})
+    exact, small, c = _split_terms(r, s)
+    D = c * sum(r[f"qd2int[{i}]"] for i in (1, 2, 3)) + r["W_damp"]
+    W_con = r["W_f"] - s.gains().f_d * (r["Q"] - r["Q"][0]) + r["W_lambda"] + small
+    return C.lyapunov_split(r.t, finger_V(r, s), D, r["W_in"] - (exact + small), W_con, th, label=name, sym="V",
+                            note=note, details={"function": name})
 
 
 def posture(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
@@ -112,11 +151,11 @@ def run_checks(r: RunResult, s: FingerScenario, th: dict, linearizer=None) -> li
     """All checks of one finger run (a run that stopped early is checked on what it recorded)."""
     final = "rest" if s.gains().beta == 0 else "posture"
     out = [C.run_completed(r, s.horizon)]
-    names = ["lyapunov", final, "constraint", "rolling", "contact", "friction"] + (
+    names = ["energy_balance", "lyapunov", final, "constraint", "rolling", "contact", "friction"] + (
         ["stability"] if linearizer is not None else [])
     if len(r.t) < 2:
         return out + [C.failed(n, r) for n in names]
-    out.append(lyapunov(r, s, th))
+    out += [energy_balance(r, s, th), lyapunov(r, s, th)]
     out.append((rest if final == "rest" else posture)(r, s, th) if r.ok else C.failed(final, r))
     out += [constraint(r, s, th), rolling(r, s, th), contact(r, s, th), friction(r, s, th)]
     if linearizer is not None:

@@ -1,6 +1,8 @@
 """Checks of the handwriting robot (Sections 2, 4, 5): the generic checks with the paper's signals.
 
-``lyapunov``      E of eq (8) non-increasing; the identity of eq (7), D = ∫q̇ᵀ(C1 + C0)q̇ dt.
+``energy_balance`` the plant's E_m = Ekin + Epot against its work integrals (any input).
+``lyapunov``      E of eq (8) non-increasing; its change split exactly into dissipation,
+                  sampling work, constraint work and model-error work (eq 7 under sample-and-hold).
 ``m1``            convergence to M1 (eq 10) at the end of the horizon, with settle times.
 ``constraint``    max |φ| over the run.
 ``contact``       λ stays positive (the pen can only push on the paper).
@@ -18,7 +20,7 @@ from ...cosim import RunResult
 from .controllers import QD, Q
 from .scenario import Scenario
 
-NAMES = ("run", "lyapunov", "m1", "constraint", "contact", "nullspace", "stability")
+NAMES = ("run", "energy_balance", "lyapunov", "m1", "constraint", "contact", "nullspace", "stability")
 
 
 def joints(r: RunResult) -> tuple[np.ndarray, np.ndarray]:
@@ -32,10 +34,64 @@ def energy(r: RunResult, s: Scenario) -> np.ndarray:
     return r["Ekin"] + 0.5 * g.k * ((r["x"] - g.x_d[0]) ** 2 + (r["y"] - g.x_d[1]) ** 2)
 
 
+WORK = ("W_in", "W_damp", "W_lambda") + tuple(f"qd2int[{i}]" for i in range(1, 5))
+
+
+def energy_balance(r: RunResult, s: Scenario, th: dict) -> C.CheckResult:
+    """Ekin + Epot − (its value at t = 0) = W_in − W_damp + W_lambda (the plant, for any input)."""
+    lack = C.missing_outputs(r, ("Ekin", "Epot") + WORK[:3], "energy_balance")
+    return lack or C.energy_balance(r.t, r["Ekin"] + r["Epot"], r["W_in"], r["W_damp"], r["W_lambda"], th)
+
+
+def _pitch_cosines(q: np.ndarray) -> np.ndarray:
+    """cos p2, cos p3, cos p4 of the absolute pitch angles: P̂(q) = g0 Θ̂ᵀ(cos p) + const."""
+    return np.cos(np.cumsum(q[:, 1:], axis=1))
+
+
+def continuous_law_work(r: RunResult, s: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """W_u(t) = ∫q̇ᵀu_c dt of eq (5)/(36) along the recorded motion, and its gravity part ∫q̇ᵀĝ dt.
+
+    u_c = ĝ(q) − c q̇ − J_xᵀk Δx − J_φᵀλ_d is the law evaluated on the continuous state
+    (between samples, not held). Each term of q̇ᵀu_c is a time derivative or a plant
+    integral: q̇ᵀĝ = d/dt P̂(q) with P̂ = g0 Θ̂ᵀcos p, c q̇ᵀq̇ = c d/dt Σ∫q̇ᵢ²dt,
+    q̇ᵀJ_xᵀkΔx = d/dt ½k|Δx|², q̇ᵀJ_φᵀλ_d = λ_d dφ/dt, so W_u is exact from the samples
+    (with the controller's lengths equal to the plant's, as in every shipped study). The
+    adaptive law's Θ̂ changes between samples: its gravity work is Σ ½(Θ̂ᵢ + Θ̂ᵢ₊₁)ᵀΔP̂ᵢ, exact
+    to second order in the recorded step.
+    """
+    g, model = s.gains(), s.arm_model()
+    q = r.stack(Q)
+    cp = _pitch_cosines(q)
+    if s.controller.fault == "drop_gravity":
+        Wg = np.zeros(len(r.t))
+    elif "theta_hat[1]" in r.signal_names:
+        th_hat = r.stack(("theta_hat[1]", "theta_hat[2]", "theta_hat[3]"))
+        inc = 0.5 * ((th_hat[1:] + th_hat[:-1]) * np.diff(cp, axis=0)).sum(1) * model.g0
+        Wg = np.concatenate([[0.0], np.cumsum(inc)])
+    else:
+        Wg = model.g0 * (cp - cp[0]) @ model.theta
+    c = -g.c if s.controller.fault == "flip_damping" else g.c
+    sq = sum(r[f"qd2int[{i}]"] for i in range(1, 5))
+    VK = 0.5 * g.k * ((r["x"] - g.x_d[0]) ** 2 + (r["y"] - g.x_d[1]) ** 2)
+    return Wg - c * sq - (VK - VK[0]) - g.lambda_d * (r["z"] - r["z"][0]), Wg
+
+
 def lyapunov(r: RunResult, s: Scenario, th: dict) -> C.CheckResult:
-    """E of eq (8) non-increasing; identity of eq (7): E(t) − E(0) + ∫q̇ᵀ(C0 + C1)q̇ dt = 0."""
-    c0 = np.array([s.plant.get(f"C0_{i}", 0.0) for i in range(1, 5)])
-    return C.lyapunov(r.t, energy(r, s), C.damping_work(r, joints(r)[1], c0), th, label="E", sym="E")
+    """E of eq (8) non-increasing, and E(t) − E(0) = −D + S + W_con + G exactly (eq 7 sampled).
+
+    D = c Σ∫q̇ᵢ²dt + ∫q̇ᵀC0q̇ dt, S = W_in − W_u (:func:`continuous_law_work`), the work of
+    the held input against the continuous law; W_con = ∫(λ − λ_d)φ̇ dt; G = ∫q̇ᵀ(ĝ − g) dt.
+    """
+    lack = C.missing_outputs(r, ("Ekin", "Epot") + WORK, "lyapunov")
+    if lack:
+        return lack
+    g = s.gains()
+    c = -g.c if s.controller.fault == "flip_damping" else g.c
+    Wu, Wg = continuous_law_work(r, s)
+    D = c * sum(r[f"qd2int[{i}]"] for i in range(1, 5)) + r["W_damp"]
+    W_con = r["W_lambda"] - g.lambda_d * (r["z"] - r["z"][0])
+    G = Wg - (r["Epot"] - r["Epot"][0])
+    return C.lyapunov_split(r.t, energy(r, s), D, r["W_in"] - Wu, W_con, th, model_work=G, label="E", sym="E")
 
 
 def m1(r: RunResult, s: Scenario, th: dict) -> C.CheckResult:
@@ -87,10 +143,10 @@ def run_checks(r: RunResult, s: Scenario, th: dict, linearizer=None) -> list[C.C
     rising E shows up in ``lyapunov``), and fails ``run`` and ``m1`` with its reason.
     """
     out = [C.run_completed(r, s.horizon)]
-    names = ["lyapunov", "m1", "constraint", "contact", "nullspace"] + (["stability"] if linearizer is not None else [])
+    names = ["energy_balance", "lyapunov", "m1", "constraint", "contact", "nullspace"] + (["stability"] if linearizer is not None else [])
     if len(r.t) < 2:
         return out + [C.failed(n, r) for n in names]
-    out += [lyapunov(r, s, th), m1(r, s, th) if r.ok else C.failed("m1", r), constraint(r, s, th),
+    out += [energy_balance(r, s, th), lyapunov(r, s, th), m1(r, s, th) if r.ok else C.failed("m1", r), constraint(r, s, th),
             contact(r, s, th), nullspace(r, s, th)]
     if linearizer is not None:
         out.append(stability(r, s, th, linearizer))

@@ -14,11 +14,12 @@ import numpy as np
 from ...linearize import critical_step, linearize, spectral_radius
 from ...scenario import load_scenario
 from ...study import Run, Runner
-from .checks import joints
+from ...checks import thresholds_for
+from .checks import joints, lyapunov
 from .kinematics import ArmModel
 from .scenario import Scenario
 
-STEPS_MS = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0)
+STEPS_MS = (0.05, 0.1, 0.2, 0.25, 0.32, 0.4, 0.5, 1.0, 2.0)
 
 
 def _plt():
@@ -163,7 +164,13 @@ def step_study(runner: Runner, base: Scenario, out: Path, horizon: float = 1.0) 
         s = replace(s0, step=h, record_every=every, name=f"{base.name}[h={h_ms:g}ms]")
         r = runner.run(s)
         row = {"h_ms": h_ms, "status": r.status, "reason": r.reason}
-        if r.ok:
+        if len(r.t) >= 2:      # the split of E's change, also over what a diverging run recorded
+            lyap = lyapunov(r, s, thresholds_for(s))
+            row.update({"E_rise_rel": lyap.metric, "sampling_work_J": lyap.details.get("sampling_work_end"),
+                        "dissipation_J": lyap.details.get("dissipation_end"),
+                        "S_over_D_end": lyap.details.get("S_over_D_end"), "S_over_D_max": lyap.details.get("S_over_D_max")})
+        on_grid = np.allclose(np.round(r.t, 9) * 1e3, np.round(np.round(r.t, 9) * 1e3))   # samples on the 1 ms grid
+        if r.ok and on_grid:
             idx = np.searchsorted(t_ref, np.round(r.t, 9))
             late = r.t >= 0.05 - 1e-12
             row.update({"x_err": float(np.abs(r["x"] - sig["x"][idx]).max()),
@@ -175,12 +182,22 @@ def step_study(runner: Runner, base: Scenario, out: Path, horizon: float = 1.0) 
     r_end = runner.run(replace(base, record_every=100, sweep={}))
     q, qd = joints(r_end)
     fmu = runner.fmu(base.model, base.fmi_version)
-    lin = linearize(fmu, base.make_controller(), np.r_[q[-1], qd[-1]], base.start_values())
+    lin = linearize(fmu, base.make_controller(), np.r_[q[-1], qd[-1]], base.start_values(),
+                    state_names=base.state_names())
     poles = np.linalg.eigvals(lin.A_cl)
     h_crit = critical_step(lin)
     rho = {f"{h_ms:g}": spectral_radius(lin.sampled(h_ms * 1e-3)) for h_ms in STEPS_MS}
 
-    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    split = [r for r in rows if r.get("S_over_D_max") is not None and np.isfinite(r["S_over_D_max"])]
+    ax2.loglog([r["h_ms"] for r in split], [r["S_over_D_max"] for r in split], "o-",
+               label="max S(t)/D(t): sampling work / dissipation")
+    ax2.axhline(1.0, color="k", lw=0.8, ls=":", label="S = D: E no longer falls")
+    ax2.axvline(h_crit * 1e3, color="r", ls="--", label=f"linearised sampled loop unstable above {h_crit * 1e3:.3f} ms")
+    ax2.set_xlabel("communication step h [ms]")
+    ax2.set_title("the work of the held input against the continuous law")
+    ax2.legend(fontsize=7)
+    ax2.grid(True, which="both", alpha=0.3)
     ok = [r for r in rows if "x_err" in r]
     for key, lab in (("x_err", "max |x − x_ref| [m]"), ("y_err", "max |y − y_ref| [m]"),
                      ("lambda_err_from_50ms", "max |λ − λ_ref| (t ≥ 50 ms) [N]")):
