@@ -51,6 +51,32 @@ def ensure_chromium() -> None:
     subprocess.run(["apt-get", "install", "-y", "-qq", "--no-install-recommends", "chromium"], check=True, env=env)
 
 
+def ensure_sundials() -> None:
+    """The optional CVODE cross-check build (``harness.build``, integrator "cvode") links SUNDIALS
+    statically: unpack Debian's libsundials-dev (its headers and static libraries, none of its
+    dependencies) into .venv/sundials. Best effort: without it that one test is skipped."""
+    import shutil
+
+    dest = VENV / "sundials"
+    if (dest / "usr" / "include" / "cvode" / "cvode.h").exists() or Path("/usr/include/cvode/cvode.h").exists():
+        return
+    if not (shutil.which("apt-get") and shutil.which("dpkg-deb")):
+        print("warning: apt-get/dpkg-deb missing: the CVODE cross-check test will be skipped", file=sys.stderr)
+        return
+    debs = VENV / "sundials-deb"
+    debs.mkdir(parents=True, exist_ok=True)
+    get = ["apt-get", "download", "-qq", "libsundials-dev"]
+    if subprocess.run(get, cwd=debs, capture_output=True).returncode != 0 and os.geteuid() == 0:
+        subprocess.run(["apt-get", "update", "-qq"], capture_output=True)
+        subprocess.run(get, cwd=debs, capture_output=True)
+    found = sorted(debs.glob("libsundials-dev_*.deb"))
+    if not found:
+        print("warning: could not download libsundials-dev: the CVODE cross-check test will be skipped",
+              file=sys.stderr)
+        return
+    subprocess.run(["dpkg-deb", "-x", str(found[-1]), str(dest)], check=True)
+
+
 def main(argv: list[str]) -> int:
     if not argv or argv[0] not in ("main", "test"):
         print(__doc__)
@@ -60,6 +86,7 @@ def main(argv: list[str]) -> int:
         return subprocess.run([str(PY), "-m", "harness", "run", *argv[1:]], cwd=ROOT).returncode
     ensure_venv(("tox==4.68.3",))
     ensure_chromium()
+    ensure_sundials()
     env = dict(os.environ, MPLBACKEND="Agg")
     return subprocess.run([str(PY), "-m", "tox", "-e", "py311", "--", *argv[1:]], cwd=ROOT, env=env).returncode
 

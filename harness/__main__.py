@@ -30,7 +30,7 @@ def _cmd_build(args) -> int:
 
     if not Path(args.models).is_dir():
         raise UsageError(f"--models {args.models}: no such folder")
-    results, errors = build_all(Path(args.models), Path(args.out))
+    results, errors = build_all(Path(args.models), Path(args.out), integrator=getattr(args, "integrator", "limex"))
     if errors:                    # each broken model is one "error: file:line:col: ..." line above
         return 2
     if not results:
@@ -251,6 +251,21 @@ def _cmd_mc(args) -> int:
     return 0 if out.passed else 1
 
 
+def _cmd_region(args) -> int:
+    from .region import load_region, run_region
+
+    rspec = load_region(args.study_file)
+    if not args.no_build and not rspec.study.base.fmu:
+        _build_systems([rspec.study.base], Path(args.out))
+    res = run_region(rspec, Path(args.out), Path(args.reports), workers=args.workers, scheduler=args.scheduler,
+                     overrides=_parse_thresholds(args.threshold))
+    for s in res.searches:
+        print(f"{rspec.name}: {s.param}* {'>=' if s.at_top else '='} {s.estimate:.4g} "
+              f"({', '.join(f'{k} = {v:g}' for k, v in s.fixed.items())})")
+    print(f"report: {res.folder / 'index.html'}", file=sys.stderr)
+    return 0
+
+
 def _cmd_replay(args) -> int:
     from .montecarlo import load_study, replay
     from .report import RunRecord, StudyReport, write_report
@@ -321,6 +336,10 @@ def main(argv: list[str] | None = None) -> int:
                             ("verify", _cmd_verify, "run scenarios, check them, write a report; exit 1 on failure")):
         sp = sub.add_parser(name, help=help_)
         sp.add_argument("--threshold", action="append", metavar="NAME=VALUE", help="override a check threshold")
+        if name == "build":
+            sp.add_argument("--integrator", choices=("limex", "cvode"), default="limex",
+                            help="doStep's integrator: limex (default) or cvode (SUNDIALS, linked statically; "
+                                 "a cross-check build, needs libsundials-dev)")
         if name == "verify":
             sp.add_argument("scenario", nargs="*", help="scenario files (default: scenarios/handwriting_eq5.toml)")
             sp.add_argument("--study", default="default", help="study name: the report goes to reports/<study>")
@@ -343,11 +362,18 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--no-build", action="store_true", help="use the FMUs already in --out")
     _isolate_options(sp)
     sp.set_defaults(func=_cmd_mc)
+    sp3 = sub.add_parser("region", help="estimate the largest delta (and r) on which every gated check holds, by "
+                                        "bisection with Clopper-Pearson bounds (a study file with a [region] table)")
+    sp3.add_argument("study_file")
+    sp3.add_argument("--scheduler", help="Dask scheduler address (default: local processes)")
+    sp3.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
+    sp3.add_argument("--no-build", action="store_true", help="use the FMUs already in --out")
+    sp3.set_defaults(func=_cmd_region)
     sp2 = sub.add_parser("replay", help="re-run one sample of a Monte-Carlo study with its full trajectory")
     sp2.add_argument("study_file")
     sp2.add_argument("run_id", type=int)
     sp2.set_defaults(func=_cmd_replay)
-    for sp_ in (sp, sp2):
+    for sp_ in (sp, sp2, sp3):
         sp_.add_argument("--out", default="fmus", help="folder of the FMUs (default: fmus)")
         sp_.add_argument("--models", default="models")
         sp_.add_argument("--reports", default="reports", help="folder for reports (default: reports)")

@@ -87,8 +87,9 @@ def _zip_dir(src: Path, dest: Path) -> None:
             zf.writestr(info, path.read_bytes())
 
 
-def _compile(cc: str, sources: list[Path], include: Path, out: Path, extra: tuple[str, ...] = ()) -> None:
-    cmd = [cc, *CFLAGS, *extra, f"-I{include}", *map(str, sources), "-o", str(out), "-lm"]
+def _compile(cc: str, sources: list[Path], include: Path, out: Path, extra: tuple[str, ...] = (),
+             ldflags: tuple[str, ...] = ()) -> None:
+    cmd = [cc, *CFLAGS, *extra, f"-I{include}", *map(str, sources), "-o", str(out), *ldflags, "-lm"]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     except FileNotFoundError:
@@ -97,12 +98,51 @@ def _compile(cc: str, sources: list[Path], include: Path, out: Path, extra: tupl
         raise BuildError(f"C compilation failed ({' '.join(cmd)}):\n{proc.stderr[-4000:]}")
 
 
+INTEGRATORS = ("limex", "cvode")
+
+
+def find_sundials() -> tuple[Path, Path]:
+    """(include folder, library folder) of SUNDIALS with CVODE as static libraries.
+
+    Looked for in ``$BENCH_SUNDIALS_DIR`` (a prefix with ``include/`` and ``lib/``), in the
+    copy that ``run.py test`` unpacks from Debian's libsundials-dev (``.venv/sundials/usr``
+    of the checkout, or of the running environment) and in ``/usr``. Raises :class:`BuildError` naming what is missing.
+    """
+    prefixes = [Path(os.environ["BENCH_SUNDIALS_DIR"])] if os.environ.get("BENCH_SUNDIALS_DIR") else []
+    prefixes += [Path(sys.prefix) / "sundials" / "usr", Path(__file__).resolve().parents[1] / ".venv" / "sundials" / "usr",
+                 Path("/usr")]
+    prefixes = list(dict.fromkeys(prefixes))
+    for pre in prefixes:
+        inc = pre / "include"
+        for lib in (pre / "lib" / "x86_64-linux-gnu", pre / "lib", pre / "lib64"):
+            if (inc / "cvode" / "cvode.h").exists() and (lib / "libsundials_cvode.a").exists():
+                return inc, lib
+    raise BuildError("SUNDIALS CVODE (headers and static libraries) not found in "
+                     + ", ".join(str(p) for p in prefixes)
+                     + "; install Debian's libsundials-dev or set BENCH_SUNDIALS_DIR")
+
+
+def _integrator_flags(integrator: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(compiler flags, linker flags) of the doStep integrator."""
+    if integrator not in INTEGRATORS:
+        raise BuildError(f"unknown integrator {integrator!r}; choose one of {', '.join(INTEGRATORS)}")
+    if integrator == "limex":
+        return (), ()
+    inc, lib = find_sundials()
+    return (("-DBENCH_CVODE", f"-I{inc}"),
+            (f"-L{lib}", "-Wl,-Bstatic", "-lsundials_cvode", "-lsundials_sunlinsoldense", "-lsundials_sunmatrixdense",
+             "-lsundials_nvecserial", "-lsundials_generic", "-Wl,-Bdynamic"))
+
+
 def build_model(mo_file: Path, out_dir: Path, frontend: ModelicaFrontend | None = None,
-                fmi_versions: tuple[int, ...] = (2, 3), extra_cflags: tuple[str, ...] = ()) -> BuildResult:
+                fmi_versions: tuple[int, ...] = (2, 3), extra_cflags: tuple[str, ...] = (),
+                integrator: str = "limex") -> BuildResult:
     """Compile one ``.mo`` file into FMUs ``out_dir/fmi<N>/<Model>.fmu``.
 
     ``extra_cflags`` are passed to the compiler (the reliability tests use them to build
-    FMUs with injected faults, ``-DBENCH_FAULT_KIND=...``).
+    FMUs with injected faults, ``-DBENCH_FAULT_KIND=...``). ``integrator``: doStep's
+    integrator, ``"limex"`` (the default, extrapolated linearly implicit Euler) or ``"cvode"``
+    (SUNDIALS CVODE linked statically, a cross-check; needs :func:`find_sundials`).
 
     Raises
     ------
@@ -118,15 +158,18 @@ def build_model(mo_file: Path, out_dir: Path, frontend: ModelicaFrontend | None 
     cc = find_compiler()
     flat = frontend.flatten(mo_file)
     em = causalize(flat)
-    tool = f"manifold-stability bench {__version__} ({frontend.version()})"
+    cflags, ldflags = _integrator_flags(integrator)
+    tool = f"manifold-stability bench {__version__} ({frontend.version()})" + (
+        f", doStep by {integrator.upper()}" if integrator != "limex" else "")
     fmus = package_fmus(em, out_dir, tool, f"Built from {mo_file.name} by {tool}.", fmi_versions=fmi_versions,
-                        extra_cflags=extra_cflags, cc=cc)
+                        extra_cflags=tuple(extra_cflags) + cflags, extra_ldflags=ldflags, cc=cc)
     return BuildResult(model=flat.name, source=mo_file, fmus=fmus, token=instantiation_token(em, tool))
 
 
 def package_fmus(em: ExplicitModel, out_dir: Path, tool: str, provenance: str, *,
                  fmi_versions: tuple[int, ...] = (2, 3), extra_cflags: tuple[str, ...] = (),
-                 model_exchange: bool = True, cc: str | None = None) -> dict[int, Path]:
+                 model_exchange: bool = True, cc: str | None = None,
+                 extra_ldflags: tuple[str, ...] = ()) -> dict[int, Path]:
     """Generate C for ``em``, compile it with the runtime and write ``out_dir/fmi<N>/<Model>.fmu``.
 
     Every FMU holds its C sources, an x86_64-linux binary and the modelDescription (Model
@@ -156,7 +199,7 @@ def package_fmus(em: ExplicitModel, out_dir: Path, tool: str, provenance: str, *
             bin_dir = root / "binaries" / PLATFORM_DIR[version]
             bin_dir.mkdir(parents=True)
             _compile(cc, [src / n for n in sources if n.endswith(".c")], src, bin_dir / f"{flat.name}.so",
-                     tuple(extra_cflags))
+                     tuple(extra_cflags), tuple(extra_ldflags))
             (root / "modelDescription.xml").write_bytes(
                 model_description(em, version, token, tool, sources, model_exchange=model_exchange))
             if version == 3:
@@ -182,12 +225,13 @@ def package_fmus(em: ExplicitModel, out_dir: Path, tool: str, provenance: str, *
     return final
 
 
-def build_all(models_dir: Path, out_dir: Path, stream=sys.stderr) -> tuple[list[BuildResult], list[str]]:
+def build_all(models_dir: Path, out_dir: Path, stream=sys.stderr,
+              integrator: str = "limex") -> tuple[list[BuildResult], list[str]]:
     """Build every ``*.mo`` in ``models_dir``; returns the results and the error messages."""
     results, errors = [], []
     for mo in sorted(Path(models_dir).glob("*.mo")):
         try:
-            res = build_model(mo, out_dir)
+            res = build_model(mo, out_dir, integrator=integrator)
         except Exception as exc:  # one broken model must not stop the others
             msg = str(exc)
             errors.append(msg)
@@ -195,5 +239,5 @@ def build_all(models_dir: Path, out_dir: Path, stream=sys.stderr) -> tuple[list[
             continue
         results.append(res)
         for v, p in sorted(res.fmus.items()):
-            print(f"built {p} (FMI {v}.0, ME+CS)", file=stream)
+            print(f"built {p} (FMI {v}.0, ME+CS{', doStep by CVODE' if integrator == 'cvode' else ''})", file=stream)
     return results, errors

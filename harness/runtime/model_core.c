@@ -5,7 +5,12 @@
  * is run with n_j = 1, 2, ..., K substeps; Aitken-Neville extrapolation of the K results
  * in h gives order K, and the difference of the two highest-order results is the local
  * error estimate that controls H. K = 4. Each stage solves with an LU factorisation of
- * (I - h J), so stiff modes (damped distal links, Baumgarte poles) do not limit H. */
+ * (I - h J), so stiff modes (damped distal links, Baumgarte poles) do not limit H.
+ *
+ * Built with -DBENCH_CVODE (harness.build, integrator="cvode"), doStep integrates with
+ * SUNDIALS CVODE instead (BDF, dense Newton with the same generated Jacobian, restarted at
+ * every communication point because the inputs jump there; linked statically so that the FMU
+ * stays self-contained): a second, independent integrator to cross-check the first. */
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -35,6 +40,7 @@ void core_log(Core *m, int status, const char *category, const char *fmt, ...) {
 }
 
 void core_reset(Core *m) {
+    core_free(m);
     memcpy(m->v, START_VALUES, sizeof(double) * N_VARS);
     m->time = DEFAULT_START_TIME;
     m->dirty = 1;
@@ -279,10 +285,127 @@ static int inject_fault(Core *m, double t0) {
 }
 #endif
 
-CoreStatus core_do_step(Core *m, double t0, double H) {
+#ifndef BENCH_CVODE
+void core_free(Core *m) { (void)m; }
+
+/* Integrate the states from t0 to tend with the extrapolated linearly implicit Euler method. */
+static CoreStatus integrate(Core *m, double t0, double tend) {
     double *x = m->v + OFF_X;
-    double t = t0, tend = t0 + H, h, ynew[N_X > 0 ? N_X : 1], err;
+    double t = t0, h, ynew[N_X > 0 ? N_X : 1], err, H = tend - t0;
     long steps = 0;
+    h = m->h_next > 0 ? fmin(m->h_next, H) : fmin(H, 1e-4);
+    while (tend - t > 1e-13 * fmax(1.0, fabs(tend))) {
+        double hs = fmin(h, tend - t), fac;
+        int last = (hs >= tend - t);
+        int bad = limex_step(m, t, x, hs, ynew, &err);
+        if (++steps > MAX_STEPS_PER_CALL) {
+            core_log(m, CORE_ERROR, "logStatusError",
+                     "integrator: more than %ld steps in one doStep at t = %.17g", MAX_STEPS_PER_CALL, t);
+            return CORE_ERROR;
+        }
+        if (bad || err > 1.0) {
+            m->n_rejected++;
+            h = hs * (bad ? 0.25 : fmax(0.2, 0.9 * pow(err, -1.0 / K_EXTRAP)));
+            if (h < 1e-14 * fmax(1.0, fabs(t))) {
+                core_log(m, CORE_ERROR, "logStatusError",
+                         "integrator: step size underflow at t = %.17g (%s)", t,
+                         bad ? "the states or the iteration matrix are not finite" : "error test failed");
+                m->time = t;
+                m->dirty = 1;
+                return CORE_ERROR;
+            }
+            continue;
+        }
+        memcpy(x, ynew, sizeof(double) * N_X);
+        t = last ? tend : t + hs;
+        m->n_steps++;
+        fac = err > 0 ? fmin(4.0, fmax(0.2, 0.9 * pow(err, -1.0 / K_EXTRAP))) : 4.0;
+        /* a step shortened to hit tend does not shrink the proposal */
+        h = last && hs < h ? fmax(h, hs * fac) : hs * fac;
+    }
+    m->h_next = h;
+    return CORE_OK;
+}
+#else
+#include <cvode/cvode.h>
+#include <nvector/nvector_serial.h>
+#include <sunlinsol/sunlinsol_dense.h>
+#include <sunmatrix/sunmatrix_dense.h>
+
+void core_free(Core *m) {
+    if (m->cv_mem) CVodeFree(&m->cv_mem);
+    if (m->cv_LS) SUNLinSolFree((SUNLinearSolver)m->cv_LS);
+    if (m->cv_A) SUNMatDestroy((SUNMatrix)m->cv_A);
+    if (m->cv_y) N_VDestroy((N_Vector)m->cv_y);
+    if (m->cv_atol) N_VDestroy((N_Vector)m->cv_atol);
+    if (m->cv_ctx) SUNContext_Free((SUNContext *)&m->cv_ctx);
+    m->cv_mem = m->cv_LS = m->cv_A = m->cv_y = m->cv_atol = m->cv_ctx = NULL;
+}
+
+static int cv_rhs(sunrealtype t, N_Vector y, N_Vector yd, void *ud) {
+    return eval_f((Core *)ud, t, N_VGetArrayPointer(y), N_VGetArrayPointer(yd)) ? 1 : 0;
+}
+
+static int cv_jac(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, void *ud, N_Vector t1, N_Vector t2,
+                  N_Vector t3) {
+    double ft[N_X];
+    (void)fy; (void)t1; (void)t2; (void)t3;
+    return eval_jac((Core *)ud, t, N_VGetArrayPointer(y), SM_DATA_D(J), ft) ? 1 : 0;   /* column-major, as SUNDIALS */
+}
+
+/* Integrate the states from t0 to tend with CVODE (BDF), restarted at t0: the error weights
+ * are those of the default integrator, rtol (|y| + the state's nominal value). */
+static CoreStatus integrate(Core *m, double t0, double tend) {
+    double *x = m->v + OFF_X;
+    sunrealtype tret = t0;
+    long nst = 0;
+    int flag, i;
+    if (!m->cv_mem) {
+        SUNContext ctx;
+        if (SUNContext_Create(NULL, &ctx)) goto fail_create;
+        m->cv_ctx = ctx;
+        m->cv_y = N_VNew_Serial(N_X, ctx);
+        m->cv_atol = N_VNew_Serial(N_X, ctx);
+        m->cv_mem = CVodeCreate(CV_BDF, ctx);
+        if (!m->cv_y || !m->cv_atol || !m->cv_mem) goto fail_create;
+        memcpy(N_VGetArrayPointer((N_Vector)m->cv_y), x, sizeof(double) * N_X);
+        if (CVodeInit(m->cv_mem, cv_rhs, t0, (N_Vector)m->cv_y) != CV_SUCCESS) goto fail_create;
+        m->cv_A = SUNDenseMatrix(N_X, N_X, ctx);
+        m->cv_LS = SUNLinSol_Dense((N_Vector)m->cv_y, (SUNMatrix)m->cv_A, ctx);
+        if (!m->cv_A || !m->cv_LS || CVodeSetLinearSolver(m->cv_mem, (SUNLinearSolver)m->cv_LS, (SUNMatrix)m->cv_A)
+            || CVodeSetJacFn(m->cv_mem, cv_jac) || CVodeSetUserData(m->cv_mem, m)
+            || CVodeSetMaxNumSteps(m->cv_mem, MAX_STEPS_PER_CALL)) goto fail_create;
+    } else {
+        memcpy(N_VGetArrayPointer((N_Vector)m->cv_y), x, sizeof(double) * N_X);
+        if (CVodeReInit(m->cv_mem, t0, (N_Vector)m->cv_y) != CV_SUCCESS) goto fail_create;
+    }
+    {
+        double *atol = N_VGetArrayPointer((N_Vector)m->cv_atol);
+        for (i = 0; i < N_X; i++) atol[i] = m->rtol * STATE_NOMINALS[i];
+    }
+    if (CVodeSVtolerances(m->cv_mem, m->rtol, (N_Vector)m->cv_atol) || CVodeSetStopTime(m->cv_mem, tend))
+        goto fail_create;
+    flag = CVode(m->cv_mem, tend, (N_Vector)m->cv_y, &tret, CV_NORMAL);
+    if (flag < 0) {
+        core_log(m, CORE_ERROR, "logStatusError", "integrator: CVODE stopped at t = %.17g: %s", (double)tret,
+                 CVodeGetReturnFlagName(flag));
+        m->time = tret;
+        m->dirty = 1;
+        return CORE_ERROR;
+    }
+    memcpy(x, N_VGetArrayPointer((N_Vector)m->cv_y), sizeof(double) * N_X);
+    CVodeGetNumSteps(m->cv_mem, &nst);
+    m->n_steps += nst;
+    return CORE_OK;
+fail_create:
+    core_log(m, CORE_ERROR, "logStatusError", "integrator: CVODE could not be set up");
+    core_free(m);
+    return CORE_ERROR;
+}
+#endif
+
+CoreStatus core_do_step(Core *m, double t0, double H) {
+    double tend = t0 + H;
     /* the communication point must continue where the last step ended (FMI 2.0 4.2.2, FMI 3.0
      * 4.2.1); a last-bit difference of the master's time arithmetic is accepted, and t0 is used */
     if (fabs(t0 - m->time) > 1e-9 * fmax(1.0, fabs(m->time))) {
@@ -315,37 +438,7 @@ CoreStatus core_do_step(Core *m, double t0, double H) {
     }
 #endif
     if (N_X == 0 || H == 0) { m->time = tend; m->dirty = 1; return CORE_OK; }
-    h = m->h_next > 0 ? fmin(m->h_next, H) : fmin(H, 1e-4);
-    while (tend - t > 1e-13 * fmax(1.0, fabs(tend))) {
-        double hs = fmin(h, tend - t), fac;
-        int last = (hs >= tend - t);
-        int bad = limex_step(m, t, x, hs, ynew, &err);
-        if (++steps > MAX_STEPS_PER_CALL) {
-            core_log(m, CORE_ERROR, "logStatusError",
-                     "integrator: more than %ld steps in one doStep at t = %.17g", MAX_STEPS_PER_CALL, t);
-            return CORE_ERROR;
-        }
-        if (bad || err > 1.0) {
-            m->n_rejected++;
-            h = hs * (bad ? 0.25 : fmax(0.2, 0.9 * pow(err, -1.0 / K_EXTRAP)));
-            if (h < 1e-14 * fmax(1.0, fabs(t))) {
-                core_log(m, CORE_ERROR, "logStatusError",
-                         "integrator: step size underflow at t = %.17g (%s)", t,
-                         bad ? "the states or the iteration matrix are not finite" : "error test failed");
-                m->time = t;
-                m->dirty = 1;
-                return CORE_ERROR;
-            }
-            continue;
-        }
-        memcpy(x, ynew, sizeof(double) * N_X);
-        t = last ? tend : t + hs;
-        m->n_steps++;
-        fac = err > 0 ? fmin(4.0, fmax(0.2, 0.9 * pow(err, -1.0 / K_EXTRAP))) : 4.0;
-        /* a step shortened to hit tend does not shrink the proposal */
-        h = last && hs < h ? fmax(h, hs * fac) : hs * fac;
-    }
-    m->h_next = h;
+    if (integrate(m, t0, tend) != CORE_OK) return CORE_ERROR;
     m->time = tend;
     m->dirty = 1;
     return CORE_OK;

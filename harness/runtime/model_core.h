@@ -34,6 +34,9 @@ typedef struct {
     int fault_x0_set;
     int fault_done;            /* the one-off attempt (kinds 5-9) was made */
 #endif
+#ifdef BENCH_CVODE
+    void *cv_ctx, *cv_mem, *cv_y, *cv_atol, *cv_A, *cv_LS;   /* SUNDIALS CVODE (the cross-check build) */
+#endif
     char instance_name[256];
     int logging_on;
     void *log_env;
@@ -47,6 +50,7 @@ typedef struct {
 
 void core_init(Core *m, const char *name, int is_cs, void *env, CoreLogger logger, int logging_on);
 void core_reset(Core *m);
+void core_free(Core *m);       /* what core_init/doStep allocated (nothing but in the CVODE build) */
 void core_log(Core *m, int status, const char *category, const char *fmt, ...);
 CoreStatus core_update(Core *m);
 int core_is_settable(const Core *m, unsigned int vr);
