@@ -47,6 +47,7 @@ class MonteCarloSpec:
     # the neighbourhood and perturbations, as the system's sampler reads them
     r: float = 0.1                   #: configuration-space radius of the neighbourhood [rad]
     delta: float = 0.2               #: energy bound: V(0) ≤ δ² [√J]
+    set: str = "theorem"             #: which neighbourhood the sampler draws from (the system's SETS)
     plant_mass_rel: float = 0.0      #: plant masses × (1 + U(−a, a))
     plant_length_rel: float = 0.0    #: plant lengths × (1 + U(−a, a))
     model_mass_rel: float = 0.0      #: controller's nominal masses × (1 + U(−a, a))
@@ -60,7 +61,8 @@ class MonteCarloSpec:
     source: str = ""
 
 
-_SPEC_KEYS = {"name", "scenario", "runs", "seed", "description", "sampling", "perturb", "execution", "gate"}
+#: "region": the region search's table, read by harness.region.load_region
+_SPEC_KEYS = {"name", "scenario", "runs", "seed", "description", "sampling", "perturb", "execution", "gate", "region"}
 
 
 def load_study(path) -> MonteCarloSpec:
@@ -87,7 +89,7 @@ def load_study(path) -> MonteCarloSpec:
             if isinstance(data[key], bool) or not isinstance(data[key], typ) or data[key] < 0:
                 raise ScenarioError(f"{path}: {key} must be a non-negative integer")
             kw[key] = data[key]
-    allowed = {"sampling": {"r", "delta"},
+    allowed = {"sampling": {"r", "delta", "set"},
                "perturb": {"plant_mass_rel", "plant_length_rel", "model_mass_rel", "gain_rel", "step_range"},
                "execution": {"timeout_s", "batch_size", "isolate", "limits"}, "gate": {"max_fail_fraction"}}
     for table, keys in allowed.items():
@@ -111,7 +113,11 @@ def load_study(path) -> MonteCarloSpec:
         if bad:
             raise ScenarioError(f"{path}: unknown key(s) in [{table}]: {', '.join(bad)}; allowed: {', '.join(sorted(keys))}")
         for k, v in val.items():
-            if k == "step_range":
+            if k == "set":
+                if not isinstance(v, str):
+                    raise ScenarioError(f"{path}: sampling.set must be a string, got {v!r}")
+                kw[k] = v
+            elif k == "step_range":
                 if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, (int, float)) and x > 0 for x in v)
                         and v[0] < v[1]):
                     raise ScenarioError(f"{path}: perturb.step_range must be [low, high] with 0 < low < high")
@@ -127,7 +133,14 @@ def load_study(path) -> MonteCarloSpec:
                     kw[k] = int(v)
                     continue
                 kw[k] = float(v)
-    return MonteCarloSpec(**kw)
+    spec = MonteCarloSpec(**kw)
+    from . import system as systems
+
+    sets = systems.of(base).sets
+    if sets and spec.set not in sets:
+        raise ScenarioError(f"{path}: sampling.set = {spec.set!r} is not a set the {base.system} system samples; "
+                            f"choose one of {', '.join(sets)}")
+    return spec
 
 
 # --------------------------------------------------------------------------------------

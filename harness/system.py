@@ -101,6 +101,10 @@ class System:
         FMU outputs read at every communication step, not only at recorded samples, for
         the checks that need their true extremes (a contact force's sign):
         :meth:`harness.cosim.RunResult.every_step`.
+    sets : dict
+        The neighbourhoods the sampler draws from, by the name a study's ``[sampling] set``
+        gives (``"theorem"``, ``"euclidean"``), each with its statement in words and formulas
+        for the report (``{r}`` and ``{delta}`` are filled in). Empty: the sampler has one.
     """
 
     name: str
@@ -124,6 +128,7 @@ class System:
     controller_fmus: tuple = ()
     crosscheck: Callable | None = None
     every_step: tuple = ()
+    sets: dict = field(default_factory=dict)
     source: str = ""                  #: where it was found (entry point or path)
 
 

@@ -13,9 +13,18 @@ from .fmus import CONTROLLER_FMUS, crosscheck_case
 from .scenario import FingerScenario
 
 
+SETS = {
+    "theorem": "N_V(δ) ∩ N^M(r), Theorem 1's sets carried over to V of eq (27), around the reference state z⁰ "
+               "(θ = θ_d, Y = 0, Q = R = 0, at rest): Q = R = 0, Q̇ = Ṙ = 0, "
+               "V = ½q̇ᵀHq̇ + ½Iθ̇² + ½βlΔθ² + ½(f_d/r)Y² ≤ δ² and ½żᵀMż + ½ΔzᵀMΔz ≤ r², z = (q, θ), "
+               "M = diag(H(q), I), Δz = z − z⁰, with δ = {delta:g} √J and r = {r:g} √J",
+    "euclidean": "a Euclidean reading: (q, θ) within r = {r:g} rad of the base state, projected on Q = R = 0 "
+                 "(eqs 15, 18), velocities with Q̇ = Ṙ = 0, V(0) of eq (27) ≤ δ², δ = {delta:g} √J",
+}
+
+
 def _mc_text(spec) -> str:
-    return (f"initial states (q, θ) within r = {spec.r:g} rad of the base state, projected on Q = R = 0 (eqs 15, 18), "
-            f"velocities with Q̇ = Ṙ = 0, V(0) of eq (27) ≤ δ² = {spec.delta ** 2:g} J")
+    return "initial states in " + SETS[spec.set].format(r=spec.r, delta=spec.delta)
 
 
 SYSTEM = System(
@@ -32,7 +41,8 @@ SYSTEM = System(
     mc_histograms=(
         ("posture settle time (2 %)", "posture.settle_2pct_s", "settle time of θ (2 %) [s]", False),
         ("final angle error", "posture.theta_err", "final |θ − θ_d| [rad]", True),
-        ("energy identity residual", "lyapunov.identity_residual_rel", "|V − V(0) + ∫q̇ᵀCq̇| / V(0)", True),
+        ("sampling work / dissipation", "lyapunov.S_over_D_max", "max S(t)/D(t): held input's work / dissipation", True),
+        ("energy balance residual", "energy_balance.metric", "|ΔE_m − W_in + W_d − W_con| / largest term", True),
         ("friction needed", "friction.metric", "max |λ| / f", False)),
     mc_scatter=(("dz_norm", "V0", "‖(q, θ)(0) − (q⁰, θ⁰)‖ [rad]", "V(0) of eq (27) [J]",
                  "initial states with V(0) ≤ δ², on Q = R = 0", 1.0),
@@ -43,4 +53,5 @@ SYSTEM = System(
     controller_fmus=CONTROLLER_FMUS,
     crosscheck=crosscheck_case,
     every_step=("f",),                 # the contact check's sign condition, at every step
+    sets=SETS,
 )

@@ -1,8 +1,17 @@
 """Monte-Carlo sampling of the finger and the pivoted object (Section 3).
 
-A sample draws (q, θ) in a ball of radius r around the base state, projects it onto
-Q = R = 0 (minimum-norm Newton, c0 of the base state kept), draws (q̇, θ̇) tangent to both
-constraints and scales it so that V(0) of eq (27) ≤ δ².
+Two neighbourhoods, named by the study's ``[sampling] set`` (z = (q, θ), c0 of the base kept):
+
+``"theorem"`` (the default)
+    the sets of Theorem 1 carried over to V of eq (27): N_V(δ) = {Q = R = 0, Q̇ = Ṙ = 0,
+    V ≤ δ²} ∩ N^M(r) = {½żᵀMż + ½ΔzᵀMΔz ≤ r²}, M(z) = diag(H(q), I) and Δz = z − z⁰ from
+    the reference state z⁰: θ = θ_d (θ(0) for eq 29), Y = 0, on Q = R = 0, at rest.
+    Δz along a direction of the tangent space of Q = R = 0, uniform along the ray up to the
+    boundary of both sets, projected onto Q = R = 0; ż uniform in the kinetic ellipsoid of
+    what both sets leave, within the 2-dimensional tangent space.
+``"euclidean"``
+    (q, θ) in a Euclidean ball of radius r around the base state, projected onto Q = R = 0,
+    ż tangent to both constraints with V(0) ≤ δ² (the kinetic share uniform).
 """
 from __future__ import annotations
 
@@ -44,10 +53,117 @@ def project_to_contact(z, P, iters: int = 30) -> np.ndarray:
     return z
 
 
+def reference_state(base, P, iters: int = 50) -> np.ndarray:
+    """z⁰ = (q, θ_ref) on Q = R = 0 with Y = 0, θ_ref = θ_d (θ(0) when β = 0), from the base q(0)."""
+    from ...reference import finger as fr
+
+    g = base.gains()
+    th = g.theta_d if g.beta > 0 else base.theta0
+    q = np.array(base.q0, dtype=float)
+
+    def F(qq):
+        c, Y = fr.constraints(np.r_[qq, th], P)
+        return np.r_[c, Y]
+
+    for _ in range(iters):
+        f = F(q)
+        if np.abs(f).max() < 1e-15:
+            break
+        J = np.column_stack([np.imag(F(q + 1j * 1e-30 * e)) / 1e-30 for e in np.eye(3)])
+        q -= np.linalg.solve(J, np.real(f))
+    return np.r_[q, th]
+
+
+def _metric(z, P) -> np.ndarray:
+    from ...reference import finger as fr
+
+    M = np.zeros((4, 4))
+    M[:3, :3] = fr.inertia(z[:3], P)
+    M[3, 3] = P.I_obj
+    return M
+
+
+def _potential(z, P, g0, beta_eff) -> tuple[float, float]:
+    """(½βlΔθ² + ½(f_d/r)Y², Y) at z on the contact."""
+    from ...reference import finger as fr
+
+    _, Y = fr.constraints(z, P)
+    Y = float(np.real(Y))
+    return 0.5 * beta_eff * P.l_obj * (z[3] - g0.theta_d) ** 2 + 0.5 * g0.f_d / P.r * Y ** 2, Y
+
+
+def _theorem_state(spec, rng, P, g0, beta_eff, max_tries):
+    """(z, ż, tries) in N_V(δ) ∩ N^M(r): a direction in the tangent space of Q = R = 0 at z⁰,
+    uniform in the M(z⁰)-metric, the offset uniform along the ray up to the boundary of both
+    sets (bisection), projected onto Q = R = 0; ż uniform in the kinetic ellipsoid of what the
+    sets leave (2-dimensional tangent space)."""
+    from ...reference import finger as fr
+
+    z_ref = reference_state(spec.base, P)
+    B = np.linalg.svd(fr.constraint_gradient(z_ref, P))[2][2:].T      # basis of G(z⁰) d = 0
+    L = np.linalg.cholesky(B.T @ _metric(z_ref, P) @ B)
+
+    def measures(rho, d):
+        z = project_to_contact(z_ref + rho * d, P)
+        g, _ = fr.constraints(z, P)
+        dz = z - z_ref
+        pot, _ = _potential(z, P, g0, beta_eff)
+        return z, float(np.abs(g).max()), 0.5 * dz @ _metric(z, P) @ dz, pot
+
+    def inside(rho, d):
+        _, g, a, e = measures(rho, d)
+        return g <= 1e-12 and a <= spec.r ** 2 and e <= spec.delta ** 2
+
+    for tries in range(1, max_tries + 1):
+        w = rng.normal(size=2)
+        d = B @ np.linalg.solve(L.T, w / np.linalg.norm(w))
+        lo, hi = 0.0, 2.0 * math.sqrt(2.0) * spec.r
+        while inside(hi, d) and hi < 10.0:
+            lo, hi = hi, 2 * hi
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if inside(mid, d) else (lo, mid)
+        z, g, pos_r, pot = measures(lo * rng.uniform() ** 0.5, d)
+        budget = min(spec.r ** 2 - pos_r, spec.delta ** 2 - pot)
+        if budget <= 0 or g > 1e-12:
+            continue
+        G = fr.constraint_gradient(z, P)
+        v = rng.normal(size=4)
+        v -= G.T @ np.linalg.solve(G @ G.T, G @ v)                  # Q̇ = Ṙ = 0
+        ek = budget * rng.uniform()                                 # uniform in the 2-dim kinetic ellipsoid
+        return z, v * math.sqrt(2 * ek / (2 * fr.kinetic_energy(z, v, P))), tries
+    raise ValueError(f"no state with V(0) <= {spec.delta}^2 in N^M({spec.r}) after {max_tries} tries")
+
+
+def _euclidean_state(spec, rng, P, g0, beta_eff, max_tries):
+    from ...reference import finger as fr
+
+    base = spec.base
+    z0 = np.r_[base.q0, base.theta0]
+    for tries in range(1, max_tries + 1):
+        d = rng.normal(size=4)
+        d /= np.linalg.norm(d)
+        z = project_to_contact(z0 + spec.r * rng.uniform() ** 0.25 * d, P)
+        g, _ = fr.constraints(z, P)
+        if np.linalg.norm(z - z0) > 2 * spec.r or np.abs(g).max() > 1e-12:
+            continue
+        pot, _ = _potential(z, P, g0, beta_eff)
+        budget = spec.delta ** 2 - pot
+        if budget <= 0:
+            continue
+        G = fr.constraint_gradient(z, P)
+        v = rng.normal(size=4)
+        v -= G.T @ np.linalg.solve(G @ G.T, G @ v)                  # Q̇ = Ṙ = 0
+        ek = rng.uniform() * budget
+        return z, v * math.sqrt(2 * ek / (2 * fr.kinetic_energy(z, v, P))), tries
+    raise ValueError(f"no state with V(0) <= {spec.delta}^2 within r = {spec.r} after {max_tries} tries")
+
+
+SETS = {"theorem": _theorem_state, "euclidean": _euclidean_state}
+
+
 def sample(spec, i: int, max_tries: int = 100) -> dict:
-    """Finger sample: (q, θ) in a ball of radius r around the base state, projected onto
-    Q = R = 0 with the base's c0; (q̇, θ̇) tangent to both constraints (Q̇ = Ṙ = 0); V(0) of
-    eq (27) at most δ² (the kinetic share drawn uniformly from what the position leaves)."""
+    """Finger sample ``i`` in the study's ``set`` (see the module), on Q = R = 0 with Q̇ = Ṙ = 0."""
     from ...reference import finger as fr
 
     rng = np.random.default_rng([spec.seed, i])
@@ -59,29 +175,17 @@ def sample(spec, i: int, max_tries: int = 100) -> dict:
     beta_eff = 0.0 if base.controller.law == "eq29" else beta
     h = (float(np.exp(rng.uniform(np.log(spec.step_range[0]), np.log(spec.step_range[1]))))
          if spec.step_range else base.step)
-    z0 = np.r_[base.q0, base.theta0]
-    for tries in range(1, max_tries + 1):
-        d = rng.normal(size=4)
-        d /= np.linalg.norm(d)
-        z = project_to_contact(z0 + spec.r * rng.uniform() ** 0.25 * d, P)
-        g, Y = fr.constraints(z, P)
-        if np.linalg.norm(z - z0) > 2 * spec.r or np.abs(g).max() > 1e-12:
-            continue
-        Y = float(np.real(Y))
-        pot = 0.5 * beta_eff * P.l_obj * (z[3] - g0.theta_d) ** 2 + 0.5 * g0.f_d / P.r * Y ** 2
-        budget = spec.delta ** 2 - pot
-        if budget <= 0:
-            continue
-        G = fr.constraint_gradient(z, P)
-        v = rng.normal(size=4)
-        v -= G.T @ np.linalg.solve(G @ G.T, G @ v)                  # Q̇ = Ṙ = 0
-        ek = rng.uniform() * budget
-        zd = v * math.sqrt(2 * ek / (2 * fr.kinetic_energy(z, v, P)))
-        break
-    else:
-        raise ValueError(f"sample {i}: no state with V(0) <= {spec.delta}^2 within r = {spec.r} after {max_tries} tries")
+    try:
+        z, zd, tries = SETS[spec.set](spec, rng, P, g0, beta_eff, max_tries)
+    except ValueError as exc:
+        raise ValueError(f"sample {i}: {exc}") from None
+    pot, Y = _potential(z, P, g0, beta_eff)
+    z_ref = reference_state(base, P)
+    dz = z - z_ref
     row = {"run_id": i, "seed": spec.seed, "tries": tries, "h": h, "c": c, "beta": beta,
-           "V0": float(fr.kinetic_energy(z, zd, P) + pot), "dz_norm": float(np.linalg.norm(z - z0)),
+           "V0": float(fr.kinetic_energy(z, zd, P) + pot), "dz_norm": float(np.linalg.norm(z - np.r_[base.q0, base.theta0])),
+           "delta_of": float(math.sqrt(fr.kinetic_energy(z, zd, P) + pot)),
+           "r_of": float(math.sqrt(fr.kinetic_energy(z, zd, P) + 0.5 * dz @ _metric(z, P) @ dz)),
            "theta0": float(z[3]), "thetad0": float(zd[3]), "Y0": Y}
     row.update({f"q0_{j + 1}": float(z[j]) for j in range(3)})
     row.update({f"qd0_{j + 1}": float(zd[j]) for j in range(3)})

@@ -16,8 +16,19 @@ from .fmus import CONTROLLER_FMUS, crosscheck_case
 from .scenario import Scenario
 
 
+SETS = {
+    "theorem": "N_6(δ) ∩ N^8(r) of Theorem 1 as eqs (11) and (13) write them, around the reference state "
+               "(q⁰, 0) ∈ M1 nearest the base posture in the H-metric: φ(q) = 0, J_φ(q)q̇ = 0, "
+               "E = ½q̇ᵀH(q)q̇ + ½ΔxᵀKΔx ≤ δ² and ½q̇ᵀH(q)q̇ + ½ΔqᵀH(q)Δq ≤ r², Δq = q − q⁰, "
+               "with δ = {delta:g} √J and r = {r:g} √J",
+    "euclidean": "a Euclidean reading (not the paper's): q within a joint-space ball of radius r = {r:g} rad around "
+                 "the base posture, projected onto φ = 0, J_φ(q)q̇ = 0 and E(0) = ½q̇ᵀHq̇ + ½ΔxᵀKΔx ≤ δ² "
+                 "with δ = {delta:g} √J",
+}
+
+
 def _mc_text(spec) -> str:
-    return f"initial states in N_6(δ = {spec.delta:g}) ∩ N^8(r = {spec.r:g} rad) on φ = 0"
+    return "initial states in " + SETS[spec.set].format(r=spec.r, delta=spec.delta)
 
 
 SYSTEM = System(
@@ -35,7 +46,8 @@ SYSTEM = System(
         ("m1.settle_2pct_s", "m1.settle_2pct_s", "settle time (2 %) [s]", False),
         ("final position error", lambda res: np.hypot(np.asarray(res["m1.x_err"], float), np.asarray(res["m1.y_err"], float))
          if "m1.x_err" in res else np.full(len(res), np.nan), "final |x − x_d| [m]", True),
-        ("energy identity residual", "lyapunov.identity_residual_rel", "|E − E(0) + ∫q̇ᵀCq̇| / E(0)", True),
+        ("sampling work / dissipation", "lyapunov.S_over_D_max", "max S(t)/D(t): held input's work / dissipation", True),
+        ("energy balance residual", "energy_balance.metric", "|ΔE_m − W_in + W_d − W_con| / largest term", True),
         ("null-space share", "nullspace.metric", "∫‖(I − J⁺J)q̇‖ / ∫‖q̇‖", False)),
     mc_scatter=(("dq_norm", "E0", "‖q(0) − q⁰‖ [rad]", "E(0) [J]", "initial states in N_6(δ) ∩ N^8(r)", 1.0),
                 ("q0_2", "q0_3", "q2(0) [rad]", "q3(0) [rad]", "initial joint angles (projected on φ = 0)", 1.0)),
@@ -47,4 +59,5 @@ SYSTEM = System(
     controller_fmus=CONTROLLER_FMUS,
     crosscheck=crosscheck_case,
     every_step=("lambda",),            # the contact check's sign condition, at every step
+    sets=SETS,
 )

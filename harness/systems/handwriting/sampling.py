@@ -1,9 +1,24 @@
 """Monte-Carlo sampling of the handwriting robot around the reference state (Theorem 1).
 
-Samples initial states in N_6(δ) ∩ N^8(r) that satisfy φ(q) = 0 exactly: a joint
-perturbation uniform in a ball of radius r around q(0), projected onto φ = 0 (Newton), a
-velocity with J_φ q̇ = 0 scaled so that E(0) ≤ δ², and optional plant, controller-model and
-gain perturbations and a log-uniform communication step.
+Two readings of the neighbourhood, named by the study's ``[sampling] set``:
+
+``"theorem"`` (the default)
+    N_6(δ) ∩ N^8(r) as eqs (11) and (13) write them, around the reference state (q⁰, 0) ∈ M1:
+    N^8(r) = {½q̇ᵀH(q)q̇ + ½ΔqᵀH(q)Δq ≤ r²}, Δq = q − q⁰ (eq 11) and
+    N_6(δ) = {φ(q) = 0, J_φq̇ = 0, E = ½q̇ᵀHq̇ + ½ΔxᵀKΔx ≤ δ²} (eq 13). q⁰ is the state of
+    M1 (pen at x_d on the paper, at rest) nearest the base posture in the H-metric
+    (:func:`reference_state`). A joint offset along a direction of the tangent space of φ = 0,
+    uniform along the ray up to the boundary of both sets (so that no sample is rejected when
+    δ or r is small), projected onto φ = 0; q̇ is uniform in the ellipsoid ½q̇ᵀHq̇ ≤ (what
+    both sets leave) within the 3-dimensional tangent space J_φq̇ = 0. Every sample is
+    checked against both sets exactly.
+``"euclidean"``
+    the first reading: a joint offset uniform in the Euclidean ball of radius r [rad] around the
+    base posture q(0), projected onto φ = 0, and a tangent velocity with E(0) ≤ δ² (δ = ε0 of
+    Table 2 read as the radius of N_6), the kinetic share uniform in [0, budget].
+
+Optional plant, controller-model and gain perturbations and a log-uniform communication step
+apply to both.
 """
 from __future__ import annotations
 
@@ -40,21 +55,86 @@ def project_to_constraint(q, P, iters: int = 30) -> np.ndarray:
     return q
 
 
-def sample(spec, i: int, max_tries: int = 100) -> dict:
-    """Sample ``i`` of the study in N_6(δ) ∩ N^8(r) on φ = 0: the same (seed, i) always gives the same row."""
+def reference_state(q_start, x_d, P, iters: int = 50) -> np.ndarray:
+    """The state of M1 (x(q) = x_d, φ(q) = 0) nearest ``q_start`` in the H(q)-metric: Newton
+    steps of least H-norm on the three constraints (eq 10), from ``q_start``."""
     from ...reference import handwriting as hw
 
-    rng = np.random.default_rng([spec.seed, i])
-    base = spec.base
-    P = _plant(spec, rng)
-    model_m = (np.array(base.controller.m) * (1 + rng.uniform(-spec.model_mass_rel, spec.model_mass_rel, 4))
-               if spec.model_mass_rel else np.array(base.controller.m))
-    gk = 1 + rng.uniform(-spec.gain_rel, spec.gain_rel, 2) if spec.gain_rel else np.ones(2)
-    k, c = base.controller.k * gk[0], base.controller.c * gk[1]
-    h = (float(np.exp(rng.uniform(np.log(spec.step_range[0]), np.log(spec.step_range[1]))))
-         if spec.step_range else base.step)
-    xd = np.array(base.target())
-    q0 = np.asarray(base.q0, dtype=float)
+    q = np.array(q_start, dtype=float)
+    for _ in range(iters):
+        c = hw.tip(q, P) - np.array([x_d[0], x_d[1], 0.0])
+        if np.abs(c).max() < 1e-15:
+            break
+        J = hw.jacobian_tip(q, P)
+        Hi = np.linalg.inv(hw.inertia(q, P))
+        q -= Hi @ J.T @ np.linalg.solve(J @ Hi @ J.T, c)
+    return q
+
+
+def set_measures(q, qd, q_ref, k, x_d, P) -> tuple[float, float]:
+    """(√E, √(½q̇ᵀHq̇ + ½ΔqᵀHΔq)): the smallest δ and r whose N_6(δ) ∩ N^8(r) hold (q, q̇)."""
+    from ...reference import handwriting as hw
+
+    H = hw.inertia(q, P)
+    dx = hw.tip(q, P)[:2] - np.asarray(x_d)
+    dq = np.asarray(q) - q_ref
+    E = 0.5 * qd @ H @ qd + 0.5 * k * dx @ dx
+    return float(math.sqrt(E)), float(math.sqrt(0.5 * qd @ H @ qd + 0.5 * dq @ H @ dq))
+
+
+def _theorem_state(spec, rng, P, k, xd, max_tries):
+    """(q, q̇, tries) in N_6(δ) ∩ N^8(r) of eqs (11), (13), around the reference state q⁰.
+
+    A direction d in the tangent space of φ = 0 at q⁰, uniform in the H(q⁰)-metric; the
+    largest ρ_max along it whose projection onto φ = 0 still has ½ΔqᵀHΔq ≤ r² and
+    ½kΔx² ≤ δ² (bisection); the offset ρ = ρ_max u^(1/3) (uniform along each ray of the
+    3-dimensional set), projected onto φ = 0; then q̇ uniform in the kinetic ellipsoid of
+    what both sets leave. Every sample is checked against both sets as written.
+    """
+    from ...reference import handwriting as hw
+
+    q_ref = reference_state(spec.base.q0, xd, P)
+    _, J0, _, _ = hw.constraint(q_ref, np.zeros(4), P)
+    B = np.linalg.svd(J0[None, :])[2][1:].T                   # orthonormal basis of J_φ(q⁰) d = 0
+    L = np.linalg.cholesky(B.T @ hw.inertia(q_ref, P) @ B)
+
+    def measures(rho, d):
+        q = project_to_constraint(q_ref + rho * d, P)
+        dq = q - q_ref
+        dx = hw.tip(q, P)[:2] - xd
+        return q, 0.5 * dq @ hw.inertia(q, P) @ dq, 0.5 * k * dx @ dx      # eq (11), eq (13) at q̇ = 0
+
+    def inside(rho, d):
+        _, a, e = measures(rho, d)
+        return a <= spec.r ** 2 and e <= spec.delta ** 2
+
+    for tries in range(1, max_tries + 1):
+        w = rng.normal(size=3)
+        d = B @ np.linalg.solve(L.T, w / np.linalg.norm(w))    # ½ dᵀH(q⁰)d = ½
+        lo, hi = 0.0, 2.0 * math.sqrt(2.0) * spec.r
+        while inside(hi, d) and hi < 10.0:
+            lo, hi = hi, 2 * hi
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if inside(mid, d) else (lo, mid)
+        q, pos_r, pos_e = measures(lo * rng.uniform() ** (1 / 3), d)
+        budget = min(spec.r ** 2 - pos_r, spec.delta ** 2 - pos_e)
+        if budget <= 0:
+            continue
+        H = hw.inertia(q, P)
+        _, J, _, _ = hw.constraint(q, np.zeros(4), P)
+        v = rng.normal(size=4)
+        v -= J * (J @ v) / (J @ J)                                                   # J_φ q̇ = 0
+        ek = budget * rng.uniform() ** (2 / 3)                  # uniform in the 3-dim kinetic ellipsoid
+        return q, v * math.sqrt(2 * ek / (v @ H @ v)), tries
+    raise ValueError(f"sample: no state in N_6({spec.delta}) ∩ N^8({spec.r}) after {max_tries} tries")
+
+
+def _euclidean_state(spec, rng, P, k, xd, max_tries):
+    """(q, q̇, tries): a Euclidean joint ball of radius r around q(0), projected on φ = 0, E(0) ≤ δ²."""
+    from ...reference import handwriting as hw
+
+    q0 = np.asarray(spec.base.q0, dtype=float)
     for tries in range(1, max_tries + 1):
         d = rng.normal(size=4)
         d /= np.linalg.norm(d)
@@ -70,12 +150,38 @@ def sample(spec, i: int, max_tries: int = 100) -> dict:
         v -= J * (J @ v) / (J @ J)                                                   # J_φ q̇ = 0
         ek = rng.uniform() * budget
         H = hw.inertia(q, P)
-        qd = v * math.sqrt(2 * ek / (v @ H @ v))
-        break
-    else:
-        raise ValueError(f"sample {i}: no state in N_6({spec.delta}) ∩ N^8({spec.r}) after {max_tries} tries")
+        return q, v * math.sqrt(2 * ek / (v @ H @ v)), tries
+    raise ValueError(f"sample: no state in N_6({spec.delta}) ∩ N^8({spec.r}) after {max_tries} tries")
+
+
+SETS = {"theorem": _theorem_state, "euclidean": _euclidean_state}
+
+
+def sample(spec, i: int, max_tries: int = 100) -> dict:
+    """Sample ``i`` of the study in its ``set`` on φ = 0: the same (seed, i) always gives the same row."""
+    from ...reference import handwriting as hw
+
+    rng = np.random.default_rng([spec.seed, i])
+    base = spec.base
+    P = _plant(spec, rng)
+    model_m = (np.array(base.controller.m) * (1 + rng.uniform(-spec.model_mass_rel, spec.model_mass_rel, 4))
+               if spec.model_mass_rel else np.array(base.controller.m))
+    gk = 1 + rng.uniform(-spec.gain_rel, spec.gain_rel, 2) if spec.gain_rel else np.ones(2)
+    k, c = base.controller.k * gk[0], base.controller.c * gk[1]
+    h = (float(np.exp(rng.uniform(np.log(spec.step_range[0]), np.log(spec.step_range[1]))))
+         if spec.step_range else base.step)
+    xd = np.array(base.target())
+    try:
+        q, qd, tries = SETS[spec.set](spec, rng, P, k, xd, max_tries)
+    except ValueError as exc:
+        raise ValueError(f"sample {i}: {str(exc).removeprefix('sample: ')}") from None
+    H = hw.inertia(q, P)
+    dx = hw.tip(q, P)[:2] - xd
+    q_ref = reference_state(base.q0, xd, P)
+    delta_of, r_of = set_measures(q, qd, q_ref, k, xd, P)
     row = {"run_id": i, "seed": spec.seed, "tries": tries, "h": h, "k": k, "c": c,
-           "E0": float(0.5 * qd @ H @ qd + 0.5 * k * dx @ dx), "dq_norm": float(np.linalg.norm(q - q0))}
+           "E0": float(0.5 * qd @ H @ qd + 0.5 * k * dx @ dx), "dq_norm": float(np.linalg.norm(q - np.asarray(base.q0))),
+           "delta_of": delta_of, "r_of": r_of}
     row.update({f"q0_{j + 1}": float(q[j]) for j in range(4)})
     row.update({f"qd0_{j + 1}": float(qd[j]) for j in range(4)})
     row.update({f"plant_m{j + 1}": float(P.m[j]) for j in range(4)})

@@ -1,0 +1,63 @@
+"""Run the shipped region searches (studies/region/*.toml) and keep their results.
+
+Each search is resumable (its levels are Monte-Carlo studies with SQLite stores under
+``build/region/``); the estimates, the plots and the level tables are copied to
+``reports/region/<study>/`` (kept in git: the README's table of δ* quotes them), and
+``reports/region/summary.md`` gets the table. Takes about an hour on 2 cores.
+
+    python benchmarks/regions.py [STUDY.toml ...] [--workers N]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from harness.region import load_region, run_region  # noqa: E402
+
+KEEP = ("region.json", "region.csv", "index.html", "region_delta.png", "region_r.png")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("studies", nargs="*", type=Path)
+    ap.add_argument("--workers", type=int)
+    ap.add_argument("--fmus", type=Path, default=ROOT / "fmus")
+    args = ap.parse_args(argv)
+    files = args.studies or sorted((ROOT / "studies" / "region").glob("*.toml"))
+    scratch, keep = ROOT / "build" / "region", ROOT / "reports" / "region"
+    for f in files:
+        rspec = load_region(f)
+        t0 = time.monotonic()
+        res = run_region(rspec, args.fmus, scratch, workers=args.workers)
+        dest = keep / rspec.name
+        dest.mkdir(parents=True, exist_ok=True)
+        for name in KEEP:
+            if (res.folder / name).exists():
+                shutil.copy(res.folder / name, dest / name)
+        summary = json.loads((dest / "region.json").read_text())
+        summary["wall_s_this_sitting"] = round(time.monotonic() - t0, 1)
+        (dest / "region.json").write_text(json.dumps(summary, indent=2))
+    rows = []
+    for d in sorted(keep.glob("*/region.json")):
+        s = json.loads(d.read_text())
+        for param, e in s["estimates"].items():
+            fixed = ", ".join(f"{k} = {v:g}" for k, v in e["fixed"].items())
+            est = f"≥ {e['estimate']:.4g}" if e["at_top_of_bracket"] else f"{e['estimate']:.4g} (+{e['resolution']:.2g})"
+            n = sum(lv["n"] for lv in s["levels"] if lv["param"] == param)
+            rows.append(f"| {s['study']} | {', '.join(s['gated_checks']) if isinstance(s['gated_checks'], list) else 'all'} "
+                        f"| {param}* at {fixed} | {est} | {n} |")
+    table = ("| study | gated checks | estimate | value [√J] | runs |\n|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
+    (keep / "summary.md").write_text(table)
+    print(table)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,335 @@
+"""An estimate of Theorem 1's constants: the largest neighbourhood every gated check holds on.
+
+Theorem 1 asserts that δ1 > 0 and r1 > 0 exist such that every solution from
+N_6(δ1) ∩ N^8(r1) converges to M1; it never says how large they are. ``harness region STUDY``
+estimates them from a Monte-Carlo study file with a ``[region]`` table: a bisection on δ at
+the study's r (and then, if asked, on r at the study's δ), ``runs_per_level`` runs per level,
+a level passing when the 95 % Clopper–Pearson upper bound on the probability that a run fails
+a gated check is at most ``max_fail_prob``.
+
+Each level is an ordinary Monte-Carlo study (its own folder and SQLite store under the region
+folder, the same seed at every level so that the samples are the same directions scaled), so
+a region search resumes like every study: finished levels are read back, not run again.
+
+``[region]`` keys: ``search`` (``["delta"]``, ``["r"]`` or both, in order), ``delta = [low,
+high]`` and/or ``r = [low, high]`` (the brackets), ``levels`` (bisection steps after the
+top of the bracket), ``runs_per_level``, ``max_fail_prob``, ``checks`` (the gated checks; a
+run fails the level when it fails any of them or does not complete; default: all its checks).
+"""
+from __future__ import annotations
+
+import json
+import sys
+import tomllib
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+from .errors import ScenarioError
+from .montecarlo import MonteCarloSpec, ResultStore, load_study, run_study
+
+__all__ = ["RegionSpec", "Level", "Search", "RegionResult", "load_region", "run_region", "clopper_pearson",
+           "write_region_report"]
+
+PARAMS = ("delta", "r")
+
+
+def clopper_pearson(failures: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Two-sided exact binomial interval (Clopper–Pearson) on a failure probability."""
+    from scipy.stats import beta
+
+    if n == 0:
+        return 0.0, 1.0
+    a = 1.0 - confidence
+    lo = 0.0 if failures == 0 else float(beta.ppf(a / 2, failures, n - failures + 1))
+    hi = 1.0 if failures == n else float(beta.ppf(1 - a / 2, failures + 1, n - failures))
+    return lo, hi
+
+
+def upper_bound(failures: int, n: int, confidence: float = 0.95) -> float:
+    """One-sided upper confidence bound on a failure probability (exact binomial)."""
+    from .mcreport import clopper_pearson_upper
+
+    return clopper_pearson_upper(failures, n, confidence)
+
+
+@dataclass(frozen=True)
+class RegionSpec:
+    """A region search: a Monte-Carlo study and the ``[region]`` table of its file."""
+
+    study: MonteCarloSpec
+    search: tuple[str, ...] = ("delta",)
+    brackets: dict = field(default_factory=dict)      #: parameter -> (low, high)
+    levels: int = 6
+    runs_per_level: int = 20
+    max_fail_prob: float = 0.2
+    checks: tuple[str, ...] = ()                      #: gated checks; () = every check of the run
+    confidence: float = 0.95
+
+    @property
+    def name(self) -> str:
+        return self.study.name
+
+
+@dataclass(frozen=True)
+class Level:
+    """One level of a bisection: ``n`` runs at ``value`` of ``param``."""
+
+    param: str
+    value: float
+    n: int
+    failures: int
+    upper: float            #: one-sided 95 % upper bound on the failure probability (the decision)
+    band: tuple[float, float]   #: two-sided 95 % interval (the plot's band)
+    passed: bool
+    failed_checks: dict = field(default_factory=dict)   #: gated check -> runs failing it
+
+
+@dataclass(frozen=True)
+class Search:
+    """The bisection on one parameter and its estimate."""
+
+    param: str
+    fixed: dict                      #: the other parameter's value
+    levels: tuple[Level, ...]
+    estimate: float                  #: the largest value that passed (0.0: none did)
+    bracket: tuple[float, float]
+    at_top: bool                     #: the top of the bracket passed: the estimate is a lower bound only
+    resolution: float                #: the width of the last interval: the estimate is within it
+
+
+@dataclass(frozen=True)
+class RegionResult:
+    spec: RegionSpec
+    folder: Path
+    searches: tuple[Search, ...]
+
+    def to_dataframe(self):
+        import pandas as pd
+
+        return pd.DataFrame([{"param": lv.param, "value": lv.value, "n": lv.n, "failures": lv.failures,
+                              "fail_fraction": lv.failures / lv.n if lv.n else float("nan"),
+                              "upper_95": lv.upper, "band_low": lv.band[0], "band_high": lv.band[1],
+                              "passed": lv.passed, **{f"fail.{k}": v for k, v in lv.failed_checks.items()}}
+                             for s in self.searches for lv in s.levels])
+
+    def estimates(self) -> dict:
+        return {s.param: {"estimate": s.estimate, "resolution": s.resolution, "at_top_of_bracket": s.at_top,
+                          "fixed": s.fixed} for s in self.searches}
+
+
+def _number_pair(path, key, v) -> tuple[float, float]:
+    if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                         for x in v) and 0 <= v[0] < v[1]):
+        raise ScenarioError(f"{path}: region.{key} must be [low, high] with 0 <= low < high, got {v!r}")
+    return float(v[0]), float(v[1])
+
+
+def load_region(path) -> RegionSpec:
+    """Read a study file with a ``[region]`` table."""
+    path = Path(path)
+    study = load_study(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8")).get("region")
+    except (OSError, tomllib.TOMLDecodeError) as exc:      # load_study read it a moment ago
+        raise ScenarioError(f"{path}: cannot read study: {exc}") from None
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{path}: a region search needs a [region] table (see harness/region.py)")
+    allowed = {"search", "delta", "r", "levels", "runs_per_level", "max_fail_prob", "checks"}
+    bad = sorted(set(data) - allowed)
+    if bad:
+        raise ScenarioError(f"{path}: unknown key(s) in [region]: {', '.join(bad)}; allowed: {', '.join(sorted(allowed))}")
+    search = data.get("search", ["delta"])
+    if (not isinstance(search, list) or not search or any(p not in PARAMS for p in search)
+            or len(set(search)) != len(search)):
+        raise ScenarioError(f"{path}: region.search must list 'delta' and/or 'r', got {search!r}")
+    brackets = {}
+    for p in search:
+        if p not in data:
+            raise ScenarioError(f"{path}: region.{p} = [low, high] is missing: the bracket of the search on {p}")
+        brackets[p] = _number_pair(path, p, data[p])
+    kw: dict = {}
+    for key in ("levels", "runs_per_level"):
+        if key in data:
+            v = data[key]
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ScenarioError(f"{path}: region.{key} must be a positive integer, got {v!r}")
+            kw[key] = v
+    if "max_fail_prob" in data:
+        v = data["max_fail_prob"]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 1:
+            raise ScenarioError(f"{path}: region.max_fail_prob must be a probability in (0, 1), got {v!r}")
+        kw["max_fail_prob"] = float(v)
+    from .montecarlo import checks_of
+
+    known = checks_of(study)
+    checks = data.get("checks", [])
+    if not isinstance(checks, list) or any(c not in known for c in checks):
+        raise ScenarioError(f"{path}: region.checks must name checks of this study ({', '.join(known)}), got {checks!r}")
+    return RegionSpec(study=study, search=tuple(search), brackets=brackets, checks=tuple(checks), **kw)
+
+
+def _level_name(param: str, value: float) -> str:
+    return f"{param}={value:.6g}"
+
+
+def _count(rspec: RegionSpec, folder: Path) -> tuple[int, int, dict]:
+    """(runs, failures, failures per gated check) of one level's store."""
+    store = ResultStore(folder / "results.sqlite")
+    try:
+        res = store.results()
+    finally:
+        store.close()
+    if res.empty:
+        return 0, 0, {}
+    gated = rspec.checks or tuple(c[:-5] for c in res.columns if c.endswith(".pass"))
+    gated = tuple(dict.fromkeys(("run",) + tuple(gated)))
+    fails = {c: int((~res[f"{c}.pass"].fillna(False).astype(bool)).sum()) for c in gated if f"{c}.pass" in res}
+    bad = None
+    for c in gated:
+        col = f"{c}.pass"
+        if col in res:
+            f = ~res[col].fillna(False).astype(bool)
+            bad = f if bad is None else (bad | f)
+    return len(res), int(bad.sum()) if bad is not None else 0, fails
+
+
+def _test(rspec: RegionSpec, param: str, value: float, fixed: dict, folder: Path, fmu_dir, workers, scheduler,
+          stream, overrides=None) -> Level:
+    spec = replace(rspec.study, name=_level_name(param, value), runs=rspec.runs_per_level,
+                   **{param: value}, **fixed)
+    run_study(spec, fmu_dir, folder, workers=workers, scheduler=scheduler, overrides=overrides, stream=_Quiet(stream),
+              write_html=False)
+    n, f, per = _count(rspec, folder / spec.name)
+    up = upper_bound(f, n, rspec.confidence)
+    lv = Level(param, value, n, f, up, clopper_pearson(f, n, rspec.confidence), bool(up <= rspec.max_fail_prob), per)
+    stream.write(f"  {param} = {value:.6g}: {f}/{n} runs fail, failure probability ≤ {up:.3g} (95 %) "
+                 f"→ {'holds' if lv.passed else 'does not hold'}\n")
+    stream.flush()
+    return lv
+
+
+class _Quiet:
+    """A stream that passes on only the lines a level's study writes that are not progress."""
+
+    def __init__(self, stream):
+        self.stream = stream
+
+    def write(self, text: str) -> None:
+        if text.startswith("note:") or text.startswith("warning:"):
+            self.stream.write(text)
+
+    def flush(self) -> None:
+        self.stream.flush()
+
+
+def run_region(rspec: RegionSpec, fmu_dir: Path, reports_dir: Path, *, workers: int | None = None,
+               scheduler: str | None = None, overrides: dict | None = None, stream=sys.stderr) -> RegionResult:
+    """Run (or resume) the region search; each level is a study under ``reports_dir/<name>/``.
+
+    For each searched parameter: the top of its bracket first (when it holds, the estimate is
+    that value, flagged as a lower bound); then ``levels`` bisection steps between the largest
+    value that held (the bracket's low end at first) and the smallest that did not.
+    """
+    folder = Path(reports_dir) / rspec.name
+    folder.mkdir(parents=True, exist_ok=True)
+    searches = []
+    for param in rspec.search:
+        other = [p for p in PARAMS if p != param][0]
+        fixed = {other: getattr(rspec.study, other)}
+        lo, hi = rspec.brackets[param]
+        stream.write(f"{rspec.name}: largest {param} with {other} = {fixed[other]:g}, {rspec.runs_per_level} runs "
+                     f"per level, failure probability ≤ {rspec.max_fail_prob:g} at 95 %\n")
+        levels = [_test(rspec, param, hi, fixed, folder, fmu_dir, workers, scheduler, stream, overrides)]
+        at_top = levels[0].passed
+        if not at_top:
+            for _ in range(rspec.levels):
+                mid = 0.5 * (lo + hi)
+                lv = _test(rspec, param, mid, fixed, folder, fmu_dir, workers, scheduler, stream, overrides)
+                levels.append(lv)
+                lo, hi = (mid, hi) if lv.passed else (lo, mid)
+        est = hi if at_top else lo
+        searches.append(Search(param, fixed, tuple(levels), est, rspec.brackets[param], at_top,
+                               0.0 if at_top else hi - lo))
+        stream.write(f"{rspec.name}: {param}* = {est:.4g}" + (" (the top of the bracket: at least this)" if at_top
+                     else f" (within {hi - lo:.2g} below the smallest value that failed)") + "\n")
+    result = RegionResult(rspec, folder, tuple(searches))
+    write_region_report(result)
+    return result
+
+
+def _plot(result: RegionResult, search: Search, out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    lv = sorted(search.levels, key=lambda x: x.value)
+    x = np.array([v.value for v in lv])
+    frac = np.array([v.failures / v.n if v.n else np.nan for v in lv])
+    lo = np.array([v.band[0] for v in lv])
+    hi = np.array([v.band[1] for v in lv])
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    ax.fill_between(x, lo, hi, step=None, alpha=0.25, color="C0", label="95 % Clopper–Pearson band")
+    ax.plot(x, frac, "o-", color="C0", label="failure fraction")
+    ax.plot(x, [v.upper for v in lv], "v", color="C3", ms=4, label="one-sided 95 % upper bound")
+    ax.axhline(result.spec.max_fail_prob, color="k", ls=":", lw=0.8, label=f"level {result.spec.max_fail_prob:g}")
+    ax.axvline(search.estimate, color="C2", ls="--", label=f"{search.param}* = {search.estimate:.4g}")
+    sym = {"delta": "δ [√J]", "r": "r [√J]"}.get(search.param, search.param)
+    other = ", ".join(f"{k} = {v:g}" for k, v in search.fixed.items())
+    ax.set_xlabel(sym)
+    ax.set_ylabel("probability of failing a gated check")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(f"{result.spec.name}: {other}, {result.spec.runs_per_level} runs per level", fontsize=9)
+    ax.legend(fontsize=7)
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    path = out / f"region_{search.param}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_region_report(result: RegionResult) -> Path:
+    """``region.json``, ``region.csv``, a plot per search and ``index.html`` in the region folder."""
+    import base64
+    import html
+
+    from . import system as systems
+
+    out = result.folder
+    spec = result.spec
+    sys_ = systems.of(spec.study.base)
+    sets_text = sys_.mc_text(spec.study) if sys_.mc_text else ""
+    gated = ", ".join(spec.checks) if spec.checks else "every check"
+    summary = {"study": spec.name, "description": spec.study.description, "set": spec.study.set,
+               "sets": sets_text, "gated_checks": list(spec.checks) or "all", "runs_per_level": spec.runs_per_level,
+               "max_fail_prob": spec.max_fail_prob, "confidence": spec.confidence, "estimates": result.estimates(),
+               "levels": [asdict(lv) for s in result.searches for lv in s.levels]}
+    (out / "region.json").write_text(json.dumps(summary, indent=2, default=str))
+    result.to_dataframe().to_csv(out / "region.csv", index=False)
+    parts = [f"<h1>Region estimate: {html.escape(spec.name)}</h1>",
+             f"<p>{html.escape(spec.study.description)}</p>",
+             f"<p>Sampled set (<code>{html.escape(spec.study.set)}</code>): {html.escape(sets_text)}.</p>",
+             f"<p>A level holds when the 95 % Clopper–Pearson upper bound on the probability that a run fails "
+             f"({html.escape(gated)}, or does not complete) is at most {spec.max_fail_prob:g}; "
+             f"{spec.runs_per_level} runs per level, the same seed ({spec.study.seed}) at every level.</p>"]
+    for s in result.searches:
+        png = _plot(result, s, out)
+        b64 = base64.b64encode(png.read_bytes()).decode()
+        fixed = ", ".join(f"{k} = {v:g}" for k, v in s.fixed.items())
+        est = (f"{s.param}* ≥ {s.estimate:.4g} (the top of the bracket held)" if s.at_top
+               else f"{s.param}* = {s.estimate:.4g} (the next {s.resolution:.2g} up did not hold)")
+        parts.append(f"<h2>Largest {html.escape(s.param)} at {html.escape(fixed)}: {html.escape(est)}</h2>")
+        parts.append(f'<img alt="failure fraction against {html.escape(s.param)}" src="data:image/png;base64,{b64}">')
+        rows = "".join(f"<tr><td>{lv.value:.6g}</td><td>{lv.failures}/{lv.n}</td><td>{lv.band[0]:.3g} – {lv.band[1]:.3g}"
+                       f"</td><td>{lv.upper:.3g}</td><td>{'holds' if lv.passed else 'does not hold'}</td></tr>"
+                       for lv in s.levels)
+        parts.append("<table><tr><th>value (in the order run)</th><th>failures</th><th>95 % band</th>"
+                     f"<th>upper bound</th><th>verdict</th></tr>{rows}</table>")
+    page = ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>Region "
+            f"{html.escape(spec.name)}</title><style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}"
+            "td,th{padding:2px 8px;border-bottom:1px solid #ddd}</style></head><body>"
+            + "".join(parts) + "</body></html>")
+    (out / "index.html").write_text(page, encoding="utf-8")
+    return out / "index.html"
