@@ -212,3 +212,70 @@ def test_generic_bounded_stays_above_and_converges_fail():
         c = C.converges(T, finals, "m1", TH)
         assert not c.passed and c.details["worst"] == worst
     assert C.converges(T, {"x_err": 1e-5, "y_err": 1e-5}, "m1", TH).passed
+
+
+# ---- the finger: one criterion at a time -------------------------------------------------------
+EQ24 = ROOT / "scenarios" / "finger_eq24.toml"
+
+
+def _finger(fmu, s):
+    ctl = s.make_controller()
+    inst = fmu.instantiate("CS", "finger")
+    try:
+        return simulate(inst, ctl, bind(fmu, ctl), horizon=s.horizon, h=s.step, start_values=s.start_values(),
+                        tolerance=s.tolerance, record_every=s.record_every)
+    finally:
+        inst.free()
+
+
+@pytest.fixture(scope="module")
+def finger_silent_damping(tmp_path_factory):
+    """The finger plant with joint damping C0 that it leaves out of its W_damp output."""
+    src = (ROOT / "models" / "FingerObject.mo").read_text()
+    bad = src.replace("der(W_damp) = C0_1 *", "der(W_damp) = 0 * C0_1 *")
+    assert bad != src
+    d = tmp_path_factory.mktemp("finger_silent_damping")
+    (d / "FingerObject.mo").write_text(bad)
+    build_model(d / "FingerObject.mo", d / "out", fmi_versions=(2,))
+    return FMU(d / "out" / "fmi2" / "FingerObject.fmu")
+
+
+def test_finger_lyapunov_fails_on_a_rise_alone(fmu_dir):
+    """Flipped damping (−C): V rises, and the split closes (the negative dissipation is reported)."""
+    from harness.systems.finger import checks as fc
+
+    s = load_scenario(EQ24).expand()[2]
+    s = replace(s, horizon=1.0, step=1e-3, record_every=1, controller=replace(s.controller, fault="flip_damping"))
+    with FMU(fmu_dir / "fmi2" / "FingerObject.fmu") as fmu:
+        r = _finger(fmu, s)
+    c = fc.lyapunov(r, s, thresholds_for(s))
+    assert not c.passed and c.metric > 0.1
+    assert c.details["balance_rel"] <= c.details["balance_threshold"]
+    assert c.details["dissipation_end"] < 0
+
+
+def test_finger_lyapunov_fails_on_an_open_balance_alone(finger_silent_damping):
+    from harness.systems.finger import checks as fc
+
+    s = load_scenario(EQ24).expand()[2]
+    s = replace(s, horizon=2.0, plant={f"C0_{i}": 0.002 for i in (1, 2, 3)})
+    r = _finger(finger_silent_damping, s)
+    assert r.ok, r.reason
+    th = thresholds_for(s)
+    c = fc.lyapunov(r, s, th)
+    assert not c.passed and c.metric <= c.threshold                   # V never rises
+    assert c.details["balance_rel"] > 1e3 * c.details["balance_threshold"]
+    assert not fc.energy_balance(r, s, th).passed                     # the plant's own balance is open too
+
+
+def test_finger_posture_fails_alone_when_the_horizon_is_too_short(fmu_dir):
+    """β = 0.5 has an 8 s time constant: after 3 s θ has not reached θ_d; nothing else fails."""
+    from harness.systems.finger import checks as fc
+
+    s = replace(load_scenario(EQ24).expand()[0], horizon=3.0)
+    with FMU(fmu_dir / "fmi2" / "FingerObject.fmu") as fmu:
+        r = _finger(fmu, s)
+    th = thresholds_for(s)
+    c = {ch.name: ch for ch in fc.run_checks(r, s, th)}
+    assert not c["posture"].passed and "theta_err" in c["posture"].message
+    assert all(c[n].passed for n in ("run", "energy_balance", "lyapunov", "constraint", "rolling", "contact"))

@@ -117,7 +117,7 @@ def test_verify_builds_and_passes(tmp_path):
     assert (tmp_path / "fmus" / "fmi2" / "PlanarReach.fmu").is_file()
     summary = json.loads((tmp_path / "reach" / "summary.json").read_text())
     checks = {c["name"]: c for c in summary["runs"][0]["checks"]}
-    assert set(checks) == {"run", "lyapunov", "reach", "nullspace", "stability"}
+    assert set(checks) == {"run", "energy_balance", "lyapunov", "reach", "nullspace", "stability"}
     assert all(c["verdict"] == "pass" for c in checks.values())
     assert checks["stability"]["details"]["zero_modes"] == 1            # the 1-D set of x = x_d at rest
     assert checks["nullspace"]["metric"] < 0.25

@@ -22,6 +22,8 @@ model PlanarReach
   output Real y(unit = "m") "Tip position y";
   output Real Ekin(unit = "J") "Kinetic energy 1/2 qd' H(q) qd";
   output Real Epot(unit = "J") "Potential energy of gravity (zero at y = 0)";
+  output Real W_in(unit = "J", start = 0, fixed = true) "Work of the joint torques since t = 0, integral of qd'u dt";
+  output Real qd2int[3](each unit = "rad2/s", start = {0, 0, 0}, each fixed = true) "Integral of qd_i^2 dt since t = 0";
 
   // ---- internal variables ----
   Real th1(unit = "rad") "Absolute angle of link 1 from +x";
@@ -82,6 +84,11 @@ equation
   Ekin = 0.5 * (M11 * w1 ^ 2 + M22 * w2 ^ 2 + M33 * w3 ^ 2) + M12 * cos(th1 - th2) * w1 * w2
          + M13 * cos(th1 - th3) * w1 * w3 + M23 * cos(th2 - th3) * w2 * w3;
   Epot = G1 * sin(th1) + G2 * sin(th2) + G3 * sin(th3);
+  // power flows: d(Ekin + Epot)/dt = qd'u (no damping, no constraint)
+  der(W_in) = qd[1] * u[1] + qd[2] * u[2] + qd[3] * u[3];
+  for i in 1:3 loop
+    der(qd2int[i]) = qd[i] ^ 2;
+  end for;
 
   annotation(experiment(StartTime = 0, StopTime = 10, Tolerance = 1e-8, Interval = 1e-3));
 end PlanarReach;

@@ -74,6 +74,12 @@ class Arm3:
             H += self.m[i] * J.T @ J + self.m[i] * self.l[i] ** 2 / 12 * np.outer(jw, jw)
         return H
 
+    def potential(self, q) -> float:
+        """P(q) = Σ m_i g0 y_ci, the centres of mass at mid-length."""
+        th = np.cumsum(q)
+        y = np.cumsum(np.array(self.l) * np.sin(th)) - 0.5 * np.array(self.l) * np.sin(th)
+        return float(self.g0 * np.dot(self.m, y))
+
     def gravity(self, q) -> np.ndarray:
         """g(q) = ∂P/∂q, P = Σ m_i g0 y_ci."""
         return sum(self.m[i] * self.g0 * J[1] for i, J in enumerate(self._com_jacobians(q)))
@@ -236,13 +242,29 @@ def energy(r, s: ReachScenario) -> np.ndarray:
 
 
 def run_checks(r, s: ReachScenario, th: dict, linearizer=None) -> list:
+    """energy_balance (Ekin + Epot against W_in), lyapunov (E split exactly: −c Σ∫q̇ᵢ² dissipated,
+    the held input's work against u = g − c q̇ − J_xᵀkΔx, whose q̇ᵀu is d/dt(P̂ − ½k|Δx|²) −
+    c q̇ᵀq̇, and the model-error work ΔP̂ − ΔP), reach, nullspace, stability."""
     out = [C.run_completed(r, s.horizon)]
-    names = ["lyapunov", "reach", "nullspace"] + (["stability"] if linearizer is not None else [])
+    names = ["energy_balance", "lyapunov", "reach", "nullspace"] + (["stability"] if linearizer is not None else [])
     if len(r.t) < 2:
         return out + [C.failed(n, r) for n in names]
     g = s.gains()
     q, qd = r.stack(Q), r.stack(QD)
-    out.append(C.lyapunov(r.t, energy(r, s), C.damping_work(r, qd, np.zeros(3)), th, label="E", sym="E"))
+    work = ("Ekin", "Epot", "W_in", "qd2int[1]", "qd2int[2]", "qd2int[3]")
+    lack = C.missing_outputs(r, work, "energy_balance")
+    if lack:
+        out += [lack, C.missing_outputs(r, work, "lyapunov")]
+    else:
+        z = np.zeros(len(r.t))
+        out.append(C.energy_balance(r.t, r["Ekin"] + r["Epot"], r["W_in"], z, z, th))
+        c = -g.c if s.controller.fault == "flip_damping" else g.c
+        D = c * sum(r[f"qd2int[{i}]"] for i in (1, 2, 3))
+        P_hat = np.array([Arm3().potential(qi) for qi in q])            # the controller's nominal model
+        VK = 0.5 * g.k * ((r["x"] - g.x_d[0]) ** 2 + (r["y"] - g.x_d[1]) ** 2)
+        W_law = (P_hat - P_hat[0]) - D - (VK - VK[0])                     # ∫q̇ᵀu_c dt
+        G = (P_hat - P_hat[0]) - (r["Epot"] - r["Epot"][0])
+        out.append(C.lyapunov_split(r.t, energy(r, s), D, r["W_in"] - W_law, z, th, model_work=G, label="E", sym="E"))
     finals = {"x_err": abs(r["x"][-1] - g.x_d[0]), "y_err": abs(r["y"][-1] - g.x_d[1]),
               "qd_norm": float(np.linalg.norm(qd[-1]))}
     out.append(C.converges(r.t, finals, "reach", th, error=np.hypot(r["x"] - g.x_d[0], r["y"] - g.x_d[1]))
@@ -315,7 +337,7 @@ SYSTEM = System(
     model="PlanarReach",
     scenario=ReachScenario,
     checks=run_checks,
-    check_names=lambda s: ("run", "lyapunov", "reach", "nullspace", "stability"),
+    check_names=lambda s: ("run", "energy_balance", "lyapunov", "reach", "nullspace", "stability"),
     model_file=HERE / "PlanarReach.mo",
     thresholds={"reach.x_err": 1e-4, "reach.y_err": 1e-4, "reach.qd_norm": 1e-3},
     sample=sample,
@@ -323,7 +345,7 @@ SYSTEM = System(
     plots=plots,
     notes=notes,
     mc_histograms=(("settle time (2 %)", "reach.settle_2pct_s", "settle time (2 %) [s]", False),
-                   ("energy identity residual", "lyapunov.identity_residual_rel", "|E − E(0) + ∫c|q̇|²| / E(0)", True),
+                   ("sampling work / dissipation", "lyapunov.S_over_D_max", "max S(t)/D(t)", True),
                    ("null-space share", "nullspace.metric", "∫‖(I − J⁺J)q̇‖ / ∫‖q̇‖", False)),
     mc_scatter=(("dq_norm", "E0", "‖q(0) − q⁰‖ [rad]", "E(0) [J]", "initial states with E(0) ≤ δ²", 1.0),
                 ("q0_2", "q0_3", "q2(0) [rad]", "q3(0) [rad]", "initial joint angles", 1.0)),

@@ -1,0 +1,162 @@
+"""The generic checks against independent computations of what they report (names, metrics,
+thresholds, where, the details reports read), on made-up signals, boundaries included.
+
+Written to kill the mutants of ``harness/checks.py`` that survived the one-criterion tests
+(``benchmarks/mutation.py``): a check that gets its verdict right by accident and its numbers
+wrong is a defect too.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import cumulative_trapezoid
+
+from harness import checks as C
+
+T = np.linspace(0.0, 2.0, 401) ** 1.5 / 2.0 ** 0.5      # non-uniform samples from 0 to 2
+TH = {"lyapunov.max_rise_rel": 1e-3, "lyapunov.identity_residual_rel": 1e-2, "lyapunov.balance_rel": 1e-7,
+      "energy.balance_rel": 1e-7, "nullspace.share_max": 0.25, "nullspace.range_ratio_max": 0.1,
+      "constraint.max_phi": 1e-6, "m1.x_err": 1e-4, "m1.y_err": 2e-4}
+
+
+def test_trapezoid_is_scipys_cumulative_trapezoid():
+    f = np.sin(3 * T) + T ** 2
+    assert np.allclose(C.trapezoid(T, f), cumulative_trapezoid(f, T, initial=0.0), rtol=0, atol=1e-14)
+
+
+def test_energy_balance_reports_the_exact_residual():
+    Em = 1.3 + 0.5 * np.sin(3 * T) ** 2                # E_m(0) ≠ 0
+    Wd = 0.2 * T
+    Wcon = 0.05 * np.sin(T)                            # constraint work that matters
+    Win = (Em - Em[0]) + Wd - Wcon
+    c = C.energy_balance(T, Em, Win, Wd, Wcon, TH)
+    assert c.name == "energy_balance" and c.passed and c.metric < 1e-14 and c.threshold == TH["energy.balance_rel"]
+    bump = 3e-6 * np.exp(-((T - 1.2) / 0.05) ** 2)      # a known imbalance at t = 1.2 s
+    c = C.energy_balance(T, Em, Win + bump, Wd, Wcon, TH)
+    scale = max(np.abs(Em - Em[0]).max(), np.abs(Win + bump).max(), np.abs(Wd).max(), np.abs(Wcon).max())
+    j = int(np.argmax(np.abs(bump)))
+    assert not c.passed and c.metric == pytest.approx(np.abs(bump).max() / scale, rel=1e-12)
+    assert c.where == T[j] and c.details["residual_J"] == pytest.approx(-bump[j], rel=1e-12)
+    assert c.details["scale_J"] == pytest.approx(scale, rel=1e-15)
+    assert (c.details["W_in_end"], c.details["W_d_end"], c.details["W_con_end"]) == (
+        float((Win + bump)[-1]), float(Wd[-1]), float(Wcon[-1]))
+    at = C.energy_balance(T, Em, Win + bump, Wd, Wcon, {**TH, "energy.balance_rel": c.metric})
+    assert at.passed                                   # the threshold itself passes
+    z = np.zeros_like(T)
+    still = C.energy_balance(T, z, z, z, z, TH)        # nothing moves: a closed balance, not 0/0
+    assert still.passed and still.metric == 0.0
+
+
+def test_lyapunov_split_reports_the_exact_terms():
+    V = 2.0 * np.exp(-T)
+    D = 1.2 * (V[0] - V)
+    S = 0.15 * (V[0] - V)
+    W = 0.03 * np.sin(4 * T)                           # constraint work
+    G = (V - V[0]) + D - S - W                         # the model-error work that closes it
+    c = C.lyapunov_split(T, V, D, S, W, TH, model_work=G, label="E", sym="E")
+    assert c.name == "lyapunov" and c.passed and c.details["balance_rel"] < 1e-14 and c.metric == 0.0
+    assert c.threshold == TH["lyapunov.max_rise_rel"] and c.details["balance_threshold"] == TH["lyapunov.balance_rel"]
+    assert c.details["E0"] == 2.0 and c.details["E_end"] == float(V[-1])
+    assert c.details["dissipation_end"] == float(D[-1]) and c.details["sampling_work_end"] == float(S[-1])
+    assert c.details["constraint_work_end"] == float(W[-1]) and c.details["model_work_end"] == float(G[-1])
+    assert c.details["S_over_D_end"] == pytest.approx(0.125, rel=1e-12)
+    assert c.details["S_over_D_max"] == pytest.approx(0.125, rel=1e-9)
+    # the model-error work left out: the balance opens by exactly G
+    c = C.lyapunov_split(T, V, D, S, W, TH)
+    scale = max(2.0, np.abs(D).max(), np.abs(S).max(), np.abs(W).max())
+    assert not c.passed and c.details["balance_rel"] == pytest.approx(np.abs(G).max() / scale, rel=1e-12)
+    assert c.details["balance_where"] == T[int(np.argmax(np.abs(G)))]
+    # a rise: metric and where are the largest V(t) − min V(s ≤ t), relative to V(0)
+    V2 = V + 0.3 * np.exp(-((T - 1.0) / 0.1) ** 2)
+    rise = V2 - np.minimum.accumulate(V2)
+    c = C.lyapunov_split(T, V2, D, S, W + (V2 - V), TH, model_work=G)
+    assert not c.passed and c.metric == pytest.approx(rise.max() / 2.0, rel=1e-12) and c.where == T[np.argmax(rise)]
+    assert c.details["balance_rel"] < 1e-14
+    at = C.lyapunov_split(T, V2, D, S, W + (V2 - V), {**TH, "lyapunov.max_rise_rel": c.metric}, model_work=G)
+    assert at.passed                                   # the threshold itself passes
+    # V(0) = 0 (a start at rest on the manifold): relative to the largest |V|, not to 0
+    V3 = np.sin(np.pi * T / 2) ** 2 * 0.5
+    c = C.lyapunov_split(T, V3, np.zeros_like(T), V3, np.zeros_like(T), TH)
+    assert c.details["V0"] == V3.max() and c.metric == pytest.approx(1.0, rel=1e-12)
+    # sampling work larger than the dissipation late in the run: S/D of the totals and its maximum
+    S4 = 1.5 * D * (T / 2.0)
+    c = C.lyapunov_split(T, V, D, S4, (V - V[0]) + D - S4, TH)
+    assert c.details["S_over_D_end"] == pytest.approx(1.5, rel=1e-12)
+    assert c.details["S_over_D_max"] == pytest.approx(1.5, rel=1e-9)
+
+
+def test_identity_lyapunov_reports_the_exact_residual():
+    V = 2.0 * np.exp(-T)
+    bump = 0.01 * np.exp(-((T - 0.7) / 0.05) ** 2)
+    c = C.lyapunov(T, V, (V[0] - V) + bump, TH, sym="E")
+    first = c.details["identity_residual_rel"]
+    assert c.name == "lyapunov" and c.passed and c.threshold == TH["lyapunov.max_rise_rel"]
+    assert c.details["identity_residual_rel"] == pytest.approx(bump.max() / 2.0, rel=1e-12)
+    assert c.details["identity_residual_where"] == T[int(np.argmax(bump))] and c.details["E0"] == 2.0
+    c = C.lyapunov(T, V, (V[0] - V) + 10 * bump, TH)
+    assert not c.passed and c.metric == 0.0
+    at = C.lyapunov(T, V, (V[0] - V) + bump, {**TH, "lyapunov.identity_residual_rel": first})
+    assert at.passed
+    V0 = np.sin(np.pi * T / 2) ** 2 * 0.5              # V(0) = 0
+    c = C.lyapunov(T, V0, np.zeros_like(T), TH)
+    assert c.details["V0"] == V0.max() and c.metric == pytest.approx(1.0, rel=1e-12)
+
+
+def test_converges_reports_the_worst_final_value():
+    err = np.exp(-3 * T)
+    c = C.converges(T, {"x_err": 0.5e-4, "y_err": 1.8e-4}, "m1", TH, error=err)
+    assert c.name == "m1" and c.passed and c.metric == 1.8e-4 and c.threshold == 2e-4 and c.where == T[-1]
+    assert c.details["worst"] == "y_err" and c.details["x_err"] == 0.5e-4
+    assert c.details["settle_2pct_s"] == C.settle_time(T, err, 0.02)
+    above = np.nonzero(err > 0.02)[0]
+    assert c.details["settle_2pct_s"] == T[above[-1] + 1] and c.details["settle_5pct_s"] == T[np.nonzero(err > 0.05)[0][-1] + 1]
+    assert C.converges(T, {"x_err": 1e-4}, "m1", TH).passed                 # at the threshold
+    c = C.converges(T, {"x_err": 1.01e-4, "y_err": 1e-5}, "m1", TH)
+    assert not c.passed and "x_err" in c.message and "y_err" not in c.message
+
+
+def test_settle_time_cases():
+    assert C.settle_time(T, np.zeros_like(T), 0.02) == 0.0
+    grow = np.exp(T)
+    assert C.settle_time(T, grow, 0.02) == float("inf")
+    bump = np.where(T > 0, np.exp(-((T - 1.0) / 0.1) ** 2), 0.0)   # starts at 0: relative to its maximum
+    assert C.settle_time(T, bump, 0.5) == T[np.nonzero(bump > 0.5)[0][-1] + 1]
+
+
+def test_bounded_and_stays_above_report_exact_numbers():
+    phi = 1e-7 * np.sin(5 * T)
+    other = np.where(T > 1.5, -3e-7, 0.0)
+    c = C.bounded(T, {"phi": phi, "psi": other}, "constraint.max_phi", TH)
+    assert c.name == "constraint" and c.passed and c.metric == pytest.approx(3e-7) and c.threshold == 1e-6
+    assert c.where == T[np.nonzero(T > 1.5)[0][0]]
+    assert c.details == {"max_phi": float(np.abs(phi).max()), "max_psi": 3e-7}
+    assert C.bounded(T, {"phi": np.full_like(T, 1e-6)}, "constraint.max_phi", TH).passed     # at the limit
+    lam = 0.5 + 0.6 * np.cos(3 * T)                    # dips below 0 between t = 0.64 and 1.45 s
+    c = C.stays_above(T, lam, 0.0, sym="lambda", what="lift-off")
+    below = lam <= 0
+    assert c.name == "contact" and not c.passed and c.metric == lam.min() and c.where == T[np.argmin(lam)]
+    assert c.details["time_below_s"] == pytest.approx(float(np.diff(T, append=T[-1])[below].sum()), rel=1e-15)
+    assert c.details["first_below_s"] == T[np.argmax(below)] and c.details["samples"] == len(T)
+    ok = C.stays_above(T, lam + 0.2, 0.0, sym="lambda", what="lift-off")
+    assert ok.passed and ok.details["first_below_s"] is None and ok.details["time_below_s"] == 0.0
+    touch = C.stays_above(T, np.abs(np.sin(T)), 0.0, sym="f", what="x")   # touches 0 at t = 0: not above
+    assert not touch.passed
+
+
+def test_nullspace_reports_the_exact_share_and_ranges():
+    P = np.diag([1.0, 0.0])
+    proj = lambda q: np.repeat(P[None], len(q), axis=0)
+    q = np.column_stack([0.2 * np.sin(2 * T), 1.0 + T])
+    qd = np.column_stack([0.4 * np.cos(2 * T), np.ones_like(T)])
+    c = C.nullspace(T, q, qd, proj, TH)
+    share = cumulative_trapezoid(np.abs(qd[:, 0]), T)[-1] / cumulative_trapezoid(np.linalg.norm(qd, axis=1), T)[-1]
+    nq, ndq = (q ** 2).sum(1), q[:, 0] ** 2
+    assert c.name == "nullspace" and c.metric == pytest.approx(share, rel=1e-12) and c.threshold == 0.25
+    assert c.details["range_ratio"] == pytest.approx(np.ptp(ndq) / np.ptp(nq), rel=1e-12)
+    assert c.details["norm_q2_range"] == pytest.approx(np.ptp(nq)) and c.details["norm_dq2_range"] == pytest.approx(np.ptp(ndq))
+    assert c.details["range_ratio_threshold"] == 0.1
+    assert c.passed == (share <= 0.25 and c.details["range_ratio"] <= 0.1)
+    at = C.nullspace(T, q, qd, proj, {**TH, "nullspace.share_max": c.metric, "nullspace.range_ratio_max": c.details["range_ratio"]})
+    assert at.passed
+    rest = C.nullspace(T, np.zeros((len(T), 2)), np.zeros((len(T), 2)), proj, TH)
+    assert rest.passed and rest.metric == 0.0 and rest.details["range_ratio"] == 0.0
