@@ -20,6 +20,7 @@ import tomllib
 import queue as _queue
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Callable
 
 
 from .errors import ScenarioError, StudyError
@@ -63,6 +64,19 @@ class MonteCarloSpec:
 
 #: "region": the region search's table, read by harness.region.load_region
 _SPEC_KEYS = {"name", "scenario", "runs", "seed", "description", "sampling", "perturb", "execution", "gate", "region"}
+
+
+def ray_boundary(inside: Callable[[float], bool], start: float, cap: float = 10.0, iters: int = 40) -> float:
+    """The largest ρ with ``inside(ρ)`` along a ray from an inside point (ρ = 0), by doubling
+    from ``start`` up to ``cap`` and then ``iters`` bisection steps: how a sampler reaches the
+    boundary of a star-shaped set (the theorem's N_6(δ) ∩ N^8(r)) without rejecting samples."""
+    lo, hi = 0.0, start
+    while inside(hi) and hi < cap:
+        lo, hi = hi, 2 * hi
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if inside(mid) else (lo, mid)
+    return lo
 
 
 def load_study(path) -> MonteCarloSpec:

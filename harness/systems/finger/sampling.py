@@ -20,6 +20,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ...montecarlo import ray_boundary
 from .scenario import FingerScenario
 
 
@@ -117,12 +118,7 @@ def _theorem_state(spec, rng, P, g0, beta_eff, max_tries):
     for tries in range(1, max_tries + 1):
         w = rng.normal(size=2)
         d = B @ np.linalg.solve(L.T, w / np.linalg.norm(w))
-        lo, hi = 0.0, 2.0 * math.sqrt(2.0) * spec.r
-        while inside(hi, d) and hi < 10.0:
-            lo, hi = hi, 2 * hi
-        for _ in range(40):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if inside(mid, d) else (lo, mid)
+        lo = ray_boundary(lambda rho: inside(rho, d), 2.0 * math.sqrt(2.0) * spec.r)
         z, g, pos_r, pot = measures(lo * rng.uniform() ** 0.5, d)
         budget = min(spec.r ** 2 - pos_r, spec.delta ** 2 - pot)
         if budget <= 0 or g > 1e-12:
