@@ -160,3 +160,79 @@ def test_nullspace_reports_the_exact_share_and_ranges():
     assert at.passed
     rest = C.nullspace(T, np.zeros((len(T), 2)), np.zeros((len(T), 2)), proj, TH)
     assert rest.passed and rest.metric == 0.0 and rest.details["range_ratio"] == 0.0
+
+
+def test_each_term_of_a_balance_can_set_its_scale():
+    """The residual is relative to the largest term, whichever it is."""
+    z = np.zeros_like(T)
+    bump = 1e-9 * np.exp(-((T - 1.0) / 0.05) ** 2)
+    ramp = 0.3 * T
+    for i in range(4):                                   # E_m, W_in, W_d, W_con in turn the largest
+        terms = [0.01 * T, 0.01 * T, 0.01 * T, 0.01 * T]
+        terms[i] = ramp
+        Em, Win, Wd, Wc = terms
+        Em = Em - Em[0]
+        Win = Em + Wd - Wc + bump                        # closes but for the bump
+        c = C.energy_balance(T, Em, Win, Wd, Wc, TH)
+        scale = max(np.abs(x).max() for x in (Em, Win, Wd, Wc))
+        assert c.details["scale_J"] == pytest.approx(scale, rel=1e-15)
+        assert c.metric == pytest.approx(np.abs(bump).max() / scale, rel=1e-6)
+    V = 1e-3 * np.exp(-T)                                # V(0) smaller than every other term
+    for i in range(4):                                   # D, S, W_con, G in turn the largest
+        terms = [0.01 * T, 0.01 * T, 0.01 * T, 0.01 * T]
+        terms[i] = ramp
+        D, S, W, G = terms
+        G = (V - V[0]) + D - S - W + bump
+        c = C.lyapunov_split(T, V, D, S, W, TH, model_work=G)
+        scale = max(1e-3, *(np.abs(x).max() for x in (D, S, W, G)))
+        assert c.details["balance_rel"] == pytest.approx(np.abs(bump).max() / scale, rel=1e-6)
+    small = 1e-2 * bump
+    c = C.lyapunov_split(T, V, z, z, z, TH, model_work=V - V[0] + small)
+    assert c.passed and c.details["balance_rel"] == pytest.approx(1e-11 / 1e-3, rel=1e-4)   # V(0) the scale
+    first = c.details["balance_rel"]
+    assert C.lyapunov_split(T, V, z, z, z, {**TH, "lyapunov.balance_rel": first}, model_work=V - V[0] + small).passed
+
+
+def test_lyapunov_split_ratio_with_no_dissipation():
+    """Flipped damping reports D < 0: S/D is not a ratio of magnitudes then; the totals decide."""
+    V = 1.0 + 0.5 * T
+    D = -0.5 * T
+    c = C.lyapunov_split(T, V, D, np.zeros_like(T), np.zeros_like(T), TH)
+    assert c.details["S_over_D_end"] == 0.0 and c.details["S_over_D_max"] == 0.0 and not c.passed
+    c = C.lyapunov_split(T, V, np.zeros_like(T), 0.5 * T, np.zeros_like(T), TH)
+    assert c.details["S_over_D_end"] == "inf" and c.details["S_over_D_max"] == "inf"
+
+
+def test_the_identity_lyapunov_rise_at_its_threshold_passes():
+    V = 1.0 - 0.1 * T + 0.2 * np.exp(-((T - 1.0) / 0.1) ** 2)
+    first = C.lyapunov(T, V, np.zeros_like(T), {**TH, "lyapunov.identity_residual_rel": 1.0})
+    assert C.lyapunov(T, V, np.zeros_like(T), {**TH, "lyapunov.identity_residual_rel": 1.0,
+                                              "lyapunov.max_rise_rel": first.metric}).passed
+
+
+def test_settle_time_measures_from_the_initial_error_even_below_its_maximum():
+    err = np.where(T < 0.5, 0.2 + T, 0.7 * np.exp(-4 * (T - 0.5)))   # rises to 0.7, then decays
+    above = np.nonzero(err > 0.05 * err[0])[0]
+    assert C.settle_time(T, err, 0.05) == T[above[-1] + 1]
+
+
+def test_stays_above_counts_a_touch_and_the_last_sample():
+    lam = np.where(T < 1.5, 1.0, 0.0)                    # exactly at the limit from t = 1.5 s to the end
+    c = C.stays_above(T, lam, 0.0, sym="lambda", what="x")
+    below = T >= 1.5
+    assert not c.passed and c.details["first_below_s"] == T[np.argmax(below)]
+    assert c.details["time_below_s"] == pytest.approx(T[-1] - T[np.argmax(below)], rel=1e-12)
+    assert f"for {(T[-1] - T[np.argmax(below)]) * 1e3:.3g} ms" in c.message
+    lam = np.where(T < 1.5, 1.0, -0.1)
+    assert not C.stays_above(T, lam, 0.0, sym="lambda", what="x").passed
+
+
+def test_nullspace_of_a_small_motion():
+    """Motions much smaller than 1 rad are judged like large ones (no absolute cut-off)."""
+    P = np.diag([1.0, 0.0])
+    proj = lambda q: np.repeat(P[None], len(q), axis=0)
+    q = np.column_stack([0.6 + 1e-3 * T, 0.3 + 1e-4 * T])     # mostly null-space motion, tiny
+    qd = np.column_stack([1e-3 * np.ones_like(T), 1e-4 * np.ones_like(T)])
+    c = C.nullspace(T, q, qd, proj, TH)
+    assert not c.passed and c.metric == pytest.approx(1e-3 / np.hypot(1e-3, 1e-4), rel=1e-9)
+    assert c.details["range_ratio"] > 0.1
