@@ -21,7 +21,7 @@ sys.path.insert(0, str(ROOT))
 
 from harness.region import load_region, run_region  # noqa: E402
 
-KEEP = ("region.json", "region.csv", "index.html", "region_delta.png", "region_r.png")
+KEEP = ("region.json", "region.csv", "region_delta.png", "region_r.png")   # the HTML page stays in build/region
 
 
 def main(argv=None) -> int:
@@ -29,8 +29,9 @@ def main(argv=None) -> int:
     ap.add_argument("studies", nargs="*", type=Path)
     ap.add_argument("--workers", type=int)
     ap.add_argument("--fmus", type=Path, default=ROOT / "fmus")
+    ap.add_argument("--summary-only", action="store_true", help="only rewrite reports/region/summary.md")
     args = ap.parse_args(argv)
-    files = args.studies or sorted((ROOT / "studies" / "region").glob("*.toml"))
+    files = [] if args.summary_only else (args.studies or sorted((ROOT / "studies" / "region").glob("*.toml")))
     scratch, keep = ROOT / "build" / "region", ROOT / "reports" / "region"
     for f in files:
         rspec = load_region(f)
@@ -50,10 +51,16 @@ def main(argv=None) -> int:
         for param, e in s["estimates"].items():
             fixed = ", ".join(f"{k} = {v:g}" for k, v in e["fixed"].items())
             est = f"≥ {e['estimate']:.4g}" if e["at_top_of_bracket"] else f"{e['estimate']:.4g} (+{e['resolution']:.2g})"
-            n = sum(lv["n"] for lv in s["levels"] if lv["param"] == param)
+            levels = [lv for lv in s["levels"] if lv["param"] == param]
+            at = [lv for lv in levels if lv["value"] == e["estimate"]]
+            up = sorted((lv for lv in levels if not lv["passed"]), key=lambda lv: lv["value"])
+            frac = lambda lv: f"{lv['failures']}/{lv['n']}"
             rows.append(f"| {s['study']} | {', '.join(s['gated_checks']) if isinstance(s['gated_checks'], list) else 'all'} "
-                        f"| {param}* at {fixed} | {est} | {n} |")
-    table = ("| study | gated checks | estimate | value [√J] | runs |\n|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
+                        f"| {param}* at {fixed} | {est} | {frac(at[0]) if at else '–'} "
+                        f"| {(frac(up[0]) + ' at ' + format(up[0]['value'], '.4g')) if up else '–'} "
+                        f"| {s['runs_per_level']}, ≤ {s['max_fail_prob']:g} |")
+    table = ("| study | gated checks | estimate | value [√J] | failures at the estimate | smallest failing level "
+             "| runs per level, level |\n|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
     (keep / "summary.md").write_text(table)
     print(table)
     return 0
