@@ -236,3 +236,12 @@ def test_nullspace_of_a_small_motion():
     c = C.nullspace(T, q, qd, proj, TH)
     assert not c.passed and c.metric == pytest.approx(1e-3 / np.hypot(1e-3, 1e-4), rel=1e-9)
     assert c.details["range_ratio"] > 0.1
+
+
+def test_a_rise_is_relative_to_v0_also_below_one_joule():
+    """V(0) = 0.4 J and a rise above it: the metric is the rise over V(0), not over max |V|."""
+    V = 0.4 * np.exp(-T) + 0.5 * np.exp(-((T - 1.0) / 0.1) ** 2)
+    rise = (V - np.minimum.accumulate(V)).max()
+    z = np.zeros_like(T)
+    for c in (C.lyapunov_split(T, V, z, V - V[0], z, TH), C.lyapunov(T, V, -(V - V[0]), TH)):
+        assert c.metric == pytest.approx(rise / 0.4, rel=1e-12) and c.details["V0"] == 0.4
