@@ -15,6 +15,7 @@ Two neighbourhoods, named by the study's ``[sampling] set`` (z = (q, θ), c0 of 
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import replace
 
@@ -55,12 +56,18 @@ def project_to_contact(z, P, iters: int = 30) -> np.ndarray:
 
 
 def reference_state(base, P, iters: int = 50) -> np.ndarray:
-    """z⁰ = (q, θ_ref) on Q = R = 0 with Y = 0, θ_ref = θ_d (θ(0) when β = 0), from the base q(0)."""
-    from ...reference import finger as fr
-
+    """z⁰ = (q, θ_ref) on Q = R = 0 with Y = 0, θ_ref = θ_d (θ(0) when β = 0), from the base q(0)
+    (cached: every sample of a study asks for the same one)."""
     g = base.gains()
     th = g.theta_d if g.beta > 0 else base.theta0
-    q = np.array(base.q0, dtype=float)
+    return np.array(_reference_state(tuple(map(float, base.q0)), float(th), P, iters))
+
+
+@functools.lru_cache(maxsize=64)
+def _reference_state(q0: tuple, th: float, P, iters: int) -> tuple:
+    from ...reference import finger as fr
+
+    q = np.array(q0, dtype=float)
 
     def F(qq):
         c, Y = fr.constraints(np.r_[qq, th], P)
@@ -72,7 +79,7 @@ def reference_state(base, P, iters: int = 50) -> np.ndarray:
             break
         J = np.column_stack([np.imag(F(q + 1j * 1e-30 * e)) / 1e-30 for e in np.eye(3)])
         q -= np.linalg.solve(J, np.real(f))
-    return np.r_[q, th]
+    return tuple(np.r_[q, th])
 
 
 def _metric(z, P) -> np.ndarray:

@@ -22,6 +22,7 @@ apply to both.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import replace
 
@@ -58,7 +59,13 @@ def project_to_constraint(q, P, iters: int = 30) -> np.ndarray:
 
 def reference_state(q_start, x_d, P, iters: int = 50) -> np.ndarray:
     """The state of M1 (x(q) = x_d, φ(q) = 0) nearest ``q_start`` in the H(q)-metric: Newton
-    steps of least H-norm on the three constraints (eq 10), from ``q_start``."""
+    steps of least H-norm on the three constraints (eq 10), from ``q_start`` (cached: every
+    sample of a study asks for the same one)."""
+    return np.array(_reference_state(tuple(map(float, q_start)), tuple(map(float, x_d)), P, iters))
+
+
+@functools.lru_cache(maxsize=64)
+def _reference_state(q_start: tuple, x_d: tuple, P, iters: int) -> tuple:
     from ...reference import handwriting as hw
 
     q = np.array(q_start, dtype=float)
@@ -69,7 +76,7 @@ def reference_state(q_start, x_d, P, iters: int = 50) -> np.ndarray:
         J = hw.jacobian_tip(q, P)
         Hi = np.linalg.inv(hw.inertia(q, P))
         q -= Hi @ J.T @ np.linalg.solve(J @ Hi @ J.T, c)
-    return q
+    return tuple(q)
 
 
 def set_measures(q, qd, q_ref, k, x_d, P) -> tuple[float, float]:
