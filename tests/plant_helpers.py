@@ -42,3 +42,19 @@ def rel_err(a, b, floor=1e-3):
     a, b = np.asarray(a), np.asarray(b)
     scale = np.maximum(np.abs(b).max(axis=0), floor)
     return float((np.abs(a - b).max(axis=0) / scale).max())
+
+
+def plant_variant(tmp_path_factory, model: str, old: str, new: str):
+    """``models/<model>.mo`` with ``old`` replaced by ``new`` (it must occur), built as an FMI 2.0
+    FMU in a temporary folder: a plant with one deliberate defect. Returns the FMU's path."""
+    from pathlib import Path
+
+    from harness.build import build_model
+
+    src = (Path(__file__).resolve().parents[1] / "models" / f"{model}.mo").read_text()
+    bad = src.replace(old, new)
+    assert bad != src, f"{old!r} is not in {model}.mo"
+    d = tmp_path_factory.mktemp(f"{model}_variant")
+    (d / f"{model}.mo").write_text(bad)
+    build_model(d / f"{model}.mo", d / "out", fmi_versions=(2,))
+    return d / "out" / "fmi2" / f"{model}.fmu"

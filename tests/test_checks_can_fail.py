@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from harness import checks as C
-from harness.build import build_model
 from harness.fmu import FMU
 from harness.checks import thresholds_for
 from harness.cosim import bind, simulate
@@ -18,6 +17,7 @@ from harness.scenario import load_scenario
 from harness.study import Runner
 from harness.systems.handwriting import checks as hw
 from harness.systems.handwriting.controllers import Eq5Controller
+from plant_helpers import plant_variant
 
 ROOT = Path(__file__).resolve().parents[1]
 EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"
@@ -80,13 +80,7 @@ def test_lyapunov_fails_on_a_rise_alone(runner):
 @pytest.fixture(scope="module")
 def silent_damping(tmp_path_factory):
     """The handwriting plant with joint damping C0 that it leaves out of its W_damp output."""
-    src = (ROOT / "models" / "HandwritingRobot.mo").read_text()
-    bad = src.replace("der(W_damp) = C0_1 *", "der(W_damp) = 0 * C0_1 *")
-    assert bad != src
-    d = tmp_path_factory.mktemp("silent_damping")
-    (d / "HandwritingRobot.mo").write_text(bad)
-    build_model(d / "HandwritingRobot.mo", d / "out", fmi_versions=(2,))
-    return FMU(d / "out" / "fmi2" / "HandwritingRobot.fmu")
+    return FMU(plant_variant(tmp_path_factory, "HandwritingRobot", "der(W_damp) = C0_1 *", "der(W_damp) = 0 * C0_1 *"))
 
 
 def test_lyapunov_fails_on_an_open_balance_alone(runner, silent_damping):
@@ -231,13 +225,7 @@ def _finger(fmu, s):
 @pytest.fixture(scope="module")
 def finger_silent_damping(tmp_path_factory):
     """The finger plant with joint damping C0 that it leaves out of its W_damp output."""
-    src = (ROOT / "models" / "FingerObject.mo").read_text()
-    bad = src.replace("der(W_damp) = C0_1 *", "der(W_damp) = 0 * C0_1 *")
-    assert bad != src
-    d = tmp_path_factory.mktemp("finger_silent_damping")
-    (d / "FingerObject.mo").write_text(bad)
-    build_model(d / "FingerObject.mo", d / "out", fmi_versions=(2,))
-    return FMU(d / "out" / "fmi2" / "FingerObject.fmu")
+    return FMU(plant_variant(tmp_path_factory, "FingerObject", "der(W_damp) = C0_1 *", "der(W_damp) = 0 * C0_1 *"))
 
 
 def test_finger_lyapunov_fails_on_a_rise_alone(fmu_dir):

@@ -17,7 +17,6 @@ import numpy as np
 import pytest
 from scipy.integrate import cumulative_trapezoid
 
-from harness.build import build_model
 from harness.checks import thresholds_for
 from harness.controller import Controller
 from harness.cosim import bind, simulate
@@ -25,6 +24,7 @@ from harness.scenario import load_scenario
 from harness.study import Runner
 from harness.systems.finger import checks as fc
 from harness.systems.handwriting import checks as hc
+from plant_helpers import plant_variant
 
 ROOT = Path(__file__).resolve().parents[1]
 EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"
@@ -96,13 +96,7 @@ def test_finger_energy_balances_under_random_torques(runner, seed):
 def wrong_inertia(tmp_path_factory):
     """The handwriting plant with one inertia term of its dynamics 5 % off (mu44 of the pen
     link's equation), while its Ekin output keeps the right one."""
-    src = (ROOT / "models" / "HandwritingRobot.mo").read_text()
-    bad = src.replace("  mu44 * a4 + mu24 *", "  1.05 * mu44 * a4 + mu24 *")
-    assert bad != src
-    d = tmp_path_factory.mktemp("wrong_inertia")
-    (d / "HandwritingRobot.mo").write_text(bad)
-    build_model(d / "HandwritingRobot.mo", d / "out", fmi_versions=(2,))
-    return d / "out" / "fmi2" / "HandwritingRobot.fmu"
+    return plant_variant(tmp_path_factory, "HandwritingRobot", "  mu44 * a4 + mu24 *", "  1.05 * mu44 * a4 + mu24 *")
 
 
 def test_a_plant_with_a_wrong_inertia_term_fails_the_energy_balance(runner, wrong_inertia):

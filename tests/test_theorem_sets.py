@@ -30,19 +30,22 @@ def _outputs(inst, values: dict, names) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def arm(fmu_dir):
-    fmu = FMU(fmu_dir / "fmi2" / "HandwritingRobot.fmu")
-    inst = fmu.instantiate("CS", "sets")
-    yield inst
-    inst.free()
+def instances(fmu_dir):
+    """One Co-Simulation instance of each plant, reset for every state they are asked about."""
+    made = {m: FMU(fmu_dir / "fmi2" / f"{m}.fmu").instantiate("CS", "sets") for m in ("HandwritingRobot", "FingerObject")}
+    yield made
+    for inst in made.values():
+        inst.free()
 
 
 @pytest.fixture(scope="module")
-def finger(fmu_dir):
-    fmu = FMU(fmu_dir / "fmi2" / "FingerObject.fmu")
-    inst = fmu.instantiate("CS", "sets")
-    yield inst
-    inst.free()
+def arm(instances):
+    return instances["HandwritingRobot"]
+
+
+@pytest.fixture(scope="module")
+def finger(instances):
+    return instances["FingerObject"]
 
 
 @pytest.mark.parametrize("r,delta", [(0.006, 0.12), (0.006, 0.01), (0.002, 0.2)])
@@ -129,12 +132,13 @@ def test_clopper_pearson_against_scipy():
 
 
 def _tiny_region(tmp_path) -> Path:
+    import re
+
     text = (ROOT / "studies" / "region" / "eq5_k15_contact.toml").read_text()
-    text = (text.replace('name = "region_eq5_k15_contact"', 'name = "tiny"')
-            .replace("horizon = 2.0 ", "horizon = 0.05 ").replace("runs_per_level = 20", "runs_per_level = 6")
-            .replace("levels = 5", "levels = 2").replace('search = ["delta", "r"]', 'search = ["delta"]')
-            .replace("max_fail_prob = 0.2", "max_fail_prob = 0.6"))
-    assert "horizon = 0.05" in text and "runs_per_level = 6" in text
+    for key, value in (("name", '"tiny"'), ("horizon", "0.05"), ("runs_per_level", "6"), ("runs", "6"),
+                       ("levels", "2"), ("search", '["delta"]'), ("max_fail_prob", "0.6")):
+        text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, count=1, flags=re.M)
+        assert n == 1, key
     p = tmp_path / "tiny.toml"
     p.write_text(text)
     return p
