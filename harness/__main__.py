@@ -190,7 +190,7 @@ def _cmd_run(args) -> int:
     rc = _cmd_build(args)
     if rc:
         return rc
-    from .systems.handwriting.paper import FIGURES, reproduce
+    from .systems.handwriting.paper import FIGURES, PAPER_FILES, reproduce
     from .report import StudyReport, write_report
     from .study import Runner
     from .verify import check_runs, load_all, verify
@@ -207,6 +207,7 @@ def _cmd_run(args) -> int:
         name="paper", description="Reproduction of Figs 5-8 and Section 5 (informational: its verdicts do not gate)",
         runs=records, thresholds=thresholds_for(None, overrides),
         figures=[(cap, paper_dir / f) for f, cap in FIGURES],
+        attachments=[paper_dir / f for f in (*(f for f, _ in FIGURES), *PAPER_FILES)],
         tables=[("Communication-step study (errors against the continuous reference, 1 s)", pd.DataFrame(st["rows"])),
                 ("k sweep", pd.DataFrame(summary["k_sweep"]["runs"])),
                 ("Adaptive law", pd.DataFrame(summary["adaptive"]["runs"]))],

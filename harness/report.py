@@ -42,6 +42,9 @@ class StudyReport:
     tables: list[tuple[str, object]] = field(default_factory=list)    #: (caption, DataFrame)
     notes: list[str] = field(default_factory=list)
     thresholds: dict = field(default_factory=dict)
+    #: files the report folder keeps beside its own (the paper's figures, CSV tables and JSON):
+    #: copied into the staged folder, since the folder is replaced as a whole
+    attachments: list[Path] = field(default_factory=list)
 
     @property
     def passed(self) -> bool:
@@ -151,7 +154,11 @@ def write_report(rep: StudyReport, out: Path) -> Path:
 
 
 def _write_report_files(rep: StudyReport, out: Path) -> None:
+    import shutil
+
     (out / "runs").mkdir(parents=True, exist_ok=True)
+    for f in rep.attachments:
+        shutil.copy2(f, out / Path(f).name)
     figures = list(rep.figures)
     figures = study_plots(rep, out) + figures
     # per-run data

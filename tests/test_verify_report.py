@@ -172,3 +172,17 @@ def test_thresholds_come_from_config_scenario_and_command_line(fmu_dir, tmp_path
     loose = ["--threshold", "m1.x_err=0.1", "--threshold", "m1.y_err=0.1", "--threshold", "m1.qd_norm=10",
              "--threshold", "m1.lambda_err=1", "--threshold", "m1.phid=1"]
     assert verify_cli(fmu_dir, tmp_path / "r", "--study", "b", short, *loose).returncode == 0
+
+
+def test_a_report_keeps_its_attachments_when_its_folder_is_replaced(tmp_path):
+    """The paper's figures and tables are written into the folder the report then replaces as a
+    whole: they are attachments, copied into the new folder (they were lost once)."""
+    from harness.report import StudyReport, write_report
+
+    out = tmp_path / "paper"
+    out.mkdir()
+    (out / "table.csv").write_text("a,b\n1,2\n")
+    (out / "stale.txt").write_text("from the report before")
+    write_report(StudyReport(name="paper", attachments=[out / "table.csv"]), out)
+    assert (out / "table.csv").read_text() == "a,b\n1,2\n"
+    assert (out / "index.html").exists() and not (out / "stale.txt").exists()

@@ -215,6 +215,9 @@ def step_study(runner: Runner, base: Scenario, out: Path, horizon: float = 1.0) 
             "spectral_radius": rho, "poles": [[float(p.real), float(p.imag)] for p in sorted(poles, key=lambda p: p.real)]}
 
 
+#: the tables ``reproduce`` writes beside its figures
+PAPER_FILES = ("k_sweep_summary.csv", "adaptive_summary.csv", "communication_step_study.csv", "paper_summary.json")
+
 FIGURES = (
     ("fig5-7_x_y_lambda.png", "Figs 5-7: x(t), y(t) and λ(t) under eq (5) for k = 5, 10, 15, 20, 30 N/m, c = 0.02"),
     ("fig8_norms_and_pen_path.png", "Fig 8: ‖q‖² and ‖Δq‖² with Δq = (I − J⁺J) q, and the pen's path on the paper"),
