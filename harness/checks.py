@@ -142,6 +142,21 @@ def run_completed(r: RunResult, horizon: float) -> CheckResult:
                        message="completed" if r.ok else f"stopped at t = {end:.4g} s: {r.reason}")
 
 
+def _rise(V: np.ndarray) -> tuple[float, int, float]:
+    """(L0, k, rise): the reference V(0) (or max |V| when V(0) ≤ 0), the sample of the largest
+    rise V(t) − min_{s≤t} V(s), and that rise relative to L0."""
+    L0 = float(V[0]) if V[0] > 0 else float(np.abs(V).max() or 1.0)
+    rise = V - np.minimum.accumulate(V)
+    k = int(np.argmax(rise))
+    return L0, k, float(rise[k] / L0)
+
+
+def _worst(resid: np.ndarray, scale: float) -> tuple[int, float]:
+    """(j, |resid[j]| / scale) at the largest |residual|."""
+    j = int(np.argmax(np.abs(resid)))
+    return j, float(abs(resid[j]) / scale)
+
+
 def lyapunov(t: np.ndarray, V: np.ndarray, dissipated: np.ndarray, th: dict, *, label: str = "V",
              sym: str = "V", note: str = "", details: dict | None = None) -> CheckResult:
     """``V`` non-increasing, and its identity V(t) − V(0) + D(t) = 0 as a residual.
@@ -156,12 +171,8 @@ def lyapunov(t: np.ndarray, V: np.ndarray, dissipated: np.ndarray, th: dict, *, 
         ``lyapunov.max_rise_rel`` (largest rise V(t) − min_{s≤t} V(s)) and
         ``lyapunov.identity_residual_rel``, both relative to V(0).
     """
-    L0 = float(V[0]) if V[0] > 0 else float(np.abs(V).max() or 1.0)
-    rise = V - np.minimum.accumulate(V)
-    k = int(np.argmax(rise))
-    resid = V - V[0] + dissipated
-    j = int(np.argmax(np.abs(resid)))
-    res_rel, rise_rel = float(abs(resid[j]) / L0), float(rise[k] / L0)
+    L0, k, rise_rel = _rise(V)
+    j, res_rel = _worst(V - V[0] + dissipated, L0)
     ok = rise_rel <= th["lyapunov.max_rise_rel"] and res_rel <= th["lyapunov.identity_residual_rel"]
     return CheckResult("lyapunov", ok, rise_rel, th["lyapunov.max_rise_rel"], where=float(t[k]),
                        message=f"max rise of {label} {rise_rel:.3g} {sym}(0), identity residual {res_rel:.3g} {sym}(0)"
@@ -199,8 +210,7 @@ def energy_balance(t: np.ndarray, mechanical: np.ndarray, supplied: np.ndarray, 
     dE = mechanical - mechanical[0]
     resid = dE - (supplied - dissipated + constraint_work)
     scale = _scale(dE, supplied, dissipated, constraint_work) or 1.0
-    j = int(np.argmax(np.abs(resid)))
-    rel = float(abs(resid[j]) / scale)
+    j, rel = _worst(resid, scale)
     lim = th["energy.balance_rel"]
     return CheckResult("energy_balance", bool(rel <= lim), rel, lim, where=float(t[j]),
                        message=f"ΔE_m = W_in − W_d + W_con to {rel:.3g} of the largest term ({scale:.3g} J); "
@@ -252,14 +262,10 @@ def lyapunov_split(t: np.ndarray, V: np.ndarray, dissipation: np.ndarray, sampli
         where D(t) is at least 1 % of D(T) (before that both are 0/0-like).
     """
     G = np.zeros_like(V) if model_work is None else model_work
-    V0 = float(V[0])
-    L0 = V0 if V0 > 0 else float(np.abs(V).max() or 1.0)
-    rise = V - np.minimum.accumulate(V)
-    k = int(np.argmax(rise))
-    resid = (V - V0) - (-dissipation + sampling_work + constraint_work + G)
+    L0, k, rise_rel = _rise(V)
+    resid = (V - V[0]) - (-dissipation + sampling_work + constraint_work + G)
     scale = _scale(L0, dissipation, sampling_work, constraint_work, G) or 1.0
-    j = int(np.argmax(np.abs(resid)))
-    bal, rise_rel = float(abs(resid[j]) / scale), float(rise[k] / L0)
+    j, bal = _worst(resid, scale)
     D_end, S_end = float(dissipation[-1]), float(sampling_work[-1])
     ratio_end = S_end / D_end if D_end > 0 else float("inf") if S_end > 0 else 0.0
     grown = dissipation >= 0.01 * D_end if D_end > 0 else np.zeros(len(t), bool)
