@@ -121,7 +121,7 @@ def _hw_quadrature_error(runner, s):
     """max |W_u − trapezoid of q̇ᵀu_c(y)| over a run recorded at every step, and max |W_u|."""
     r = _run(runner, s, s.make_controller())
     assert r.ok
-    Wu, _ = hc.continuous_law_work(r, s)
+    Wu, _, _ = hc.continuous_law_work(r, s)
     ctl = s.make_controller()
     y, qd = r.stack(ctl.reads), r.stack(hc.QD)
     theta = r.stack(("theta_hat[1]", "theta_hat[2]", "theta_hat[3]")) if "theta_hat[1]" in r.signal_names else None

@@ -50,15 +50,17 @@ def _split_terms(r: RunResult, s: FingerScenario):
     q̇ᵀu_c = −c q̇ᵀq̇ − f_d Q̇ − d/dt[½(f_d/r)Y² + ½βlΔθ²] + ((f_d/r)Y − βΔθ) Ṙ − βQΔθθ̇.
     The last two terms vanish on Q = R = 0 (they are products with the constraints' residuals,
     ~1e-10 here) and are integrated by the trapezoid over the recorded samples; the others are
-    exact. Returns (exact part of W_u, the residual-product integral).
+    exact. Returns (exact part of W_u, the residual-product integral, the law's dissipation
+    c Σ∫q̇ᵢ²dt).
     """
     g, pm = s.gains(), s.plant_model()
     c = -g.c if s.controller.fault == "flip_damping" else g.c
+    Dc = c * sum(r[f"qd2int[{i}]"] for i in (1, 2, 3))
     dth = r["theta"] - g.theta_d
     pot = 0.5 * g.f_d / pm.r * r["Y"] ** 2 + 0.5 * g.beta * pm.l_obj * dth ** 2
-    exact = (-c * sum(r[f"qd2int[{i}]"] for i in (1, 2, 3)) - g.f_d * (r["Q"] - r["Q"][0]) - (pot - pot[0]))
+    exact = -Dc - g.f_d * (r["Q"] - r["Q"][0]) - (pot - pot[0])
     small = C.trapezoid(r.t, (g.f_d / pm.r * r["Y"] - g.beta * dth) * r["Rd"] - g.beta * r["Q"] * dth * r["thetad"])
-    return exact, small, c
+    return exact, small, Dc
 
 
 def lyapunov(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
@@ -74,8 +76,8 @@ def lyapunov(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
     name = "V0 (eq 30)" if s.gains().beta == 0 else "V (eq 27)"
     note = ("; V0 is not positive definite on M4 (no term in theta), so it shows the object stops, not where"
             if s.gains().beta == 0 else "")
-    exact, small, c = _split_terms(r, s)
-    D = c * sum(r[f"qd2int[{i}]"] for i in (1, 2, 3)) + r["W_damp"]
+    exact, small, Dc = _split_terms(r, s)
+    D = Dc + r["W_damp"]
     W_con = r["W_f"] - s.gains().f_d * (r["Q"] - r["Q"][0]) + r["W_lambda"] + small
     return C.lyapunov_split(r.t, finger_V(r, s), D, r["W_in"] - (exact + small), W_con, th, label=name, sym="V",
                             note=note, details={"function": name})

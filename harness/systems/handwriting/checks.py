@@ -48,8 +48,9 @@ def _pitch_cosines(q: np.ndarray) -> np.ndarray:
     return np.cos(np.cumsum(q[:, 1:], axis=1))
 
 
-def continuous_law_work(r: RunResult, s: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """W_u(t) = ∫q̇ᵀu_c dt of eq (5)/(36) along the recorded motion, and its gravity part ∫q̇ᵀĝ dt.
+def continuous_law_work(r: RunResult, s: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """W_u(t) = ∫q̇ᵀu_c dt of eq (5)/(36) along the recorded motion, its gravity part ∫q̇ᵀĝ dt
+    and its damping part c Σ∫q̇ᵢ²dt (the law's dissipation).
 
     u_c = ĝ(q) − c q̇ − J_xᵀk Δx − J_φᵀλ_d is the law evaluated on the continuous state
     (between samples, not held). Each term of q̇ᵀu_c is a time derivative or a plant
@@ -71,9 +72,9 @@ def continuous_law_work(r: RunResult, s: Scenario) -> tuple[np.ndarray, np.ndarr
     else:
         Wg = model.g0 * (cp - cp[0]) @ model.theta
     c = -g.c if s.controller.fault == "flip_damping" else g.c
-    sq = sum(r[f"qd2int[{i}]"] for i in range(1, 5))
+    Dc = c * sum(r[f"qd2int[{i}]"] for i in range(1, 5))
     VK = 0.5 * g.k * ((r["x"] - g.x_d[0]) ** 2 + (r["y"] - g.x_d[1]) ** 2)
-    return Wg - c * sq - (VK - VK[0]) - g.lambda_d * (r["z"] - r["z"][0]), Wg
+    return Wg - Dc - (VK - VK[0]) - g.lambda_d * (r["z"] - r["z"][0]), Wg, Dc
 
 
 def lyapunov(r: RunResult, s: Scenario, th: dict) -> C.CheckResult:
@@ -86,9 +87,8 @@ def lyapunov(r: RunResult, s: Scenario, th: dict) -> C.CheckResult:
     if lack:
         return lack
     g = s.gains()
-    c = -g.c if s.controller.fault == "flip_damping" else g.c
-    Wu, Wg = continuous_law_work(r, s)
-    D = c * sum(r[f"qd2int[{i}]"] for i in range(1, 5)) + r["W_damp"]
+    Wu, Wg, Dc = continuous_law_work(r, s)
+    D = Dc + r["W_damp"]
     W_con = r["W_lambda"] - g.lambda_d * (r["z"] - r["z"][0])
     G = Wg - (r["Epot"] - r["Epot"][0])
     return C.lyapunov_split(r.t, energy(r, s), D, r["W_in"] - Wu, W_con, th, model_work=G, label="E", sym="E")
