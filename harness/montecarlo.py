@@ -66,6 +66,17 @@ class MonteCarloSpec:
 _SPEC_KEYS = {"name", "scenario", "runs", "seed", "description", "sampling", "perturb", "execution", "gate", "region"}
 
 
+def draw_step(spec: "MonteCarloSpec", rng, base_step: float) -> float:
+    """The communication step of one sample: log-uniform in ``spec.step_range`` (one draw from
+    ``rng``), or ``base_step`` when the study has no range (no draw)."""
+    import numpy as np
+
+    if not spec.step_range:
+        return base_step
+    lo, hi = spec.step_range
+    return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+
+
 def ray_boundary(inside: Callable[[float], bool], start: float, cap: float = 10.0, iters: int = 40) -> float:
     """The largest ρ with ``inside(ρ)`` along a ray from an inside point (ρ = 0), by doubling
     from ``start`` up to ``cap`` and then ``iters`` bisection steps: how a sampler reaches the

@@ -21,7 +21,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ...montecarlo import ray_boundary
+from ...montecarlo import draw_step, ray_boundary
 from .scenario import FingerScenario
 
 
@@ -176,19 +176,17 @@ def sample(spec, i: int, max_tries: int = 100) -> dict:
     gk = 1 + rng.uniform(-spec.gain_rel, spec.gain_rel, 2) if spec.gain_rel else np.ones(2)
     c, beta = base.controller.c * gk[0], base.controller.beta * gk[1]
     beta_eff = 0.0 if base.controller.law == "eq29" else beta
-    h = (float(np.exp(rng.uniform(np.log(spec.step_range[0]), np.log(spec.step_range[1]))))
-         if spec.step_range else base.step)
+    h = draw_step(spec, rng, base.step)
     try:
         z, zd, tries = SETS[spec.set](spec, rng, P, g0, beta_eff, max_tries)
     except ValueError as exc:
         raise ValueError(f"sample {i}: {exc}") from None
     pot, Y = _potential(z, P, g0, beta_eff)
-    z_ref = reference_state(base, P)
-    dz = z - z_ref
+    dz = z - reference_state(base, P)
+    ek = fr.kinetic_energy(z, zd, P)
     row = {"run_id": i, "seed": spec.seed, "tries": tries, "h": h, "c": c, "beta": beta,
-           "V0": float(fr.kinetic_energy(z, zd, P) + pot), "dz_norm": float(np.linalg.norm(z - np.r_[base.q0, base.theta0])),
-           "delta_of": float(math.sqrt(fr.kinetic_energy(z, zd, P) + pot)),
-           "r_of": float(math.sqrt(fr.kinetic_energy(z, zd, P) + 0.5 * dz @ _metric(z, P) @ dz)),
+           "V0": float(ek + pot), "dz_norm": float(np.linalg.norm(z - np.r_[base.q0, base.theta0])),
+           "delta_of": float(math.sqrt(ek + pot)), "r_of": float(math.sqrt(ek + 0.5 * dz @ _metric(z, P) @ dz)),
            "theta0": float(z[3]), "thetad0": float(zd[3]), "Y0": Y}
     row.update({f"q0_{j + 1}": float(z[j]) for j in range(3)})
     row.update({f"qd0_{j + 1}": float(zd[j]) for j in range(3)})

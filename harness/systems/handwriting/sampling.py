@@ -28,7 +28,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ...montecarlo import ray_boundary
+from ...montecarlo import draw_step, ray_boundary
 from .scenario import Scenario
 
 
@@ -79,15 +79,20 @@ def _reference_state(q_start: tuple, x_d: tuple, P, iters: int) -> tuple:
     return tuple(q)
 
 
-def set_measures(q, qd, q_ref, k, x_d, P) -> tuple[float, float]:
-    """(√E, √(½q̇ᵀHq̇ + ½ΔqᵀHΔq)): the smallest δ and r whose N_6(δ) ∩ N^8(r) hold (q, q̇)."""
+def set_energies(q, qd, q_ref, k, x_d, P) -> tuple[float, float]:
+    """(E, ½q̇ᵀHq̇ + ½ΔqᵀHΔq): E of eq (13) and the quantity of eq (11) at (q, q̇)."""
     from ...reference import handwriting as hw
 
     H = hw.inertia(q, P)
     dx = hw.tip(q, P)[:2] - np.asarray(x_d)
     dq = np.asarray(q) - q_ref
-    E = 0.5 * qd @ H @ qd + 0.5 * k * dx @ dx
-    return float(math.sqrt(E)), float(math.sqrt(0.5 * qd @ H @ qd + 0.5 * dq @ H @ dq))
+    return float(0.5 * qd @ H @ qd + 0.5 * k * dx @ dx), float(0.5 * qd @ H @ qd + 0.5 * dq @ H @ dq)
+
+
+def set_measures(q, qd, q_ref, k, x_d, P) -> tuple[float, float]:
+    """(√E, √(½q̇ᵀHq̇ + ½ΔqᵀHΔq)): the smallest δ and r whose N_6(δ) ∩ N^8(r) hold (q, q̇)."""
+    E, n8 = set_energies(q, qd, q_ref, k, x_d, P)
+    return math.sqrt(E), math.sqrt(n8)
 
 
 def _theorem_state(spec, rng, P, k, xd, max_tries):
@@ -130,7 +135,7 @@ def _theorem_state(spec, rng, P, k, xd, max_tries):
         v -= J * (J @ v) / (J @ J)                                                   # J_φ q̇ = 0
         ek = budget * rng.uniform() ** (2 / 3)                  # uniform in the 3-dim kinetic ellipsoid
         return q, v * math.sqrt(2 * ek / (v @ H @ v)), tries
-    raise ValueError(f"sample: no state in N_6({spec.delta}) ∩ N^8({spec.r}) after {max_tries} tries")
+    raise ValueError(f"no state in N_6({spec.delta}) ∩ N^8({spec.r}) after {max_tries} tries")
 
 
 def _euclidean_state(spec, rng, P, k, xd, max_tries):
@@ -154,7 +159,7 @@ def _euclidean_state(spec, rng, P, k, xd, max_tries):
         ek = rng.uniform() * budget
         H = hw.inertia(q, P)
         return q, v * math.sqrt(2 * ek / (v @ H @ v)), tries
-    raise ValueError(f"sample: no state in N_6({spec.delta}) ∩ N^8({spec.r}) after {max_tries} tries")
+    raise ValueError(f"no state in N_6({spec.delta}) ∩ N^8({spec.r}) after {max_tries} tries")
 
 
 SETS = {"theorem": _theorem_state, "euclidean": _euclidean_state}
@@ -162,8 +167,6 @@ SETS = {"theorem": _theorem_state, "euclidean": _euclidean_state}
 
 def sample(spec, i: int, max_tries: int = 100) -> dict:
     """Sample ``i`` of the study in its ``set`` on φ = 0: the same (seed, i) always gives the same row."""
-    from ...reference import handwriting as hw
-
     rng = np.random.default_rng([spec.seed, i])
     base = spec.base
     P = _plant(spec, rng)
@@ -171,20 +174,16 @@ def sample(spec, i: int, max_tries: int = 100) -> dict:
                if spec.model_mass_rel else np.array(base.controller.m))
     gk = 1 + rng.uniform(-spec.gain_rel, spec.gain_rel, 2) if spec.gain_rel else np.ones(2)
     k, c = base.controller.k * gk[0], base.controller.c * gk[1]
-    h = (float(np.exp(rng.uniform(np.log(spec.step_range[0]), np.log(spec.step_range[1]))))
-         if spec.step_range else base.step)
+    h = draw_step(spec, rng, base.step)
     xd = np.array(base.target())
     try:
         q, qd, tries = SETS[spec.set](spec, rng, P, k, xd, max_tries)
     except ValueError as exc:
-        raise ValueError(f"sample {i}: {str(exc).removeprefix('sample: ')}") from None
-    H = hw.inertia(q, P)
-    dx = hw.tip(q, P)[:2] - xd
-    q_ref = reference_state(base.q0, xd, P)
-    delta_of, r_of = set_measures(q, qd, q_ref, k, xd, P)
+        raise ValueError(f"sample {i}: {exc}") from None
+    E0, n8 = set_energies(q, qd, reference_state(base.q0, xd, P), k, xd, P)
     row = {"run_id": i, "seed": spec.seed, "tries": tries, "h": h, "k": k, "c": c,
-           "E0": float(0.5 * qd @ H @ qd + 0.5 * k * dx @ dx), "dq_norm": float(np.linalg.norm(q - np.asarray(base.q0))),
-           "delta_of": delta_of, "r_of": r_of}
+           "E0": E0, "dq_norm": float(np.linalg.norm(q - np.asarray(base.q0))),
+           "delta_of": math.sqrt(E0), "r_of": math.sqrt(n8)}
     row.update({f"q0_{j + 1}": float(q[j]) for j in range(4)})
     row.update({f"qd0_{j + 1}": float(qd[j]) for j in range(4)})
     row.update({f"plant_m{j + 1}": float(P.m[j]) for j in range(4)})
