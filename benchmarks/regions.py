@@ -24,6 +24,22 @@ from harness.region import load_region, run_region  # noqa: E402
 KEEP = ("region.json", "region.csv", "region_delta.png", "region_r.png")   # the HTML page stays in build/region
 
 
+def _row(s: dict, param: str, e: dict) -> str:
+    """One line of the summary table: the estimate, the failures at it and at the smallest
+    level that did not hold."""
+    frac = lambda lv: f"{lv['failures']}/{lv['n']}"
+    levels = [lv for lv in s["levels"] if lv["param"] == param]
+    at = [lv for lv in levels if lv["value"] == e["estimate"]]
+    failing = sorted((lv for lv in levels if not lv["passed"]), key=lambda lv: lv["value"])
+    gated = ", ".join(s["gated_checks"]) if isinstance(s["gated_checks"], list) else "all"
+    fixed = ", ".join(f"{k} = {v:g}" for k, v in e["fixed"].items())
+    est = f"≥ {e['estimate']:.4g}" if e["at_top_of_bracket"] else f"{e['estimate']:.4g} (+{e['resolution']:.2g})"
+    at_est = frac(at[0]) if at else "–"
+    first_fail = f"{frac(failing[0])} at {failing[0]['value']:.4g}" if failing else "–"
+    return (f"| {s['study']} | {gated} | {param}* at {fixed} | {est} | {at_est} | {first_fail} "
+            f"| {s['runs_per_level']}, ≤ {s['max_fail_prob']:g} |")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("studies", nargs="*", type=Path)
@@ -45,20 +61,8 @@ def main(argv=None) -> int:
         summary = json.loads((dest / "region.json").read_text())
         summary["wall_s_this_sitting"] = round(time.monotonic() - t0, 1)
         (dest / "region.json").write_text(json.dumps(summary, indent=2))
-    rows = []
-    for d in sorted(keep.glob("*/region.json")):
-        s = json.loads(d.read_text())
-        for param, e in s["estimates"].items():
-            fixed = ", ".join(f"{k} = {v:g}" for k, v in e["fixed"].items())
-            est = f"≥ {e['estimate']:.4g}" if e["at_top_of_bracket"] else f"{e['estimate']:.4g} (+{e['resolution']:.2g})"
-            levels = [lv for lv in s["levels"] if lv["param"] == param]
-            at = [lv for lv in levels if lv["value"] == e["estimate"]]
-            up = sorted((lv for lv in levels if not lv["passed"]), key=lambda lv: lv["value"])
-            frac = lambda lv: f"{lv['failures']}/{lv['n']}"
-            rows.append(f"| {s['study']} | {', '.join(s['gated_checks']) if isinstance(s['gated_checks'], list) else 'all'} "
-                        f"| {param}* at {fixed} | {est} | {frac(at[0]) if at else '–'} "
-                        f"| {(frac(up[0]) + ' at ' + format(up[0]['value'], '.4g')) if up else '–'} "
-                        f"| {s['runs_per_level']}, ≤ {s['max_fail_prob']:g} |")
+    rows = [_row(json.loads(d.read_text()), param, e)
+            for d in sorted(keep.glob("*/region.json")) for param, e in json.loads(d.read_text())["estimates"].items()]
     table = ("| study | gated checks | estimate | value [√J] | failures at the estimate | smallest failing level "
              "| runs per level, level |\n|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
     (keep / "summary.md").write_text(table)

@@ -16,6 +16,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .controller import Controller
+from .errors import BindingError
 from .fmu import FMU
 
 
@@ -72,7 +73,7 @@ def linearize(fmu: FMU, controller: Controller, x: np.ndarray, start_values: dic
     names = all_names if state_names is None else tuple(state_names)
     missing = [n for n in names if n not in all_names]
     if missing:
-        raise KeyError(f"FMU '{fmu.name}' has no continuous state named {', '.join(missing)}")
+        raise BindingError(f"FMU '{fmu.name}' has no continuous state named {', '.join(missing)}")
     pick = [all_names.index(n) for n in names]
     x_vr = [states[i].valueReference for i in pick]
     der_vr = [ders[i].valueReference for i in pick]

@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from .errors import ScenarioError
+from .mcreport import clopper_pearson_upper
 from .montecarlo import MonteCarloSpec, ResultStore, load_study, run_study
 
 __all__ = ["RegionSpec", "Level", "Search", "RegionResult", "load_region", "run_region", "clopper_pearson",
@@ -43,13 +44,6 @@ def clopper_pearson(failures: int, n: int, confidence: float = 0.95) -> tuple[fl
     lo = 0.0 if failures == 0 else float(beta.ppf(a / 2, failures, n - failures + 1))
     hi = 1.0 if failures == n else float(beta.ppf(1 - a / 2, failures + 1, n - failures))
     return lo, hi
-
-
-def upper_bound(failures: int, n: int, confidence: float = 0.95) -> float:
-    """One-sided upper confidence bound on a failure probability (exact binomial)."""
-    from .mcreport import clopper_pearson_upper
-
-    return clopper_pearson_upper(failures, n, confidence)
 
 
 @dataclass(frozen=True)
@@ -174,6 +168,8 @@ def _level_name(param: str, value: float) -> str:
 
 def _count(rspec: RegionSpec, folder: Path) -> tuple[int, int, dict]:
     """(runs, failures, failures per gated check) of one level's store."""
+    import pandas as pd
+
     store = ResultStore(folder / "results.sqlite")
     try:
         res = store.results()
@@ -182,15 +178,10 @@ def _count(rspec: RegionSpec, folder: Path) -> tuple[int, int, dict]:
     if res.empty:
         return 0, 0, {}
     gated = rspec.checks or tuple(c[:-5] for c in res.columns if c.endswith(".pass"))
-    gated = tuple(dict.fromkeys(("run",) + tuple(gated)))
-    fails = {c: int((~res[f"{c}.pass"].fillna(False).astype(bool)).sum()) for c in gated if f"{c}.pass" in res}
-    bad = None
-    for c in gated:
-        col = f"{c}.pass"
-        if col in res:
-            f = ~res[col].fillna(False).astype(bool)
-            bad = f if bad is None else (bad | f)
-    return len(res), int(bad.sum()) if bad is not None else 0, fails
+    failed = {c: ~res[f"{c}.pass"].fillna(False).astype(bool)
+              for c in dict.fromkeys(("run",) + tuple(gated)) if f"{c}.pass" in res}
+    any_failed = pd.concat(list(failed.values()), axis=1).any(axis=1) if failed else pd.Series(False, index=res.index)
+    return len(res), int(any_failed.sum()), {c: int(f.sum()) for c, f in failed.items()}
 
 
 def _test(rspec: RegionSpec, param: str, value: float, fixed: dict, folder: Path, fmu_dir, workers, scheduler,
@@ -200,7 +191,7 @@ def _test(rspec: RegionSpec, param: str, value: float, fixed: dict, folder: Path
     run_study(spec, fmu_dir, folder, workers=workers, scheduler=scheduler, overrides=overrides, stream=_Quiet(stream),
               write_html=False)
     n, f, per = _count(rspec, folder / spec.name)
-    up = upper_bound(f, n, rspec.confidence)
+    up = clopper_pearson_upper(f, n, rspec.confidence)
     lv = Level(param, value, n, f, up, clopper_pearson(f, n, rspec.confidence), bool(up <= rspec.max_fail_prob), per)
     stream.write(f"  {param} = {value:.6g}: {f}/{n} runs fail, failure probability ≤ {up:.3g} (95 %) "
                  f"→ {'holds' if lv.passed else 'does not hold'}\n")

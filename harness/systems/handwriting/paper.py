@@ -189,7 +189,7 @@ def step_study(runner: Runner, base: Scenario, out: Path, horizon: float = 1.0) 
     rho = {f"{h_ms:g}": spectral_radius(lin.sampled(h_ms * 1e-3)) for h_ms in STEPS_MS}
 
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
-    split = [r for r in rows if r.get("S_over_D_max") is not None and np.isfinite(r["S_over_D_max"])]
+    split = [r for r in rows if isinstance(r.get("S_over_D_max"), float) and np.isfinite(r["S_over_D_max"])]   # "inf" is text
     ax2.loglog([r["h_ms"] for r in split], [r["S_over_D_max"] for r in split], "o-",
                label="max S(t)/D(t): sampling work / dissipation")
     ax2.axhline(1.0, color="k", lw=0.8, ls=":", label="S = D: E no longer falls")
