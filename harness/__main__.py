@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from .build import INTEGRATORS
 
 ROOT = Path.cwd()
 
@@ -338,9 +339,10 @@ def main(argv: list[str] | None = None) -> int:
         sp = sub.add_parser(name, help=help_)
         sp.add_argument("--threshold", action="append", metavar="NAME=VALUE", help="override a check threshold")
         if name == "build":
-            sp.add_argument("--integrator", choices=("limex", "cvode"), default="limex",
-                            help="doStep's integrator: limex (default) or cvode (SUNDIALS, linked statically; "
-                                 "a cross-check build, needs libsundials-dev)")
+            sp.add_argument("--integrator", choices=INTEGRATORS, default="limex",
+                            help="doStep's integrator: limex (default), limex-dense (the same method with the "
+                                 "dense LU of every state, the default before issue 14) or cvode (SUNDIALS, "
+                                 "linked statically; a cross-check build, needs libsundials-dev)")
         if name == "verify":
             sp.add_argument("scenario", nargs="*", help="scenario files (default: scenarios/handwriting_eq5.toml)")
             sp.add_argument("--study", default="default", help="study name: the report goes to reports/<study>")

@@ -98,7 +98,42 @@ def _compile(cc: str, sources: list[Path], include: Path, out: Path, extra: tupl
         raise BuildError(f"C compilation failed ({' '.join(cmd)}):\n{proc.stderr[-4000:]}")
 
 
-INTEGRATORS = ("limex", "cvode")
+_HELPERS: dict = {}
+
+
+def runtime_helper(name: str):
+    """``harness/runtime/<name>`` (a C loop the master calls) as a loaded shared library.
+
+    Compiled with the C compiler on first use and cached by content under
+    ``$XDG_CACHE_HOME/manifold-bench`` (``~/.cache``), so every process after the first loads it.
+    """
+    import ctypes
+    import hashlib
+
+    if name in _HELPERS:
+        return _HELPERS[name]
+    src = RUNTIME / name
+    digest = hashlib.sha256(src.read_bytes()).hexdigest()[:16]
+    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "manifold-bench"
+    cache.mkdir(parents=True, exist_ok=True)
+    lib = cache / f"{src.stem}-{digest}.so"
+    if not lib.exists():
+        fd, tmp = tempfile.mkstemp(dir=cache, suffix=".so")
+        os.close(fd)
+        try:
+            proc = subprocess.run([find_compiler(), "-O2", "-shared", "-fPIC", str(src), "-o", tmp, "-lm"],
+                                  capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise BuildError(f"compiling {src} failed:\n{proc.stderr[-4000:]}")
+            os.replace(tmp, lib)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    _HELPERS[name] = ctypes.CDLL(str(lib))
+    return _HELPERS[name]
+
+
+INTEGRATORS = ("limex", "limex-dense", "cvode")
 
 
 def find_sundials() -> tuple[Path, Path]:
@@ -128,6 +163,8 @@ def _integrator_flags(integrator: str) -> tuple[tuple[str, ...], tuple[str, ...]
         raise BuildError(f"unknown integrator {integrator!r}; choose one of {', '.join(INTEGRATORS)}")
     if integrator == "limex":
         return (), ()
+    if integrator == "limex-dense":
+        return ("-DBENCH_DENSE_LU",), ()
     inc, lib = find_sundials()
     return (("-DBENCH_CVODE", f"-I{inc}"),
             (f"-L{lib}", "-Wl,-Bstatic", "-lsundials_cvode", "-lsundials_sunlinsoldense", "-lsundials_sunmatrixdense",
@@ -141,8 +178,11 @@ def build_model(mo_file: Path, out_dir: Path, frontend: ModelicaFrontend | None 
 
     ``extra_cflags`` are passed to the compiler (the reliability tests use them to build
     FMUs with injected faults, ``-DBENCH_FAULT_KIND=...``). ``integrator``: doStep's
-    integrator, ``"limex"`` (the default, extrapolated linearly implicit Euler) or ``"cvode"``
-    (SUNDIALS CVODE linked statically, a cross-check; needs :func:`find_sundials`).
+    integrator: ``"limex"`` (the default, extrapolated linearly implicit Euler factorising only
+    the dynamic block of the iteration matrix), ``"limex-dense"`` (the same method with the
+    dense factorisation of every state, the default before issue 14, kept to time both side by
+    side) or ``"cvode"`` (SUNDIALS CVODE linked statically, a cross-check; needs
+    :func:`find_sundials`).
 
     Raises
     ------

@@ -110,6 +110,7 @@ def generate_sources(em: ExplicitModel, token: str, out_dir: Path) -> list[str]:
     args = em.args
     lay = layout_of(em)
     jac_x = ca.densify(ca.jacobian(em.xdot, f.x))
+    dyn, quad = quadrature_split(em)
     jac_t = ca.densify(ca.jacobian(em.xdot, f.t))
     wz = ca.vertcat(em.xdot, em.z)
     dd = ca.densify(ca.jacobian(wz, ca.vertcat(f.x, f.u)))
@@ -117,6 +118,7 @@ def generate_sources(em: ExplicitModel, token: str, out_dir: Path) -> list[str]:
     funcs = [
         ca.Function(f"{name}_ode", args, [ca.densify(em.xdot)]),
         ca.Function(f"{name}_jac", args, [jac_x, jac_t]),
+        ca.Function(f"{name}_jt", args, [jac_t]),
         ca.Function(f"{name}_all", args, [ca.densify(em.xdot), ca.densify(em.z), ca.densify(cp)]),
         ca.Function(f"{name}_dd", args, [dd]),
     ]
@@ -152,6 +154,7 @@ def generate_sources(em: ExplicitModel, token: str, out_dir: Path) -> list[str]:
 #define N_Z {lay.n_z}
 #define N_CP {lay.n_cp}
 #define N_D {lay.n_d}
+#define N_XD {len(dyn)}
 #define OFF_P {lay.off_p}
 #define OFF_X {lay.off_x}
 #define OFF_DX {lay.off_dx}
@@ -169,16 +172,35 @@ def generate_sources(em: ExplicitModel, token: str, out_dir: Path) -> list[str]:
 #define DEFAULT_START_TIME {_c_double(exp.get('StartTime', 0.0))}
 #define MODEL_ODE {name}_ode
 #define MODEL_JAC {name}_jac
+#define MODEL_JT {name}_jt
 #define MODEL_ALL {name}_all
 #define MODEL_DD {name}_dd
 {f"#define MODEL_DISC {name}_disc" if lay.n_d else ""}
 static const double START_VALUES[{max(lay.n_vars, 1)}] = {arr([_c_double(v) for v in starts])};
 static const double STATE_NOMINALS[{max(lay.n_x, 1)}] = {arr([_c_double(v) for v in nominals])};
+/* states no derivative depends on (work integrals): the integrator solves for them by substitution */
+static const int XD_IDX[{max(len(dyn), 1)}] = {arr([str(i) for i in dyn])};
+static const int XQ_IDX[{max(len(quad), 1)}] = {arr([str(i) for i in quad])};
 static const char *const VAR_NAMES[{max(lay.n_vars, 1)}] = {arr([_c_string(n) for n in names])};
 #endif
 """
     (out_dir / "model_data.h").write_text(header)
     return ["model_gen.c", "model_gen.h", "model_data.h"]
+
+
+def quadrature_split(em: ExplicitModel) -> tuple[list[int], list[int]]:
+    """(dynamic, quadrature) state indices, 0-based.
+
+    A quadrature state is one that no derivative depends on (its column of ``df/dx`` is
+    structurally zero), such as the plants' work integrals ``W_in`` or ``qd2int``. The
+    iteration matrix ``I - h J`` is then block lower triangular and the integrator factorises
+    only its dynamic block.
+    """
+    f = em.flat
+    nx = f.x.numel()
+    sp = ca.jacobian(em.xdot, f.x).sparsity()
+    used = set(sp.get_triplet()[1])
+    return [j for j in range(nx) if j in used], [j for j in range(nx) if j not in used]
 
 
 def dependencies(em: ExplicitModel) -> tuple[list[list[int]], list[list[int]]]:

@@ -6,6 +6,9 @@
  * in h gives order K, and the difference of the two highest-order results is the local
  * error estimate that controls H. K = 4. Each stage solves with an LU factorisation of
  * (I - h J), so stiff modes (damped distal links, Baumgarte poles) do not limit H.
+ * Since issue 14 only the block of I - h J that belongs to the dynamic states is factorised
+ * (the work integrals are quadratures), and the Jacobian and the factorisations are kept
+ * across steps (see limex_step); -DBENCH_DENSE_LU builds the integrator as it was before.
  *
  * Built with -DBENCH_CVODE (harness.build, integrator="cvode"), doStep integrates with
  * SUNDIALS CVODE instead (BDF, dense Newton with the same generated Jacobian, restarted at
@@ -20,7 +23,6 @@
 #include "model_core.h"
 #include "model_gen.h"
 
-#define K_EXTRAP 4
 #define MAX_STEPS_PER_CALL 100000L
 
 static const double *P(const Core *m) { return m->v + OFF_P; }
@@ -47,7 +49,10 @@ void core_reset(Core *m) {
     m->mode = MODE_INSTANTIATED;
     m->rtol = DEFAULT_TOLERANCE;
     m->h_next = 0.0;
-    m->n_steps = m->n_rejected = m->n_f = m->n_jac = 0;
+#if !defined(BENCH_CVODE)
+    m->jac_valid = 0;
+#endif
+    m->n_steps = m->n_rejected = m->n_f = m->n_jac = m->n_jt = m->n_lu = m->n_sol = 0;
 #ifdef BENCH_FAULT_KIND
     m->fault_x0_set = 0;
 #endif
@@ -77,6 +82,15 @@ static int eval_jac(Core *m, double t, const double *x, double *J, double *ft) {
     m->res[0] = J; m->res[1] = ft;
     m->n_jac++;
     return MODEL_JAC(m->arg, m->res, m->iw, m->w, 0);
+}
+
+/* ft = df/dt alone (the time derivative is not kept with a reused Jacobian: it changes with t
+ * even where df/dx does not, e.g. under a prescribed input) */
+static int eval_jt(Core *m, double t, const double *x, double *ft) {
+    m->arg[0] = &t; m->arg[1] = x; m->arg[2] = U(m); m->arg[3] = P(m); m->arg[4] = DS(m);
+    m->res[0] = ft;
+    m->n_jt++;
+    return MODEL_JT(m->arg, m->res, m->iw, m->w, 0);
 }
 
 CoreStatus core_update(Core *m) {
@@ -137,29 +151,97 @@ CoreStatus core_get(Core *m, const unsigned int vr[], size_t n, double value[]) 
     return CORE_OK;
 }
 
+#ifndef BENCH_CVODE
+/* The iteration matrix I - h J. The states no derivative depends on (the quadratures, XQ_IDX
+ * of model_data.h) have zero columns in J, so I - h J = [[I - h A, 0], [-h B, I]] with A the
+ * dynamic block J[XD, XD] and B = J[XQ, XD]: only I - h A is factorised, and a solve is
+ * d_D = (I - h A)^-1 r_D followed by d_Q = r_Q + h B d_D, the same solution as the dense
+ * factorisation's. Built with -DBENCH_DENSE_LU (integrator "limex-dense"), every state is
+ * treated as dynamic: the dense N_X x N_X factorisation of the integrator before issue 14. */
+#ifdef BENCH_DENSE_LU
+#define DIDX(i) (i)
+#define QIDX(i) (i)
+#else
+#define DIDX(i) XD_IDX[i]
+#define QIDX(i) XQ_IDX[i]
+#endif
+#define LU_DIM ND
+
+static int iter_factor(Core *m, const double *J, double h, IterMatrix *it) {
+    int i, j;
+    for (j = 0; j < ND; j++) {
+        for (i = 0; i < ND; i++) it->W[i + j * ND] = -h * J[DIDX(i) + DIDX(j) * N_X];
+        for (i = 0; i < NQ; i++) it->hB[i + j * NQ] = h * J[QIDX(i) + DIDX(j) * N_X];
+    }
+    for (i = 0; i < ND; i++) it->W[i + i * ND] += 1.0;
+    it->h = h;
+    m->n_lu++;
+    return bench_lu_factor(it->W, it->piv, ND);
+}
+
+/* r := (I - h J)^-1 r */
+static void iter_solve(Core *m, const IterMatrix *it, double *r) {
+#ifdef BENCH_DENSE_LU
+    bench_lu_solve(it->W, it->piv, N_X, r);
+#else
+    double d[ND > 0 ? ND : 1];
+    int i, j;
+    for (i = 0; i < ND; i++) d[i] = r[DIDX(i)];
+    bench_lu_solve(it->W, it->piv, ND, d);
+    for (j = 0; j < ND; j++) {
+        r[DIDX(j)] = d[j];
+        for (i = 0; i < NQ; i++) r[QIDX(i)] += it->hB[i + j * NQ] * d[j];
+    }
+#endif
+    m->n_sol++;
+}
+
+/* Jacobian reuse. Linearly implicit Euler has an asymptotic expansion in h whatever matrix
+ * stands for J in I - h J (it is a W-method; Deuflhard, Hairer and Zugck 1987), so the
+ * extrapolated result keeps its order with a Jacobian from an earlier step and the error
+ * estimate stays valid. The Jacobian df/dx is therefore kept for JAC_MAX_AGE steps, and the four
+ * factorisations as long as the step size does not change (integrate() takes equal substeps
+ * of the communication step, so it rarely does); df/dt is evaluated at every step. A step rejected with an old Jacobian is
+ * retried with a new one. The integrator before issue 14 (-DBENCH_DENSE_LU, "limex-dense")
+ * evaluates and factorises at every step. */
+#ifdef BENCH_DENSE_LU
+#define JAC_MAX_AGE 1
+#else
+#define JAC_MAX_AGE 20
+#endif
+
 /* One extrapolated step of size H from (t, y). Returns 0 on success, -1 when a stage
  * failed (singular matrix, non-finite values); *err is the scaled error norm. */
 static int limex_step(Core *m, double t, const double *y, double H, double *ynew, double *err) {
-    double J[N_X * N_X > 0 ? N_X * N_X : 1], ft[N_X > 0 ? N_X : 1], f0[N_X > 0 ? N_X : 1];
-    double W[N_X * N_X > 0 ? N_X * N_X : 1], T[K_EXTRAP][K_EXTRAP][N_X > 0 ? N_X : 1];
+    double f0[N_X > 0 ? N_X : 1], T[K_EXTRAP][K_EXTRAP][N_X > 0 ? N_X : 1];
     double yy[N_X > 0 ? N_X : 1], rhs[N_X > 0 ? N_X : 1];
-    int piv[N_X > 0 ? N_X : 1];
-    int i, j, l, s, n = N_X;
+    const double *ft = m->jac_t;
+    int i, j, l, s, n = N_X, fresh = !m->jac_valid || m->jac_age >= JAC_MAX_AGE;
     double sum = 0.0;
 
-    if (eval_f(m, t, y, f0) || eval_jac(m, t, y, J, ft)) return -1;
+    if (eval_f(m, t, y, f0)) return -1;
+    if (fresh) {
+        m->jac_valid = 0;
+        if (eval_jac(m, t, y, m->jac, m->jac_t)) return -1;
+        m->jac_valid = 1;
+        m->jac_age = 0;
+    } else if (eval_jt(m, t, y, m->jac_t)) return -1;
+    m->jac_age++;
     for (j = 0; j < K_EXTRAP; j++) {
         int nj = j + 1;                       /* harmonic sequence 1, 2, 3, 4 */
         double h = H / nj;
-        for (i = 0; i < n * n; i++) W[i] = -h * J[i];
-        for (i = 0; i < n; i++) W[i + i * n] += 1.0;
-        if (bench_lu_factor(W, piv, n)) return -1;
+        IterMatrix *it = &m->iter[j];
+        if ((fresh || fabs(it->h - h) > 1e-9 * h) && iter_factor(m, m->jac, h, it)) {
+            it->h = 0.0;
+            m->jac_valid = 0;
+            return -1;
+        }
         memcpy(yy, y, sizeof(double) * n);
         for (s = 0; s < nj; s++) {
             if (s == 0) memcpy(rhs, f0, sizeof(double) * n);
             else if (eval_f(m, t + s * h, yy, rhs)) return -1;
             for (i = 0; i < n; i++) rhs[i] = h * rhs[i] + h * h * ft[i];
-            bench_lu_solve(W, piv, n, rhs);
+            iter_solve(m, it, rhs);
             for (i = 0; i < n; i++) yy[i] += rhs[i];
         }
         memcpy(T[j][0], yy, sizeof(double) * n);
@@ -181,6 +263,8 @@ static int limex_step(Core *m, double t, const double *y, double H, double *ynew
     *err = n ? sqrt(sum / n) : 0.0;
     return 0;
 }
+
+#endif /* !BENCH_CVODE */
 
 #ifdef BENCH_FAULT_KIND
 /* Fault injection for the bench's own reliability tests (never compiled into a normal
@@ -295,8 +379,15 @@ static CoreStatus integrate(Core *m, double t0, double tend) {
     long steps = 0;
     h = m->h_next > 0 ? fmin(m->h_next, H) : fmin(H, 1e-4);
     while (tend - t > 1e-13 * fmax(1.0, fabs(tend))) {
+#ifdef BENCH_DENSE_LU
         double hs = fmin(h, tend - t), fac;
         int last = (hs >= tend - t);
+#else
+        /* equal substeps of what is left of the communication step, none longer than h */
+        double nsub = ceil((tend - t) / h * (1.0 - 1e-12)), fac;
+        double hs = (tend - t) / nsub;
+        int last = (nsub <= 1.0);
+#endif
         int bad = limex_step(m, t, x, hs, ynew, &err);
         if (++steps > MAX_STEPS_PER_CALL) {
             core_log(m, CORE_ERROR, "logStatusError",
@@ -305,6 +396,7 @@ static CoreStatus integrate(Core *m, double t0, double tend) {
         }
         if (bad || err > 1.0) {
             m->n_rejected++;
+            if (m->jac_age > 1) m->jac_valid = 0;   /* retry with a Jacobian of this step */
             h = hs * (bad ? 0.25 : fmax(0.2, 0.9 * pow(err, -1.0 / K_EXTRAP)));
             if (h < 1e-14 * fmax(1.0, fabs(t))) {
                 core_log(m, CORE_ERROR, "logStatusError",

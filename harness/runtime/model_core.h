@@ -18,6 +18,25 @@ typedef enum {
     MODE_TERMINATED, MODE_ERROR
 } CoreMode;
 
+/* The iteration matrix I - h J of the embedded integrator, factorised (see model_core.c). The
+ * states no derivative depends on (the quadratures, XQ_IDX of model_data.h) make it block
+ * lower triangular; only the block of the dynamic states is factorised. With -DBENCH_DENSE_LU
+ * (integrator "limex-dense") every state counts as dynamic. */
+#ifdef BENCH_DENSE_LU
+#define ND N_X
+#define NQ 0
+#else
+#define ND N_XD
+#define NQ (N_X - N_XD)
+#endif
+#define K_EXTRAP 4
+typedef struct {
+    double h;                              /* the step size it was factorised for */
+    double W[ND * ND > 0 ? ND * ND : 1];   /* LU factors of I - h A, A = J[XD, XD] */
+    int piv[ND > 0 ? ND : 1];
+    double hB[NQ * ND > 0 ? NQ * ND : 1];  /* h B, B = J[XQ, XD], column-major NQ x ND */
+} IterMatrix;
+
 typedef void (*CoreLogger)(void *env, int status, const char *category, const char *message);
 
 typedef struct {
@@ -28,7 +47,13 @@ typedef struct {
     CoreMode mode;
     double rtol;               /* relative tolerance of the embedded integrator */
     double h_next;             /* step size proposed for the next integrator step */
-    long n_steps, n_rejected, n_f, n_jac;
+    long n_steps, n_rejected, n_f, n_jac, n_jt, n_lu, n_sol;   /* integrator counters (profiling) */
+#if !defined(BENCH_CVODE)
+    /* Jacobian and iteration matrices kept across steps (see limex_step) */
+    double jac[N_X * N_X > 0 ? N_X * N_X : 1], jac_t[N_X > 0 ? N_X : 1];
+    int jac_valid, jac_age;
+    IterMatrix iter[K_EXTRAP];
+#endif
 #ifdef BENCH_FAULT_KIND
     double fault_x0;           /* first state at the first doStep (fault-injection builds only) */
     int fault_x0_set;
