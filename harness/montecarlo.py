@@ -213,6 +213,27 @@ def batchable(spec: MonteCarloSpec) -> bool:
     return spec.batch_size > 1 and sys_.batch is not None and bool(sys_.batchable(spec))
 
 
+def run_ids(runner, spec: MonteCarloSpec, ids: list[int], overrides: dict | None = None) -> list[tuple]:
+    """Sample, simulate and check the runs ``ids`` (in the worker: tasks carry ids, not rows).
+
+    Returns ``(sample row or None, result row)`` per id, in order; a sample the system's
+    sampler refuses (``ValueError``) is a failed result without a sample.
+    """
+    out: list = [None] * len(ids)
+    rows, where = [], []
+    for k, i in enumerate(ids):
+        try:
+            row = sample(spec, i)
+        except ValueError as exc:
+            out[k] = (None, _failed_row({"run_id": i}, f"sampling failed: {exc}", checks_of(spec)))
+            continue
+        rows.append(row)
+        where.append(k)
+    for k, row, res in zip(where, rows, run_chunk(runner, spec, rows, overrides) if rows else []):
+        out[k] = (row, res)
+    return out
+
+
 def run_chunk(runner, spec: MonteCarloSpec, rows: list[dict], overrides: dict | None = None) -> list[dict]:
     """Several samples: in lockstep when the law allows it, else one after the other."""
     if len(rows) == 1 or not batchable(spec):
@@ -286,9 +307,10 @@ def _store_error(path: Path, exc: Exception, what: str) -> Exception:
 
 
 class ResultStore:
-    """Results written run by run; a study started again skips the finished runs.
+    """Results of finished runs; a study started again skips them.
 
-    Every write is its own transaction, so the file stays consistent when a write fails
+    Every write is a transaction (:meth:`add_many` writes a batch of runs in one), so the
+    file stays consistent when a write fails
     (full disk, read-only folder): :class:`~harness.errors.StorageError` names the file,
     and the runs already stored are kept for the next start.
     """
@@ -323,6 +345,27 @@ class ResultStore:
     def done(self) -> set[int]:
         return {r[0] for r in self.db.execute("SELECT run_id FROM results")}
 
+    def add_many(self, pairs: list[tuple]) -> None:
+        """``(sample or None, result)`` pairs in one transaction: all of them or none."""
+        try:
+            self.db.execute("BEGIN")
+            try:
+                self.db.executemany("INSERT OR IGNORE INTO samples VALUES (?, ?)",
+                                    [(smp["run_id"], json.dumps(smp)) for smp, _ in pairs if smp is not None])
+                self.db.executemany("INSERT OR REPLACE INTO results VALUES (?, ?, ?)",
+                                    [(res["run_id"], int(bool(res.get("passed"))), json.dumps(res))
+                                     for _, res in pairs])
+                self.db.execute("COMMIT")
+            except BaseException:
+                if self.db.in_transaction:        # a failed COMMIT (full disk) may have rolled back already
+                    try:
+                        self.db.execute("ROLLBACK")
+                    except sqlite3.Error:
+                        pass
+                raise
+        except (sqlite3.Error, OSError) as exc:
+            raise _store_error(self.path, exc, "write to") from None
+
     def add_sample(self, row: dict) -> None:
         self._write("INSERT OR IGNORE INTO samples VALUES (?, ?)", (row["run_id"], json.dumps(row)))
 
@@ -352,6 +395,29 @@ class ResultStore:
 
     def close(self):
         self.db.close()
+
+
+class BatchWriter:
+    """Results reach the store in batches: one transaction per ``max_rows`` runs or per
+    ``max_age_s`` seconds, whichever comes first (a transaction with ``synchronous=FULL``
+    costs a disk flush, which is most of a short run's cost when paid per run). A study
+    stopped between two writes loses at most that batch, which the next start runs again."""
+
+    def __init__(self, store: "ResultStore", max_rows: int = 256, max_age_s: float = 0.25):
+        self.store, self.max_rows, self.max_age_s = store, max_rows, max_age_s
+        self.rows: list[tuple] = []
+        self.t = time.monotonic()
+
+    def add(self, smp: dict | None, res: dict) -> None:
+        self.rows.append((smp, res))
+        if len(self.rows) >= self.max_rows or time.monotonic() - self.t >= self.max_age_s:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.rows:
+            rows, self.rows = self.rows, []
+            self.store.add_many(rows)
+        self.t = time.monotonic()
 
 
 # --------------------------------------------------------------------------------------
@@ -399,31 +465,40 @@ class Progress:
 # --------------------------------------------------------------------------------------
 # execution
 # --------------------------------------------------------------------------------------
-def _chunks(spec: MonteCarloSpec, rows: list[dict]) -> list[list[dict]]:
+def _chunks(spec: MonteCarloSpec, ids: list[int]) -> list[list[int]]:
     size = spec.batch_size if batchable(spec) else 1
-    return [rows[i:i + size] for i in range(0, len(rows), size)]
+    return [ids[i:i + size] for i in range(0, len(ids), size)]
 
 
-def _call_chunk(box, spec, chunk, overrides) -> list[dict]:
+def _sample_or_none(spec: MonteCarloSpec, i: int) -> dict | None:
+    """The sample of a run that crashed its worker, drawn again in the master for the store."""
+    try:
+        return sample(spec, i)
+    except ValueError:
+        return None
+
+
+def _call_chunk(box, spec, ids, overrides) -> list[tuple]:
     """A chunk in the sandbox; if it crashes or hangs, each run again alone, so that only
     the faulty runs fail (with their own reason)."""
-    out = box.call(run_chunk, (spec, chunk, overrides), spec.timeout_s * len(chunk))
+    out = box.call(run_ids, (spec, ids, overrides), spec.timeout_s * len(ids))
     if out.ok:
         return out.value
-    if len(chunk) == 1:
-        return [_failed_row(chunk[0], out.reason, checks_of(spec))]
+    if len(ids) == 1:
+        return [(_sample_or_none(spec, ids[0]), _failed_row({"run_id": ids[0]}, out.reason, checks_of(spec)))]
     results = []
-    for row in chunk:
-        one = box.call(run_sample, (spec, row, overrides), spec.timeout_s)
-        results.append(one.value if one.ok else _failed_row(row, one.reason, checks_of(spec)))
+    for i in ids:
+        one = box.call(run_ids, (spec, [i], overrides), spec.timeout_s)
+        results.extend(one.value if one.ok else
+                       [(_sample_or_none(spec, i), _failed_row({"run_id": i}, one.reason, checks_of(spec)))])
     return results
 
 
-def _run_local(spec, rows, fmu_dir, workers, overrides, on_result):
+def _run_local(spec, ids, fmu_dir, workers, overrides, on_result):
     from .sandbox import Sandbox
 
     todo: _queue.Queue = _queue.Queue()
-    for chunk in _chunks(spec, rows):
+    for chunk in _chunks(spec, ids):
         todo.put(chunk)
     results: _queue.Queue = _queue.Queue()
     stop = threading.Event()
@@ -445,8 +520,8 @@ def _run_local(spec, rows, fmu_dir, workers, overrides, on_result):
     for t in threads:
         t.start()
     try:
-        for _ in range(len(rows)):
-            on_result(results.get())
+        for _ in range(len(ids)):
+            on_result(*results.get())
     finally:
         stop.set()
         for t in threads:
@@ -459,8 +534,9 @@ _WORKER_SANDBOX = {}
 def _dask_task(system_paths, payload):
     """Runs on a Dask worker: one sandbox per worker process, reused between tasks.
 
-    The task arrives as a pickle of (spec, chunk, fmu_dir, overrides) beside the paths of
-    the systems loaded by path, which the worker imports before it unpickles the spec.
+    The task arrives as a pickle of (spec, run ids, fmu_dir, overrides) beside the paths of
+    the systems loaded by path, which the worker imports before it unpickles the spec; the
+    worker draws the samples itself from the study's seed and the ids.
     """
     import pickle
 
@@ -468,19 +544,23 @@ def _dask_task(system_paths, payload):
     from .sandbox import Sandbox
 
     systems.preload(system_paths)
-    spec, chunk, fmu_dir, overrides = pickle.loads(payload)
+    spec, ids, fmu_dir, overrides = pickle.loads(payload)
     box = _WORKER_SANDBOX.get((fmu_dir, spec.box))
     if box is None:
         box = _WORKER_SANDBOX[(fmu_dir, spec.box)] = Sandbox(fmu_dir, box=spec.box)
-    return _call_chunk(box, spec, chunk, overrides)
+    return _call_chunk(box, spec, ids, overrides)
 
 
 #: how long a Dask study waits for a cluster that has no worker at all before it stops [s]
 NO_WORKER_TIMEOUT_S = 300.0
 
 
-def _run_dask(spec, rows, fmu_dir, scheduler, overrides, on_result, no_worker_timeout_s=NO_WORKER_TIMEOUT_S):
-    """Runs on a Dask cluster, a task per chunk.
+def _run_dask(spec, ids, fmu_dir, scheduler, overrides, on_result, no_worker_timeout_s=NO_WORKER_TIMEOUT_S):
+    """Runs on a Dask cluster, a task per chunk of run ids.
+
+    Tasks carry the study and the ids; the workers sample, simulate and check. At most
+    ``_INFLIGHT_PER_THREAD`` tasks per worker thread are on the cluster at a time, so the
+    scheduler's and the master's memory do not grow with the study's size.
 
     A worker lost mid-task (killed, out of memory) is Dask's to handle: the scheduler
     gives the task to another worker. A task that was running on workers that died
@@ -501,17 +581,28 @@ def _run_dask(spec, rows, fmu_dir, scheduler, overrides, on_result, no_worker_ti
     paths = systems.loaded_paths()
     with Client(scheduler, timeout="30s") as client:
         def submit(chunk, attempt):
-            key = f"{spec.name}-{spec.seed}-{chunk[0]['run_id']}-{attempt}-{time.time_ns()}"
+            key = f"{spec.name}-{spec.seed}-{chunk[0]}-{attempt}-{time.time_ns()}"
             return client.submit(_dask_task, paths, pickle.dumps((spec, chunk, str(fmu_dir), overrides)),
                                  pure=False, key=key)
 
-        futures = {submit(chunk, 0): (chunk, 0) for chunk in _chunks(spec, rows)}
-        retry: list[dict] = []
+        def window() -> int:
+            threads = sum(w.get("nthreads", 1) for w in client.scheduler_info().get("workers", {}).values())
+            return max(4, _INFLIGHT_PER_THREAD * threads)
+
+        pending = _chunks(spec, ids)[::-1]
+        futures: dict = {}
+        retry: list[int] = []
         no_workers_since = None
-        while futures or retry:
-            if not futures:
-                row = retry.pop(0)
-                futures[submit([row], 1)] = ([row], 1)
+        limit, limit_t = window(), time.monotonic()
+        while futures or retry or pending:
+            if time.monotonic() - limit_t > 10.0:
+                limit, limit_t = window(), time.monotonic()
+            while pending and len(futures) < limit:
+                chunk = pending.pop()
+                futures[submit(chunk, 0)] = (chunk, 0)
+            if not futures and not pending:
+                i = retry.pop(0)
+                futures[submit([i], 1)] = ([i], 1)
             try:
                 done, _ = wait(list(futures), timeout=5.0, return_when="FIRST_COMPLETED")
             except TimeoutError:
@@ -522,8 +613,9 @@ def _run_dask(spec, rows, fmu_dir, scheduler, overrides, on_result, no_worker_ti
                 elif no_workers_since is None:
                     no_workers_since = time.monotonic()
                 elif time.monotonic() - no_workers_since > no_worker_timeout_s:
+                    left = len(futures) + len(pending) + len(retry)
                     raise StudyError(f"the Dask cluster at {scheduler} has had no worker for "
-                                     f"{no_worker_timeout_s:g} s with {len(futures)} task(s) left; the finished "
+                                     f"{no_worker_timeout_s:g} s with {left} task(s) left; the finished "
                                      f"runs are stored: start workers and run the same command again")
                 continue
             for fut in done:
@@ -535,11 +627,17 @@ def _run_dask(spec, rows, fmu_dir, scheduler, overrides, on_result, no_worker_ti
                     if attempt == 0:
                         retry.extend(chunk)           # once more at the end, each run alone
                         continue
-                    results = [_failed_row(row, f"the run failed on the Dask cluster twice, each time after Dask's "
-                                                f"own retries (does it take its worker down?): {err}",
-                                           checks_of(spec)) for row in chunk]
-                for res in results:
-                    on_result(res)
+                    results = [(_sample_or_none(spec, i),
+                                _failed_row({"run_id": i}, f"the run failed on the Dask cluster twice, each time "
+                                                           f"after Dask's own retries (does it take its worker "
+                                                           f"down?): {err}", checks_of(spec))) for i in chunk]
+                for smp, res in results:
+                    on_result(smp, res)
+                fut.release()
+
+
+#: tasks on a Dask cluster per worker thread at a time (enough to keep every worker busy)
+_INFLIGHT_PER_THREAD = 3
 
 
 @dataclass(frozen=True)
@@ -595,28 +693,22 @@ def _run_locked(spec, folder, fmu_dir, workers, scheduler, overrides, stream) ->
                          sort_keys=True, default=str) + json.dumps(asdict(spec.base), sort_keys=True, default=str)
         store.check_meta("spec", key)
         done = store.done()
-        rows = []
-        for i in range(spec.runs):
-            if i in done:
-                continue
-            try:
-                row = sample(spec, i)
-            except ValueError as exc:
-                store.add_result(_failed_row({"run_id": i}, f"sampling failed: {exc}", checks_of(spec)))
-                continue
-            store.add_sample(row)
-            rows.append(row)
+        ids = [i for i in range(spec.runs) if i not in done]
         progress = Progress(spec.runs, len(done), stream)
+        writer = BatchWriter(store)
 
-        def on_result(res: dict):
-            store.add_result(res)
+        def on_result(smp: dict | None, res: dict):
+            writer.add(smp, res)
             progress.update(bool(res.get("passed")))
 
-        if rows:
-            if scheduler:
-                _run_dask(spec, rows, fmu_dir, scheduler, overrides, on_result)
-            else:
-                _run_local(spec, rows, fmu_dir, workers or os.cpu_count() or 1, overrides, on_result)
+        try:
+            if ids:
+                if scheduler:
+                    _run_dask(spec, ids, fmu_dir, scheduler, overrides, on_result)
+                else:
+                    _run_local(spec, ids, fmu_dir, workers or os.cpu_count() or 1, overrides, on_result)
+        finally:
+            writer.flush()
         n, nf = store.counts()
     finally:
         store.close()

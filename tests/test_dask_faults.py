@@ -116,8 +116,8 @@ def test_cluster_without_workers_stops_the_study_instead_of_waiting_for_ever(fmu
             t0 = time.monotonic()
             while c.scheduler_info()["workers"] and time.monotonic() - t0 < 60:
                 time.sleep(0.2)
-        rows = [sample(sp, i) for i in range(sp.runs)]
         got = []
         with pytest.raises(StudyError, match=r"no worker for 3 s with 4 task\(s\) left"):
-            _run_dask(sp, rows, fmu_dir, addr, None, got.append, no_worker_timeout_s=3.0)
+            _run_dask(sp, list(range(sp.runs)), fmu_dir, addr, None, lambda smp, res: got.append(res),
+                      no_worker_timeout_s=3.0)
         assert got == []
