@@ -20,35 +20,11 @@ from .errors import FMUError
 from .fmu import Instance
 
 
-_HELPER = None
-
-
 def _helper():
     """The compiled lockstep loop (built with the C compiler on first use, then cached)."""
-    global _HELPER
-    if _HELPER is not None:
-        return _HELPER
-    import ctypes
-    import hashlib
-    import os
-    import subprocess
-    import tempfile
-    from pathlib import Path
+    from .build import runtime_helper
 
-    from .build import RUNTIME, find_compiler
-
-    src = RUNTIME / "batch_helper.c"
-    digest = hashlib.sha256(src.read_bytes()).hexdigest()[:16]
-    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "manifold-bench"
-    cache.mkdir(parents=True, exist_ok=True)
-    lib = cache / f"batch_helper-{digest}.so"
-    if not lib.exists():
-        fd, tmp = tempfile.mkstemp(dir=cache, suffix=".so")
-        os.close(fd)
-        subprocess.run([find_compiler(), "-O2", "-shared", "-fPIC", str(src), "-o", tmp], check=True)
-        os.replace(tmp, lib)
-    _HELPER = ctypes.CDLL(str(lib))
-    return _HELPER
+    return runtime_helper("batch_helper.c")
 
 
 class _Lockstep:

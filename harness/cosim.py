@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import compiled
 from .controller import Controller
 from .errors import BindingError, FMUError
 from .fmu import FMU, Instance
@@ -245,57 +246,62 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
             set_u, step = me_stepper.set_inputs, me_stepper.step
         else:
             set_u, step = instance.setter(binding.write_vrs), instance.stepper()
-        y = get_y()
-        reason = measured_problem(y, t_of(0))
-        u = None if reason else np.asarray(controller(t_of(0), y), dtype=float)
-        pending = u
-        for k in range(n + 1):
-            t = t_of(k)
-            if reason:
-                status = "failed"
-                break
-            if not np.all(np.isfinite(u)):
-                status, reason = "failed", f"controller returned a non-finite input at t = {t:.6g} s"
-                break
-            if not jacobi:
-                set_u(u)                      # held over [t, t + h); outputs at t now see u(t)
-            if get_trk is not None:           # every step, where the recorder would read them
-                Tt[k_trk], D[k_trk] = t, get_trk()
-                k_trk += 1
-            if k % record_every == 0 or k == n:
-                if k_rec == nrec:
-                    break
-                vals = get_rec()              # jacobi: sampled before the exchange, as libcosim observes
-                T[k_rec], Y[k_rec], Ui[k_rec], S[k_rec] = t, vals, u, controller.signals()
-                k_rec += 1
-                problem = sample_problem(binding, vals, bound_idx, t)
-                if problem:
-                    status, reason = "failed", problem
-                    break
-            if k == n:
-                break
-            if jacobi:
-                set_u(u)
-            step(t, h_step)
-            t_next = t_of(k + 1)
-            if jacobi and fmu_ctl:
-                u = np.asarray(controller.jacobi_step(t, h_step), dtype=float)   # still with y_k
-                y = get_y()
-                reason = measured_problem(y, t_next)
-                controller.set_measurements(y)
-                continue
+        if compiled.applies(instance, controller, master):      # the whole run in C (issue 14)
+            k_rec, k_trk, status, reason = compiled.run_compiled(
+                instance, controller, binding, n=n, h=h, start_time=start_time, record_every=record_every,
+                bound_idx=bound_idx, T=T, Y=Y, Ui=Ui, S=S, Tt=Tt, D=D)
+        else:
             y = get_y()
-            controller.observe(t_next, y, h_step)
-            reason = measured_problem(y, t_next)
-            if reason:
-                continue
-            out = np.asarray(controller(t_next, y), dtype=float)
-            if jacobi:                        # a Python law's output arrives one step later
-                u, pending = pending, out
-            else:
-                u = out
-        if reason and status == "ok":
-            status = "failed"
+            reason = measured_problem(y, t_of(0))
+            u = None if reason else np.asarray(controller(t_of(0), y), dtype=float)
+            pending = u
+            for k in range(n + 1):
+                t = t_of(k)
+                if reason:
+                    status = "failed"
+                    break
+                if not np.all(np.isfinite(u)):
+                    status, reason = "failed", f"controller returned a non-finite input at t = {t:.6g} s"
+                    break
+                if not jacobi:
+                    set_u(u)                      # held over [t, t + h); outputs at t now see u(t)
+                if get_trk is not None:           # every step, where the recorder would read them
+                    Tt[k_trk], D[k_trk] = t, get_trk()
+                    k_trk += 1
+                if k % record_every == 0 or k == n:
+                    if k_rec == nrec:
+                        break
+                    vals = get_rec()              # jacobi: sampled before the exchange, as libcosim observes
+                    T[k_rec], Y[k_rec], Ui[k_rec], S[k_rec] = t, vals, u, controller.signals()
+                    k_rec += 1
+                    problem = sample_problem(binding, vals, bound_idx, t)
+                    if problem:
+                        status, reason = "failed", problem
+                        break
+                if k == n:
+                    break
+                if jacobi:
+                    set_u(u)
+                step(t, h_step)
+                t_next = t_of(k + 1)
+                if jacobi and fmu_ctl:
+                    u = np.asarray(controller.jacobi_step(t, h_step), dtype=float)   # still with y_k
+                    y = get_y()
+                    reason = measured_problem(y, t_next)
+                    controller.set_measurements(y)
+                    continue
+                y = get_y()
+                controller.observe(t_next, y, h_step)
+                reason = measured_problem(y, t_next)
+                if reason:
+                    continue
+                out = np.asarray(controller(t_next, y), dtype=float)
+                if jacobi:                        # a Python law's output arrives one step later
+                    u, pending = pending, out
+                else:
+                    u = out
+            if reason and status == "ok":
+                status = "failed"
     except FMUError as exc:
         status, reason = "failed", f"FMU error: {exc}"
     except Exception as exc:  # a controller that raises ends its own run, not the study
