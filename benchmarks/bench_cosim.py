@@ -63,6 +63,41 @@ def limit(fmu_path: Path, inputs: np.ndarray, h: float, tol: float, u_vrs) -> fl
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def build_integrators(out: Path) -> dict[str, Path]:
+    """The plant built with today's default integrator and with the one before issue 14."""
+    from harness.build import build_model
+
+    paths = {}
+    for integ in ("limex", "limex-dense"):
+        build_model(ROOT / "models" / "HandwritingRobot.mo", out / integ, fmi_versions=(2,), integrator=integ)
+        paths[integ] = out / integ / "fmi2" / "HandwritingRobot.fmu"
+    return paths
+
+
+def profile(fmu_path: Path, integrator: str, inputs: np.ndarray, h: float, tol: float, u_vrs) -> dict:
+    """Where a doStep's time goes (benchmarks/profile_dostep.c compiled against the FMU's sources)."""
+    tmp = Path(tempfile.mkdtemp(prefix="bench-prof-"))
+    try:
+        with zipfile.ZipFile(fmu_path) as zf:
+            zf.extractall(tmp)
+        src = tmp / "sources"
+        exe = tmp / "profile_dostep"
+        flags = ["-DBENCH_DENSE_LU"] if integrator == "limex-dense" else []
+        subprocess.run(["gcc", "-O2", "-std=c99", "-D_POSIX_C_SOURCE=200809L", *flags, f"-I{src}",
+                        str(ROOT / "benchmarks" / "profile_dostep.c"), str(src / "model_gen.c"), str(src / "linalg.c"),
+                        "-lm", "-o", str(exe)], check=True)
+        (tmp / "u.bin").write_bytes(np.ascontiguousarray(inputs, dtype=np.float64).tobytes())
+        out = subprocess.run([str(exe), str(tmp / "u.bin"), str(len(inputs)), repr(h), repr(tol), str(len(u_vrs)),
+                              *map(str, u_vrs)], check=True, capture_output=True, text=True)
+        res = json.loads(out.stdout)
+        res.pop("sink", None)
+        by_kind = res["us_per_doStep_by_kind"]
+        res["us_per_doStep_rest"] = res["us_per_doStep"] - sum(by_kind.values())
+        return res
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 def plain_fmpy(fmu_path: Path, s, horizon: float) -> tuple[float, np.ndarray]:
     """What a user writes without the bench: FMPy's FMU2Slave and a numpy controller."""
     import fmpy
@@ -244,19 +279,51 @@ def main() -> int:
         for i in insts:
             i.free()
         batch_dev = float(max(abs(rb[0]["x"][-1] - r["x"][-1]), abs(rb[-1]["y"][-1] - r["y"][-1])))
+        # 2c. the compiled closed loop: plant FMU and controller FMU stepped from C (issue 14)
+        from harness.study import Runner
+
+        sc = replace(s, controller_fmu="HandwritingEq5")
+        with Runner(fmu_dir) as R:
+            R.run(replace(sc, horizon=0.01))                                     # warm (compiles the loop)
+            t0 = time.perf_counter()
+            rc = R.run(sc)
+            t_comp = time.perf_counter() - t0
+            Bc = 8
+            t0 = time.perf_counter()
+            rcs = [R.run(sc) for _ in range(Bc)]
+            t_comp_batch = (time.perf_counter() - t0) / Bc
+        comp_dev = float(max(abs(rc["x"][-1] - r["x"][-1]), abs(rc["y"][-1] - r["y"][-1])))
+        assert all(x.ok for x in [rc, *rcs]), rc.reason
     inputs = r.inputs[:n]
-    # 1. the limit
-    t_limit = min(limit(fmu_path, inputs, s.step, s.tolerance, u_vrs) for _ in range(3))
+    # 1. the limit, with today's integrator and the one before issue 14, alternated
+    tmp_int = Path(tempfile.mkdtemp(prefix="bench-int-"))
+    try:
+        variants = build_integrators(tmp_int)
+        lims: dict[str, list[float]] = {k: [] for k in variants}
+        for _ in range(3):
+            for integ, p in variants.items():
+                lims[integ].append(limit(p, inputs, s.step, s.tolerance, u_vrs))
+        res["dostep_profile"] = {integ: profile(p, integ, inputs, s.step, s.tolerance, u_vrs)
+                                 for integ, p in variants.items()}
+    finally:
+        shutil.rmtree(tmp_int, ignore_errors=True)
+    t_limit = min(lims["limex"])
+    t_limit_old = min(lims["limex-dense"])
     # 3. plain FMPy loop
     t_plain, rec = plain_fmpy(fmu_path, s, s.horizon)
     xd, yd = s.target()
     plain_err = float(max(abs(rec[-1][0] - r["x"][-1]), abs(rec[-1][1] - r["y"][-1])))
-    res["per_step_us"] = {"limit (C driver)": 1e6 * t_limit / n, "harness": 1e6 * t_harness / n,
+    res["per_step_us"] = {"limit (C driver)": 1e6 * t_limit / n,
+                          "limit, integrator before issue 14 (limex-dense)": 1e6 * t_limit_old / n,
+                          "compiled closed loop (plant + controller FMU from C)": 1e6 * t_comp / n,
+                          f"compiled closed loop, {Bc} runs one after another (per run)": 1e6 * t_comp_batch / n,
+                          "harness": 1e6 * t_harness / n,
                           f"harness, lockstep B={B} (per run)": 1e6 * t_batch / (B * n),
                           "plain FMPy loop": 1e6 * t_plain / n}
     res["wall_s"] = {"limit (C driver)": t_limit, "harness": t_harness,
                      f"harness, lockstep B={B} (per run)": t_batch / B, "plain FMPy loop": t_plain}
     res["lockstep_vs_single_final_xy_diff_m"] = batch_dev
+    res["compiled_loop_vs_python_law_final_xy_diff_m"] = comp_dev
     res["plain_vs_harness_final_xy_diff_m"] = plain_err
     # 4. continuous reference
     if not args.skip_reference:
@@ -271,7 +338,10 @@ def main() -> int:
         res["reference_vs_harness_final_xy_diff_m"] = float(max(abs(tip[0] - r["x"][-1]), abs(tip[1] - r["y"][-1])))
     w = res["wall_s"]
     lk = f"harness, lockstep B={B} (per run)"
-    res["ratios"] = {"harness / limit": w["harness"] / w["limit (C driver)"],
+    res["ratios"] = {"limit / limit before issue 14": t_limit / t_limit_old,
+                     "compiled closed loop / limit": t_comp / t_limit,
+                     "compiled closed loop, batch / limit": t_comp_batch / t_limit,
+                     "harness / limit": w["harness"] / w["limit (C driver)"],
                      "harness lockstep / limit": w[lk] / w["limit (C driver)"],
                      "plain FMPy / harness": w["plain FMPy loop"] / w["harness"],
                      "plain FMPy / harness lockstep": w["plain FMPy loop"] / w[lk]}
