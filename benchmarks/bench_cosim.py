@@ -357,7 +357,10 @@ def main() -> int:
     if args.memory_runs:
         res["memory"] = peak_memory(fmu_dir, args.memory_runs)
     print(json.dumps(res, indent=2))
-    (ROOT / "benchmarks" / "results.json").write_text(json.dumps(res, indent=2) + "\n")
+    path = ROOT / "benchmarks" / "results.json"
+    allres = json.loads(path.read_text()) if path.exists() else {}
+    allres.update(res)                       # keeps the figures of bench_mc.py and bench_dask_100k.py
+    path.write_text(json.dumps(allres, indent=2) + "\n")
     return 0
 
 

@@ -246,10 +246,12 @@ def _cmd_mc(args) -> int:
     if not args.no_build and not spec.base.fmu:
         _build_systems([spec.base], Path(args.out))
     out = run_study(spec, Path(args.out), Path(args.reports), workers=args.workers, scheduler=args.scheduler,
-                    overrides=overrides)
+                    overrides=overrides, write_html=not args.no_report)
+    where = (f"results: {out.folder / 'results.sqlite'} (no report written)" if args.no_report
+             else f"report: {out.folder / 'index.html'}")
     print(f"{spec.name}: {'PASS' if out.passed else 'FAIL'} ({out.n_runs - out.n_failed}/{out.n_runs} runs pass every "
           f"check; the gate allows a failure fraction of {spec.max_fail_fraction:g}; {out.wall_s:.1f} s); "
-          f"report: {out.folder / 'index.html'}", file=sys.stderr)
+          f"{where}", file=sys.stderr)
     return 0 if out.passed else 1
 
 
@@ -363,6 +365,8 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
     sp.add_argument("--runs", type=int, help="override the number of runs")
     sp.add_argument("--no-build", action="store_true", help="use the FMUs already in --out")
+    sp.add_argument("--no-report", action="store_true",
+                    help="only run and store (results.sqlite); no HTML, CSV or JUnit report")
     _isolate_options(sp)
     sp.set_defaults(func=_cmd_mc)
     sp3 = sub.add_parser("region", help="estimate the largest delta (and r) on which every gated check holds, by "

@@ -1,0 +1,83 @@
+#!/usr/bin/env python3
+"""mc_eq5 on one and two local workers and on a 2-worker Dask cluster, side by side.
+
+    python benchmarks/bench_mc.py [--runs 1000] [--runs-one-worker 300] [--law fmu|python]
+
+The study is ``studies/mc_eq5.toml`` (the theorem's sets, 5 s, every check), run with the
+controller FMU ``HandwritingEq5`` (the compiled closed loop) or, with ``--law python``, with
+the Python law in lockstep batches. One worker runs a subset (its rate is per run, so a
+subset gives it); the others run the whole study. The goal of issue 14: wall time per run
+at most 1.4 x the limit's per-run time (50,000 doSteps from C, ``bench_cosim.py``) divided
+by the number of workers. Results go into ``benchmarks/results.json`` under ``"mc_eq5"``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+
+def main() -> int:
+    from dask_helpers import dask_cluster
+
+    from harness.montecarlo import ResultStore, load_study, run_study
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=1000)
+    ap.add_argument("--runs-one-worker", type=int, default=300)
+    ap.add_argument("--law", choices=("fmu", "python"), default="fmu")
+    ap.add_argument("--fmus", default=str(ROOT / "fmus"))
+    args = ap.parse_args()
+    spec = load_study(ROOT / "studies" / "mc_eq5.toml")
+    if args.law == "fmu":
+        spec = replace(spec, base=replace(spec.base, controller_fmu="HandwritingEq5"))
+    tmp = Path(tempfile.mkdtemp(prefix="bench-mc-"))
+    out: dict = {"law": args.law, "study": "mc_eq5", "cpus": os.cpu_count()}
+
+    def one(label, runs, **kw):
+        sp = replace(spec, name=label.replace(" ", "_").replace(",", ""), runs=runs)
+        t0 = time.perf_counter()
+        o = run_study(sp, Path(args.fmus), tmp, write_html=False, stream=open(os.devnull, "w"), **kw)
+        wall = time.perf_counter() - t0
+        st = ResultStore(o.folder / "results.sqlite")
+        try:
+            df = st.results()
+        finally:
+            st.close()
+        ok = int((df["status"] == "ok").sum())
+        out[label] = {"runs": runs, "wall_s": wall, "s_per_run": wall / runs, "runs_ok": ok,
+                      "runs_passing_every_check": int(df["passed"].sum()),
+                      "worker_s_per_run_median": float(df["wall_s"].median())}
+        print(label, json.dumps(out[label]), flush=True)
+
+    one("1 worker", args.runs_one_worker, workers=1)
+    one("2 workers", args.runs, workers=2)
+    with dask_cluster(tmp) as (addr, _):
+        one("Dask, 2 workers", args.runs, scheduler=addr)
+    out["ratios"] = {"2 workers / 1 worker": out["1 worker"]["s_per_run"] / out["2 workers"]["s_per_run"],
+                     "Dask 2 workers / 1 worker": out["1 worker"]["s_per_run"] / out["Dask, 2 workers"]["s_per_run"]}
+    path = ROOT / "benchmarks" / "results.json"
+    allres = json.loads(path.read_text()) if path.exists() else {}
+    lim = allres.get("per_step_us", {}).get("limit (C driver)")
+    if lim:
+        per_run_limit = lim * 1e-6 * round(spec.base.horizon / spec.base.step)
+        out["limit_s_per_run"] = per_run_limit
+        for label in ("2 workers", "Dask, 2 workers"):
+            out["ratios"][f"{label}: s per run / (limit per run / 2)"] = out[label]["s_per_run"] / (per_run_limit / 2)
+    print(json.dumps(out, indent=2))
+    allres[f"mc_eq5_{args.law}"] = out
+    path.write_text(json.dumps(allres, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
