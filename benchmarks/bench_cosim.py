@@ -154,6 +154,33 @@ def _completed(outcome) -> int:
         st.close()
 
 
+#: lockstep batch of the throughput runs: 200 runs make 20 batches, 10 per worker (with 16 the
+#: 13 batches split 7 : 6, which alone bounds 2 workers at 13/7 = 1.86 x)
+THROUGHPUT_BATCH = 10
+
+
+def _cpu_by_role(roots) -> dict[str, float]:
+    """CPU seconds (user + system) so far of the process trees under ``roots``, by role."""
+    import psutil
+
+    out = {"sandboxes": 0.0, "dask scheduler": 0.0, "dask workers and nannies": 0.0}
+    for root in roots:
+        try:
+            procs = [psutil.Process(root)] + psutil.Process(root).children(recursive=True)
+        except psutil.Error:
+            continue
+        for pr in procs:
+            try:
+                cmd = " ".join(pr.cmdline())
+                t = pr.cpu_times()
+            except psutil.Error:
+                continue
+            role = ("sandboxes" if "harness.sandbox" in cmd else "dask scheduler" if " scheduler" in cmd
+                    else "dask workers and nannies")
+            out[role] += t.user + t.system
+    return out
+
+
 def throughput(fmu_dir: Path, runs: int, horizon: float) -> dict:
     from harness.montecarlo import MonteCarloSpec, run_study
 
@@ -163,11 +190,15 @@ def throughput(fmu_dir: Path, runs: int, horizon: float) -> dict:
     try:
         for label, kw in (("1 worker", {"workers": 1}), ("2 workers", {"workers": 2})):
             spec = MonteCarloSpec(name=label.replace(" ", "_"), base=base, runs=runs, seed=1, max_fail_fraction=1.0,
-                                  batch_size=16)
-            t0 = time.perf_counter()
+                                  batch_size=THROUGHPUT_BATCH)
+            t0, c0 = time.perf_counter(), os.times()
             o = run_study(spec, fmu_dir, tmp, write_html=False, stream=open(os.devnull, "w"), **kw)
-            out[label] = runs / (time.perf_counter() - t0)
+            wall, c1 = time.perf_counter() - t0, os.times()
+            out[label] = runs / wall
             out[f"{label} runs completed"] = _completed(o)
+            out[f"{label} CPU s (wall {wall:.1f} s x 2 cores)"] = {
+                "master": c1.user + c1.system - c0.user - c0.system,
+                "sandboxes": c1.children_user + c1.children_system - c0.children_user - c0.children_system}
         port = _free_port()
         addr = f"tcp://127.0.0.1:{port}"
         dask = str(Path(sys.executable).parent / "dask")
@@ -182,11 +213,16 @@ def throughput(fmu_dir: Path, runs: int, horizon: float) -> dict:
 
             with Client(addr, timeout="60s") as c:
                 c.wait_for_workers(2, timeout=120)
-            spec = MonteCarloSpec(name="dask", base=base, runs=runs, seed=1, max_fail_fraction=1.0, batch_size=16)
-            t0 = time.perf_counter()
+            spec = MonteCarloSpec(name="dask", base=base, runs=runs, seed=1, max_fail_fraction=1.0,
+                                  batch_size=THROUGHPUT_BATCH)
+            roots = [p.pid for p in procs]
+            t0, c0, r0 = time.perf_counter(), os.times(), _cpu_by_role(roots)
             o = run_study(spec, fmu_dir, tmp, scheduler=addr, write_html=False, stream=open(os.devnull, "w"))
-            out["Dask, 2 workers"] = runs / (time.perf_counter() - t0)
+            wall, c1, r1 = time.perf_counter() - t0, os.times(), _cpu_by_role(roots)
+            out["Dask, 2 workers"] = runs / wall
             out["Dask runs completed"] = _completed(o)
+            out[f"Dask CPU s (wall {wall:.1f} s x 2 cores)"] = {
+                "master": c1.user + c1.system - c0.user - c0.system, **{k: r1[k] - r0[k] for k in r1}}
         finally:
             for p in procs[::-1]:
                 p.terminate()
@@ -203,7 +239,7 @@ def peak_memory(fmu_dir: Path, runs: int) -> dict:
             "from dataclasses import replace; from pathlib import Path;"
             "from harness.montecarlo import MonteCarloSpec, run_study; from harness.scenario import load_scenario;"
             f"b = replace(load_scenario({str(EQ5)!r}), horizon=0.002);"
-            f"s = MonteCarloSpec(name='mem', base=b, runs={runs}, seed=3, max_fail_fraction=1.0);"
+            f"s = MonteCarloSpec(name='mem', base=b, runs={runs}, seed=3, max_fail_fraction=1.0, set='euclidean', r=0.1, delta=0.2);"
             f"run_study(s, Path({str(fmu_dir)!r}), Path(sys.argv[1]), workers=2, write_html=False)")
     tmp = tempfile.mkdtemp(prefix="bench-mem-")
     proc = subprocess.Popen([sys.executable, "-c", code, tmp], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -47,6 +47,14 @@ class _Lockstep:
         self.nw, self.nr, self.nt = len(binding.write_vrs), len(binding.read_vrs), len(binding.track_vrs)
         self.Tr = np.zeros((len(instances), max(1, self.nt)))
         self.status = np.zeros(B, dtype=np.int32)
+        self.record_call = lib.batch_record2 if v2 else lib.batch_record3
+        self.names = ("fmi2SetReal", "fmi2GetReal") if v2 else ("fmi3SetFloat64", "fmi3GetFloat64")
+        self.recvr = (ctypes.c_uint * len(binding.record_vrs))(*binding.record_vrs)
+        self.nrec = len(binding.record_vrs)
+        self.R = np.zeros((B, max(1, self.nrec)))
+        self.Trec = np.zeros((B, max(1, self.nt)))
+        self.rstatus = np.zeros(B, dtype=np.int32)
+        self.rcall = np.zeros(B, dtype=np.int32)
         self.B = B
         self.ct = ctypes
 
@@ -62,6 +70,20 @@ class _Lockstep:
                   self.tvr, ct.c_int(self.nt), self.Tr.ctypes.data_as(ct.c_void_p),
                   self.status.ctypes.data_as(ct.c_void_p))
         return self.status
+
+    def record(self, active: np.ndarray, U: np.ndarray, tracked: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Set ``U`` and read the recorded outputs into ``self.R`` (and, if ``tracked``, the
+        tracked ones into ``self.Trec``) of every active instance; (status, call) per instance."""
+        ct = self.ct
+        act = np.ascontiguousarray(active, dtype=np.int32)
+        U = np.ascontiguousarray(U, dtype=np.float64)
+        self.rstatus[:] = 0
+        self.record_call(ct.c_int(self.B), self.comps, act.ctypes.data_as(ct.c_void_p), self.fns[0], self.fns[2],
+                         self.wvr, ct.c_int(self.nw), U.ctypes.data_as(ct.c_void_p), self.recvr, ct.c_int(self.nrec),
+                         self.R.ctypes.data_as(ct.c_void_p), self.tvr, ct.c_int(self.nt if tracked else 0),
+                         self.Trec.ctypes.data_as(ct.c_void_p), self.rstatus.ctypes.data_as(ct.c_void_p),
+                         self.rcall.ctypes.data_as(ct.c_void_p))
+        return self.rstatus, self.rcall
 
 
 def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list, ctl) -> list[RunResult]:
@@ -116,32 +138,36 @@ def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list,
         for i in np.nonzero(bad)[0]:
             fail(i, f"non-finite measurement at t = {t:.6g} s")
         U = ctl(Yr)
-        if k % every == 0 or k == n:
+        if k % every == 0 or k == n:                 # outputs at t see u(t), as in simulate()
             sig = ctl.signals()
-            for i in np.nonzero(active)[0]:
+            was = active.copy()
+            st, call = lock.record(active, U, tracked=bool(nt) and k == n)   # the last point: no doStep reads it
+            for i in np.nonzero(was & (st > 1))[0]:
                 try:
-                    sets[i](U[i])                    # outputs at t see u(t), as in simulate()
-                    vals = recs[i]()
-                    if nt and k == n:                # the last point: no doStep reads it
-                        D[i, k_trk[i]] = trks[i]()
-                        k_trk[i] += 1
+                    instances[i]._check(int(st[i]), lock.names[0 if call[i] == 1 else 1])
                 except FMUError as exc:
                     fail(i, f"FMU error: {exc}")
-                    continue
-                j = k_rec[i]
-                Y[i, j], Ui[i, j], S[i, j] = vals, U[i], sig[i]
-                k_rec[i] += 1
-                problem = sample_problem(binding, vals, bounds, t)
-                if problem:
-                    fail(i, problem)
+            ok = np.nonzero(was & (st <= 1))[0]
+            j = k_rec[ok]
+            R = lock.R[ok, :lock.nrec]
+            Y[ok, j], Ui[ok, j], S[ok, j] = R, U[ok], sig[ok]
+            k_rec[ok] += 1
+            if nt and k == n:
+                D[ok, k_trk[ok]] = lock.Trec[ok, :nt]
+                k_trk[ok] += 1
+            good = np.isfinite(R).all(1)
+            for col, _, lo, hi in bounds:
+                good &= (lo <= R[:, col]) & (R[:, col] <= hi)
+            for i, row in zip(ok[~good], R[~good]):
+                fail(i, sample_problem(binding, row, bounds, t))
         if k == n or not active.any():
             break
         was = active.copy()
         st = lock(active, U, t, h, Yr)           # set u, read tracked, doStep, get y for every active run
         if nt:
-            for i in np.nonzero(was & (st <= 1))[0]:
-                D[i, k_trk[i]] = lock.Tr[i, :nt]
-                k_trk[i] += 1
+            idx = np.nonzero(was & (st <= 1))[0]
+            D[idx, k_trk[idx]] = lock.Tr[idx, :nt]
+            k_trk[idx] += 1
         for i in np.nonzero(active & (st > 1))[0]:
             fail(i, f"FMU error: doStep at t = {t:.9g} s returned status {st[i]}"
                     f"{instances[i]._log_tail()}")

@@ -8,6 +8,7 @@ an error, a value becomes NaN or infinite, or a recorded value leaves a stated b
 from __future__ import annotations
 
 import difflib
+import math
 import time as _time
 from dataclasses import dataclass, field
 
@@ -147,6 +148,13 @@ class RunResult:
         return df
 
 
+def _finite(v: np.ndarray) -> bool:
+    """Whether every value is finite: a Python sum first (NaN or ±inf anywhere makes it
+    non-finite; about 0.4 µs against 3 µs for ``np.all(np.isfinite(v))`` on the loop's short
+    vectors), the exact test only when the sum is not finite (it may overflow)."""
+    return math.isfinite(sum(v.tolist())) or bool(np.all(np.isfinite(v)))
+
+
 def bound_index(binding: Binding, bounds: dict[str, tuple[float, float]] | None) -> list[tuple]:
     """``(column, name, low, high)`` of each bound; a bound must be on a recorded variable."""
     out = []
@@ -159,7 +167,7 @@ def bound_index(binding: Binding, bounds: dict[str, tuple[float, float]] | None)
 
 def sample_problem(binding: Binding, vals: np.ndarray, bounds: list[tuple], t: float) -> str:
     """Why a recorded sample ends its run (non-finite value, bound left), or ``""``."""
-    if not np.all(np.isfinite(vals)):
+    if not _finite(vals):
         bad = [nm for nm, v in zip(binding.record_names, vals) if not np.isfinite(v)]
         return f"non-finite value of {', '.join(bad)} at t = {t:.6g} s"
     for col, nm, lo, hi in bounds:
@@ -229,7 +237,7 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
     me = instance.kind == "ME"
 
     def measured_problem(y, t) -> str:
-        if not np.all(np.isfinite(y)):
+        if not _finite(y):
             bad = [nm for nm, v in zip(controller.reads, y) if not np.isfinite(v)]
             return f"non-finite measurement {', '.join(bad)} at t = {t:.6g} s"
         return ""
@@ -260,7 +268,7 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
                 if reason:
                     status = "failed"
                     break
-                if not np.all(np.isfinite(u)):
+                if not _finite(u):
                     status, reason = "failed", f"controller returned a non-finite input at t = {t:.6g} s"
                     break
                 if not jacobi:
