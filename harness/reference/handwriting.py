@@ -133,6 +133,19 @@ def gravity(q, P: ArmParameters = ArmParameters()):
     return P.g0 * np.asarray(P.m) @ k.Jv[0, :, 2, :]
 
 
+def tip_and_inertia(q, P: ArmParameters = ArmParameters()):
+    """(:func:`tip`, :func:`inertia`) from one evaluation of the kinematics (the same numbers)."""
+    k = _kinematics(np.asarray(q, dtype=float), P)
+    return k.tip[0], _inertia(k, P)[0]
+
+
+def constraint_position(q, P: ArmParameters = ArmParameters()):
+    """(φ(q), J_φ(q)) alone: :func:`constraint`'s first row without the complex-step rows and
+    the inertia (evaluated in complex arithmetic as there, so the numbers are the same to the bit)."""
+    k = _kinematics(np.asarray(q, dtype=float).astype(complex), P)
+    return float(k.tip[0, 2].real), k.Jt[0, 2].real
+
+
 def jacobian_tip(q, P: ArmParameters = ArmParameters()):
     """d(x, y, z)/dq, 3 x 4 (geometric)."""
     return _kinematics(np.asarray(q, dtype=float), P).Jt[0]

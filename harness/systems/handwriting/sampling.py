@@ -50,7 +50,7 @@ def project_to_constraint(q, P, iters: int = 30) -> np.ndarray:
 
     q = np.array(q, dtype=float)
     for _ in range(iters):
-        phi, J, _, _ = hw.constraint(q, np.zeros(4), P)
+        phi, J = hw.constraint_position(q, P)
         if abs(phi) < 1e-14:
             break
         q -= J * phi / (J @ J)
@@ -114,8 +114,9 @@ def _theorem_state(spec, rng, P, k, xd, max_tries):
     def measures(rho, d):
         q = project_to_constraint(q_ref + rho * d, P)
         dq = q - q_ref
-        dx = hw.tip(q, P)[:2] - xd
-        return q, 0.5 * dq @ hw.inertia(q, P) @ dq, 0.5 * k * dx @ dx      # eq (11), eq (13) at q̇ = 0
+        x, H = hw.tip_and_inertia(q, P)
+        dx = x[:2] - xd
+        return q, 0.5 * dq @ H @ dq, 0.5 * k * dx @ dx      # eq (11), eq (13) at q̇ = 0
 
     def inside(rho, d):
         _, a, e = measures(rho, d)
