@@ -8,7 +8,7 @@ controller FMU ``HandwritingEq5`` (the compiled closed loop) or, with ``--law py
 the Python law in lockstep batches. One worker runs a subset (its rate is per run, so a
 subset gives it); the others run the whole study. The goal of issue 14: wall time per run
 at most 1.4 x the limit's per-run time (50,000 doSteps from C, ``bench_cosim.py``) divided
-by the number of workers. Results go into ``benchmarks/results.json`` under ``"mc_eq5"``.
+by the number of workers, the limit measured at the start of the same sitting. Results go into ``benchmarks/results.json`` under ``"mc_eq5"``.
 """
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
 def main() -> int:
@@ -59,20 +60,36 @@ def main() -> int:
                       "worker_s_per_run_median": float(df["wall_s"].median())}
         print(label, json.dumps(out[label]), flush=True)
 
+    # the limit of this sitting: the default run's inputs replayed into the plant's doStep from C
+    import bench_cosim as bc
+    from harness.cosim import bind, simulate
+    from harness.fmu import FMU
+
+    s = spec.base
+    plant = Path(args.fmus) / "fmi2" / "HandwritingRobot.fmu"
+    with FMU(plant) as fmu:
+        inst = fmu.instantiate("CS")
+        ctl = s.make_controller()
+        b = bind(fmu, ctl)
+        r = simulate(inst, ctl, b, horizon=s.horizon, h=s.step, start_values=s.start_values(), tolerance=s.tolerance,
+                     record_every=1)
+        u_vrs = fmu.vrs(ctl.writes)
+        inst.free()
+    inputs = r.inputs[:round(s.horizon / s.step)]
+    limits = [bc.limit(plant, inputs, s.step, s.tolerance, u_vrs) for _ in range(3)]
     one("1 worker", args.runs_one_worker, workers=1)
     one("2 workers", args.runs, workers=2)
     with dask_cluster(tmp) as (addr, _):
         one("Dask, 2 workers", args.runs, scheduler=addr)
     out["ratios"] = {"2 workers / 1 worker": out["1 worker"]["s_per_run"] / out["2 workers"]["s_per_run"],
                      "Dask 2 workers / 1 worker": out["1 worker"]["s_per_run"] / out["Dask, 2 workers"]["s_per_run"]}
+    per_run_limit = min(limits) / len(inputs) * round(spec.base.horizon / spec.base.step)
+    out["limit_s_per_run"] = per_run_limit
+    out["limit_us_per_step"] = 1e6 * min(limits) / len(inputs)
+    for label in ("2 workers", "Dask, 2 workers"):
+        out["ratios"][f"{label}: s per run / (limit per run / 2)"] = out[label]["s_per_run"] / (per_run_limit / 2)
     path = ROOT / "benchmarks" / "results.json"
     allres = json.loads(path.read_text()) if path.exists() else {}
-    lim = allres.get("per_step_us", {}).get("limit (C driver)")
-    if lim:
-        per_run_limit = lim * 1e-6 * round(spec.base.horizon / spec.base.step)
-        out["limit_s_per_run"] = per_run_limit
-        for label in ("2 workers", "Dask, 2 workers"):
-            out["ratios"][f"{label}: s per run / (limit per run / 2)"] = out[label]["s_per_run"] / (per_run_limit / 2)
     print(json.dumps(out, indent=2))
     allres[f"mc_eq5_{args.law}"] = out
     path.write_text(json.dumps(allres, indent=2) + "\n")
