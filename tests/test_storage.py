@@ -77,7 +77,7 @@ def test_full_disk_stops_the_study_with_one_error_and_it_resumes(fmu_dir, tmp_pa
     passes SQLite's integrity check, and once space is back the same command finishes
     every run exactly once, equal to a study that never met a full disk. The filesystem is
     a 4 MB tmpfs in a private mount namespace where allowed, else RLIMIT_FSIZE."""
-    runs = 30
+    runs = 200      # results reach the store in batches: enough rows that the store outgrows the 300 kB left
     study = _study(tmp_path, runs)
     out = tmp_path / "out"
     out.mkdir()
