@@ -17,14 +17,16 @@ from .report import CSS, _png_data_uri
 
 
 def clopper_pearson_upper(failures: int, n: int, confidence: float = 0.95) -> float:
-    """One-sided upper confidence bound on a failure probability (exact binomial)."""
-    from scipy.stats import beta
+    """One-sided upper confidence bound on a failure probability (exact binomial, Clopper–Pearson).
 
-    if n == 0:
+    The upper end of scipy's two-sided exact interval at confidence ``2 confidence − 1``
+    (``scipy.stats.binomtest(...).proportion_ci(method="exact")``); 1 without runs.
+    """
+    from scipy.stats import binomtest
+
+    if n == 0 or failures >= n:
         return 1.0
-    if failures >= n:
-        return 1.0
-    return float(beta.ppf(confidence, failures + 1, n - failures))
+    return float(binomtest(failures, n).proportion_ci(2 * confidence - 1, method="exact").high)
 
 
 def _plots(sys_, res, smp, out: Path) -> list[tuple[str, Path]]:

@@ -35,15 +35,14 @@ PARAMS = ("delta", "r")
 
 
 def clopper_pearson(failures: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Two-sided exact binomial interval (Clopper–Pearson) on a failure probability."""
-    from scipy.stats import beta
+    """Two-sided exact binomial interval (Clopper–Pearson) on a failure probability
+    (``scipy.stats.binomtest(...).proportion_ci(method="exact")``); (0, 1) without runs."""
+    from scipy.stats import binomtest
 
     if n == 0:
         return 0.0, 1.0
-    a = 1.0 - confidence
-    lo = 0.0 if failures == 0 else float(beta.ppf(a / 2, failures, n - failures + 1))
-    hi = 1.0 if failures == n else float(beta.ppf(1 - a / 2, failures + 1, n - failures))
-    return lo, hi
+    ci = binomtest(failures, n).proportion_ci(confidence, method="exact")
+    return float(ci.low), float(ci.high)
 
 
 @dataclass(frozen=True)

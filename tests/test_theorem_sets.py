@@ -120,15 +120,27 @@ def test_the_euclidean_reading_stays_available(tmp_path):
 
 # ---- the region search ------------------------------------------------------------------------
 
-def test_clopper_pearson_against_scipy():
-    from scipy.stats import binomtest
+def test_clopper_pearson_equals_the_beta_quantiles():
+    """Both bounds (now scipy's binomtest) against the Clopper–Pearson formulas written with the
+    beta distribution's quantiles, as the bench computed them before: lower a/2 quantile of
+    Beta(k, n − k + 1), upper 1 − a/2 quantile of Beta(k + 1, n − k); one-sided: the
+    ``confidence`` quantile of Beta(k + 1, n − k)."""
+    from scipy.stats import beta
 
+    from harness.mcreport import clopper_pearson_upper
     from harness.region import clopper_pearson
 
-    for k, n in ((0, 20), (3, 20), (20, 20), (7, 13)):
-        ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="exact")
-        lo, hi = clopper_pearson(k, n)
-        assert abs(lo - ci.low) < 1e-12 and abs(hi - ci.high) < 1e-12
+    for n in (1, 2, 13, 20, 60, 1000):
+        for k in sorted({0, 1, n // 3, n // 2, n - 1, n}):
+            for conf in (0.9, 0.95, 0.99):
+                a = 1 - conf
+                lo = 0.0 if k == 0 else beta.ppf(a / 2, k, n - k + 1)
+                hi = 1.0 if k == n else beta.ppf(1 - a / 2, k + 1, n - k)
+                got = clopper_pearson(k, n, conf)
+                assert abs(got[0] - lo) < 1e-12 and abs(got[1] - hi) < 1e-12, (k, n, conf, got, lo, hi)
+                up = 1.0 if k == n else beta.ppf(conf, k + 1, n - k)
+                assert abs(clopper_pearson_upper(k, n, conf) - up) < 1e-12, (k, n, conf)
+    assert clopper_pearson(0, 0) == (0.0, 1.0) and clopper_pearson_upper(0, 0) == 1.0
 
 
 def _tiny_region(tmp_path) -> Path:
