@@ -112,8 +112,14 @@ def failed(name: str, r: RunResult) -> CheckResult:
 
 
 def trapezoid(t, f) -> np.ndarray:
-    """Cumulative trapezoidal integral of samples ``f`` over ``t``, starting at 0."""
-    return np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(t))])
+    """Cumulative trapezoidal integral of samples ``f`` over ``t``, starting at 0
+    (``scipy.integrate.cumulative_trapezoid`` along the first axis)."""
+    from scipy.integrate import cumulative_trapezoid
+
+    f = np.asarray(f, dtype=float)
+    if len(f) == 0:
+        return np.zeros(1)
+    return cumulative_trapezoid(f, np.asarray(t, dtype=float), axis=0, initial=0.0)
 
 
 def settle_time(t, err, frac) -> float:
