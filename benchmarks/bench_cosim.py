@@ -234,7 +234,7 @@ def throughput(fmu_dir: Path, runs: int, horizon: float) -> dict:
 
 
 def peak_memory(fmu_dir: Path, runs: int) -> dict:
-    """Peak RSS of a study (master and workers), sampled from /proc while it runs."""
+    """Peak RSS of a study (master and workers), sampled with psutil while it runs."""
     code = (f"import sys; sys.path.insert(0, {str(ROOT)!r});"
             "from dataclasses import replace; from pathlib import Path;"
             "from harness.montecarlo import MonteCarloSpec, run_study; from harness.scenario import load_scenario;"
@@ -246,20 +246,20 @@ def peak_memory(fmu_dir: Path, runs: int) -> dict:
     peak, samples, t0 = 0, [], time.perf_counter()
 
     def tree_rss(pid):
+        import psutil
+
         total, count = 0, 0
         try:
-            kids = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True).stdout.split()
-        except OSError:
-            kids = []
-        for p in [pid, *map(int, kids)]:
+            procs = [psutil.Process(pid)] + psutil.Process(pid).children(recursive=True)
+        except psutil.Error:
+            procs = []
+        for p in procs:
             try:
-                for line in Path(f"/proc/{p}/status").read_text().splitlines():
-                    if line.startswith("VmRSS:"):
-                        total += int(line.split()[1])
-                        count += 1
-            except OSError:
+                total += p.memory_info().rss
+                count += 1
+            except psutil.Error:
                 pass
-        return total / 1024, count
+        return total / 2**20, count
 
     while proc.poll() is None:
         m, count = tree_rss(proc.pid)

@@ -264,19 +264,22 @@ def _result_row(runner, s: ScenarioBase, row: dict, r, overrides) -> dict:
 
 
 def _rss_kb() -> int | None:
+    """Resident memory of this (worker) process [kB] (psutil)."""
+    import psutil
+
     try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
-    except OSError:
-        pass
-    return None
+        return int(psutil.Process().memory_info().rss // 1024)
+    except psutil.Error:
+        return None
 
 
 def _open_fds() -> int | None:
+    """Open file descriptors of this process (psutil; files, pipes and sockets alike)."""
+    import psutil
+
     try:
-        return len(os.listdir("/proc/self/fd"))
-    except OSError:
+        return int(psutil.Process().num_fds())
+    except (psutil.Error, AttributeError):       # num_fds is POSIX-only
         return None
 
 
