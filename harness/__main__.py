@@ -1,4 +1,4 @@
-"""Command line of the bench: ``python -m harness <command>``.
+"""Command line of the manifold-stability bench (``manifold-bench``, or ``python -m harness``).
 
 Commands
 --------
@@ -332,8 +332,17 @@ def _isolate_options(sp) -> None:
                          "open_files=256, network=false")
 
 
+def _prog() -> str:
+    """The program's name as it was started: ``python -m harness`` or the console script."""
+    arg0 = Path(sys.argv[0]).name if sys.argv and sys.argv[0] else ""
+    return "python -m harness" if arg0 in ("__main__.py", "-c", "") else arg0
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m harness", description=__doc__.split("\n")[0])
+    from ._version import __version__
+
+    p = argparse.ArgumentParser(prog=_prog(), description="Command line of the manifold-stability verification bench.")
+    p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = p.add_subparsers(dest="cmd", required=True)
     for name, fn, help_ in (("build", _cmd_build, "build FMUs from models/"),
                             ("run", _cmd_run, "main job: build, run the default studies, write reports"),

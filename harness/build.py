@@ -33,7 +33,7 @@ from . import codegen
 RUNTIME = Path(__file__).with_name("runtime")
 PLATFORM_DIR = {2: "linux64", 3: "x86_64-linux"}
 CFLAGS = ["-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-std=c99", "-D_POSIX_C_SOURCE=200809L"]
-__version__ = "0.1.0"
+from ._version import __version__  # noqa: E402  (re-exported: the FMUs' generation tool names it)
 
 
 @dataclass(frozen=True)

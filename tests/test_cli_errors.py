@@ -71,3 +71,23 @@ def test_unknown_system_path_is_refused(tmp_path):
     sc.write_text('name = "s"\nsystem = "no_such_folder"\n')
     one_line(run("verify", "--no-build", "--out", tmp_path, "--reports", tmp_path, sc),
              str(sc), "no_such_folder", "no such system folder")
+
+
+def test_help_names_one_program_and_version_has_one_source():
+    """``--help`` names the program as it was started, and only that name; ``--version`` is the
+    installed distribution's version, which pyproject reads from harness/_version.py."""
+    import importlib.metadata
+
+    from harness._version import __version__
+
+    script = Path(sys.executable).with_name("manifold-bench")
+    for cmd, name, other in (([sys.executable, "-m", "harness"], "python -m harness", "manifold-bench"),
+                             ([str(script)], "manifold-bench", "python -m harness")):
+        if not Path(cmd[0]).exists():
+            pytest.fail(f"{cmd[0]} is not installed (pip install -e . installs the console script)")
+        p = subprocess.run([*cmd, "--help"], capture_output=True, text=True, cwd=ROOT, timeout=120)
+        assert p.returncode == 0 and p.stdout.startswith(f"usage: {name} "), p.stdout[:200]
+        assert other not in p.stdout
+        v = subprocess.run([*cmd, "--version"], capture_output=True, text=True, cwd=ROOT, timeout=120)
+        assert v.stdout.strip() == f"{name} {__version__}"
+    assert importlib.metadata.version("manifold-bench") == __version__
