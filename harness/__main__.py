@@ -110,9 +110,11 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
-def _verdict(rep, reports: str) -> int:
+def _verdict(rep, reports: str, informational: str = "") -> int:
+    """The study's verdict line; ``informational``: why its verdict does not gate the exit status."""
     fails = sum(not r.passed for r in rep.runs)
-    print(f"{rep.name}: {'PASS' if rep.passed else 'FAIL'} ({len(rep.runs) - fails}/{len(rep.runs)} runs pass); "
+    why = f"; informational, does not gate the exit status: {informational}" if informational else ""
+    print(f"{rep.name}: {'PASS' if rep.passed else 'FAIL'} ({len(rep.runs) - fails}/{len(rep.runs)} runs pass{why}); "
           f"report: {Path(reports) / rep.name / 'index.html'}", file=sys.stderr)
     return 0 if rep.passed else 1
 
@@ -220,7 +222,10 @@ def _cmd_run(args) -> int:
                "Verdicts of this study do not gate the main job; k = 5 and 10 have not settled at 5 s and "
                "k = 30 makes λ dip below zero, which the contact check reports."])
     write_report(paper, paper_dir)
-    _verdict(paper, args.reports)
+    _verdict(paper, args.reports, informational="it reproduces the paper's runs as published: k = 5 and 10 "
+                                                "have not settled at 5 s, k = 30 makes lambda dip below zero "
+                                                "and under the adaptive law lambda misses lambda_d; each "
+                                                "finding is in its report")
     rep = verify("default", load_all([Path(args.scenarios) / "handwriting_eq5.toml"]), Path(args.out),
                  Path(args.reports), overrides)
     rc = _verdict(rep, args.reports)

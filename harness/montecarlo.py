@@ -24,6 +24,7 @@ from typing import Callable
 
 
 from .errors import ScenarioError, StudyError
+from .progress import Progress  # noqa: F401  (re-exported: montecarlo.Progress)
 from .sandbox import Box
 from .scenario import ScenarioBase, load_scenario, parse_scenario
 
@@ -424,48 +425,6 @@ class BatchWriter:
 
 
 # --------------------------------------------------------------------------------------
-# progress
-# --------------------------------------------------------------------------------------
-class Progress:
-    """A progress bar on a terminal, plain log lines otherwise."""
-
-    def __init__(self, total: int, already: int, stream=sys.stderr, every_s: float = 10.0):
-        self.total, self.done, self.failed = total, already, 0
-        self.start_done = already
-        self.stream = stream
-        self.tty = hasattr(stream, "isatty") and stream.isatty()
-        self.t0 = time.monotonic()
-        self.last = 0.0
-        self.every = every_s
-
-    def update(self, passed: bool) -> None:
-        self.done += 1
-        self.failed += 0 if passed else 1
-        now = time.monotonic()
-        if self.tty or now - self.last >= self.every or self.done == self.total:
-            self.last = now
-            self._print(now)
-
-    def _print(self, now):
-        el = now - self.t0
-        new = self.done - self.start_done
-        rate = new / el if el > 0 else 0.0
-        left = (self.total - self.done) / rate if rate > 0 else float("inf")
-        eta = f"{left / 60:.1f} min" if math.isfinite(left) else "?"
-        msg = (f"{self.done}/{self.total} runs, {self.failed} failed, {rate:.2f} runs/s, "
-               f"{eta} left")
-        if self.tty:
-            width = 30
-            fill = int(width * self.done / max(1, self.total))
-            self.stream.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {msg}   ")
-            if self.done == self.total:
-                self.stream.write("\n")
-        else:
-            self.stream.write(f"progress: {msg}\n")
-        self.stream.flush()
-
-
-# --------------------------------------------------------------------------------------
 # execution
 # --------------------------------------------------------------------------------------
 def _chunks(spec: MonteCarloSpec, ids: list[int]) -> list[list[int]]:
@@ -697,7 +656,7 @@ def _run_locked(spec, folder, fmu_dir, workers, scheduler, overrides, stream) ->
         store.check_meta("spec", key)
         done = store.done()
         ids = [i for i in range(spec.runs) if i not in done]
-        progress = Progress(spec.runs, len(done), stream)
+        progress = Progress(spec.runs, len(done), stream, label=spec.name)
         writer = BatchWriter(store)
 
         def on_result(smp: dict | None, res: dict):

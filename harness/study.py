@@ -20,8 +20,10 @@ class Run:
 class Runner:
     """Keeps one FMU instance per (model, FMI version, interface) and reuses it."""
 
-    def __init__(self, fmu_dir: Path):
+    def __init__(self, fmu_dir: Path, on_run=None):
+        """``on_run(scenario, result)``, if given, is called after every run (progress)."""
         self.fmu_dir = Path(fmu_dir)
+        self.on_run = on_run
         self._fmus: dict[tuple, FMU] = {}
         self._instances: dict[tuple, Instance] = {}
         self._controllers: dict[tuple, object] = {}
@@ -75,9 +77,12 @@ class Runner:
         controller = self.controller(s)
         fmu = self.fmu_of(s)
         binding: Binding = bind(fmu, controller, record, track=systems.of(s).every_step)
-        return simulate(self.instance(s), controller, binding, horizon=s.horizon, h=s.step,
-                        start_values=s.start_values(), tolerance=s.tolerance,
-                        record_every=s.record_every, bounds=s.bounds, master=s.master)
+        r = simulate(self.instance(s), controller, binding, horizon=s.horizon, h=s.step,
+                     start_values=s.start_values(), tolerance=s.tolerance,
+                     record_every=s.record_every, bounds=s.bounds, master=s.master)
+        if self.on_run is not None:
+            self.on_run(s, r)
+        return r
 
     def linearize(self, s: ScenarioBase, controller, x):
         """Linearise the closed loop of ``s`` at state ``x`` on a cached ME instance (an FMU

@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .checks import run_checks, thresholds_for
+from .progress import Progress
 from .report import RunRecord, StudyReport, write_report
 from .scenario import ScenarioBase, load_scenario
 from .study import Run, Runner
@@ -37,7 +38,8 @@ def _crashed(s: ScenarioBase, reason: str, overrides) -> RunRecord:
 
 def verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, out_dir: Path,
            overrides: dict | None = None, description: str = "", isolate=False,
-           timeout_s: float = 3600.0, baseline: Path | None = None, accept: bool = False) -> StudyReport:
+           timeout_s: float = 3600.0, baseline: Path | None = None, accept: bool = False,
+           stream=None) -> StudyReport:
     """Run every scenario (sweeps expanded), check each run and write ``out_dir/name``.
 
     With ``baseline`` each run is also compared with the stored trajectories there (a
@@ -48,22 +50,32 @@ def verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, out_dir: Pat
     run executes in a separate, boxed worker process (:class:`~harness.sandbox.Sandbox`):
     an FMU that crashes, hangs, or reaches past its limits fails its run only, and its
     native code never runs inside this process.
+
+    Progress (runs done of the total, elapsed, ETA) goes to ``stream`` (``sys.stderr``;
+    :class:`~harness.progress.Progress`).
     """
+    import sys
+
+    stream = sys.stderr if stream is None else stream
+    expanded = [r for sc in scenarios for r in sc.expand()]
+    progress = Progress(len(expanded), stream=stream, label=name)
+    records = []
     if isolate:
         from .sandbox import Box, Sandbox
 
         box = Sandbox(fmu_dir, box=isolate if isinstance(isolate, Box) else Box())
-        records = []
         try:
-            for s in (r for sc in scenarios for r in sc.expand()):
+            for s in expanded:
                 out = box.call(_isolated, (s, overrides), timeout_s)
                 records.append(out.value if out.ok else _crashed(s, out.reason, overrides))
+                progress.update(records[-1].passed)
         finally:
             box.close()
     else:
         with Runner(fmu_dir) as runner:
-            runs = [run for s in scenarios for run in runner.run_all(s)]
-            records = check_runs(runs, runner, overrides)
+            for s in expanded:                        # checked run by run, so that progress can say
+                records.extend(check_runs([Run(s, runner.run(s))], runner, overrides))
+                progress.update(records[-1].passed)
     if baseline is not None:
         from . import regression
 

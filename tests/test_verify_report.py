@@ -39,6 +39,9 @@ def test_default_study_passes_and_writes_every_artefact(default_report):
     proc, out = default_report
     assert proc.returncode == 0, proc.stderr
     assert "e2e: PASS" in proc.stderr
+    progress = [ln for ln in proc.stderr.splitlines() if ln.startswith("progress: e2e: ")]
+    assert progress and "1/1 runs" in progress[-1] and "elapsed" in progress[-1] and "left" in progress[-1], \
+        proc.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["passed"] and summary["n_runs"] == 1
     checks = {c["name"]: c for c in summary["runs"][0]["checks"]}

@@ -226,19 +226,30 @@ FIGURES = (
 )
 
 
-def reproduce(fmu_dir: Path, out_dir: Path, scenarios_dir: Path = Path("scenarios")) -> tuple[dict, list[Run]]:
+def reproduce(fmu_dir: Path, out_dir: Path, scenarios_dir: Path = Path("scenarios"),
+              stream=None) -> tuple[dict, list[Run]]:
     """Run the paper's handwriting scenarios and write plots and tables into ``out_dir``.
 
-    Returns the summary and the runs of the k sweep and the adaptive law.
+    Returns the summary and the runs of the k sweep and the adaptive law. Progress (runs
+    done of the total, elapsed, ETA) goes to ``stream`` (``sys.stderr``); the verdicts come
+    later, so the lines do not count failures.
     """
+    import sys
+
     import pandas as pd
+
+    from ...progress import Progress
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = {}
-    with Runner(fmu_dir) as runner:
-        summary["k_sweep"], sweep_runs = k_sweep(runner, load_scenario(scenarios_dir / "handwriting_k_sweep.toml"), out_dir)
-        summary["adaptive"], adaptive_runs = adaptive(runner, load_scenario(scenarios_dir / "handwriting_adaptive.toml"), out_dir)
+    ks = load_scenario(scenarios_dir / "handwriting_k_sweep.toml")
+    ad = load_scenario(scenarios_dir / "handwriting_adaptive.toml")
+    total = len(ks.expand()) + len(ad.expand()) + len(STEPS_MS) + 1          # + the step study's final run
+    progress = Progress(total, stream=sys.stderr if stream is None else stream, label="paper", verdicts=False)
+    with Runner(fmu_dir, on_run=lambda s, r: progress.update(r.ok)) as runner:
+        summary["k_sweep"], sweep_runs = k_sweep(runner, ks, out_dir)
+        summary["adaptive"], adaptive_runs = adaptive(runner, ad, out_dir)
         summary["step_study"] = step_study(runner, load_scenario(scenarios_dir / "handwriting_eq5.toml"), out_dir)
     pd.DataFrame(summary["k_sweep"]["runs"]).to_csv(out_dir / "k_sweep_summary.csv", index=False)
     pd.DataFrame(summary["adaptive"]["runs"]).to_csv(out_dir / "adaptive_summary.csv", index=False)
