@@ -33,12 +33,12 @@ class _Lockstep:
     def __init__(self, instances: list[Instance], binding: Binding):
         import ctypes
 
-        lib = _helper()
+        self.lib = _helper()
         f = instances[0]._f
         v2 = instances[0].fmu.fmi_version == 2
         names = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal") if v2 else ("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64")
         self.fns = [ctypes.cast(f._functions[n], ctypes.c_void_p) for n in names]
-        self.call = lib.batch_step2 if v2 else lib.batch_step3
+        self.fmi = ctypes.c_int(2 if v2 else 3)
         B = len(instances)
         self.comps = (ctypes.c_void_p * B)(*[inst._f.component for inst in instances])
         self.wvr = (ctypes.c_uint * len(binding.write_vrs))(*binding.write_vrs)
@@ -47,7 +47,6 @@ class _Lockstep:
         self.nw, self.nr, self.nt = len(binding.write_vrs), len(binding.read_vrs), len(binding.track_vrs)
         self.Tr = np.zeros((len(instances), max(1, self.nt)))
         self.status = np.zeros(B, dtype=np.int32)
-        self.record_call = lib.batch_record2 if v2 else lib.batch_record3
         self.names = ("fmi2SetReal", "fmi2GetReal") if v2 else ("fmi3SetFloat64", "fmi3GetFloat64")
         self.recvr = (ctypes.c_uint * len(binding.record_vrs))(*binding.record_vrs)
         self.nrec = len(binding.record_vrs)
@@ -64,11 +63,12 @@ class _Lockstep:
         act = np.ascontiguousarray(active, dtype=np.int32)
         U = np.ascontiguousarray(U, dtype=np.float64)
         self.status[:] = 0
-        self.call(ct.c_int(self.B), self.comps, act.ctypes.data_as(ct.c_void_p), self.fns[0], self.fns[1],
-                  self.fns[2], self.wvr, ct.c_int(self.nw), U.ctypes.data_as(ct.c_void_p), ct.c_double(t),
-                  ct.c_double(h), self.rvr, ct.c_int(self.nr), Y.ctypes.data_as(ct.c_void_p),
-                  self.tvr, ct.c_int(self.nt), self.Tr.ctypes.data_as(ct.c_void_p),
-                  self.status.ctypes.data_as(ct.c_void_p))
+        self.lib.batch_step(
+            self.fmi, ct.c_int(self.B), self.comps, act.ctypes.data_as(ct.c_void_p), self.fns[0], self.fns[1],
+            self.fns[2], self.wvr, ct.c_int(self.nw), U.ctypes.data_as(ct.c_void_p), ct.c_double(t),
+            ct.c_double(h), self.rvr, ct.c_int(self.nr), Y.ctypes.data_as(ct.c_void_p),
+            self.tvr, ct.c_int(self.nt), self.Tr.ctypes.data_as(ct.c_void_p),
+            self.status.ctypes.data_as(ct.c_void_p))
         return self.status
 
     def record(self, active: np.ndarray, U: np.ndarray, tracked: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -78,11 +78,12 @@ class _Lockstep:
         act = np.ascontiguousarray(active, dtype=np.int32)
         U = np.ascontiguousarray(U, dtype=np.float64)
         self.rstatus[:] = 0
-        self.record_call(ct.c_int(self.B), self.comps, act.ctypes.data_as(ct.c_void_p), self.fns[0], self.fns[2],
-                         self.wvr, ct.c_int(self.nw), U.ctypes.data_as(ct.c_void_p), self.recvr, ct.c_int(self.nrec),
-                         self.R.ctypes.data_as(ct.c_void_p), self.tvr, ct.c_int(self.nt if tracked else 0),
-                         self.Trec.ctypes.data_as(ct.c_void_p), self.rstatus.ctypes.data_as(ct.c_void_p),
-                         self.rcall.ctypes.data_as(ct.c_void_p))
+        self.lib.batch_record(
+            self.fmi, ct.c_int(self.B), self.comps, act.ctypes.data_as(ct.c_void_p), self.fns[0], self.fns[2],
+            self.wvr, ct.c_int(self.nw), U.ctypes.data_as(ct.c_void_p), self.recvr, ct.c_int(self.nrec),
+            self.R.ctypes.data_as(ct.c_void_p), self.tvr, ct.c_int(self.nt if tracked else 0),
+            self.Trec.ctypes.data_as(ct.c_void_p), self.rstatus.ctypes.data_as(ct.c_void_p),
+            self.rcall.ctypes.data_as(ct.c_void_p))
         return self.rstatus, self.rcall
 
 

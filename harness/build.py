@@ -104,7 +104,8 @@ _HELPERS: dict = {}
 def runtime_helper(name: str):
     """``harness/runtime/<name>`` (a C loop the master calls) as a loaded shared library.
 
-    Compiled with the C compiler on first use and cached by content under
+    Compiled with the C compiler on first use and cached by content (the file and the runtime's
+    headers) under
     ``$XDG_CACHE_HOME/manifold-bench`` (``~/.cache``), so every process after the first loads it.
     """
     import ctypes
@@ -113,7 +114,7 @@ def runtime_helper(name: str):
     if name in _HELPERS:
         return _HELPERS[name]
     src = RUNTIME / name
-    digest = hashlib.sha256(src.read_bytes()).hexdigest()[:16]
+    digest = hashlib.sha256(b"".join(p.read_bytes() for p in [src, *sorted(RUNTIME.glob("*.h"))])).hexdigest()[:16]
     cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "manifold-bench"
     cache.mkdir(parents=True, exist_ok=True)
     lib = cache / f"{src.stem}-{digest}.so"

@@ -5,51 +5,14 @@
  * numbers; the run stops where the Python loop would stop and says why (the caller
  * words the reason from what is returned). Compiled on first use. */
 #include <math.h>
-#include <stddef.h>
 
-typedef int (*set2_t)(void *, const unsigned *, size_t, const double *);
-typedef int (*get2_t)(void *, const unsigned *, size_t, double *);
-typedef int (*step2_t)(void *, double, double, int);
-typedef int (*set3_t)(void *, const unsigned *, size_t, const double *, size_t);
-typedef int (*get3_t)(void *, const unsigned *, size_t, double *, size_t);
-typedef int (*step3_t)(void *, double, double, int, int *, int *, int *, double *);
-
-typedef struct {
-    void *comp;
-    int fmi;                 /* 2 or 3 */
-    void *set, *get, *step;
-} Unit;
+#include "fmi_calls.h"
 
 /* what ended the run (out[3]) */
 enum { END_OK = 0, END_MEASUREMENT = 1, END_INPUT = 2, END_SAMPLE = 3, END_PLANT = 4, END_CONTROLLER = 5,
        END_TERMINATE = 6, END_TERMINATE_CONTROLLER = 7 };
 /* which call failed (out[4]) */
 enum { CALL_GET = 1, CALL_SET = 2, CALL_STEP = 3 };
-
-static int set_(const Unit *u, const unsigned *vr, int n, const double *v) {
-    if (n == 0) return 0;
-    if (u->fmi == 2) return ((set2_t)u->set)(u->comp, vr, (size_t)n, v);
-    return ((set3_t)u->set)(u->comp, vr, (size_t)n, v, (size_t)n);
-}
-
-static int get_(const Unit *u, const unsigned *vr, int n, double *v) {
-    if (n == 0) return 0;
-    if (u->fmi == 2) return ((get2_t)u->get)(u->comp, vr, (size_t)n, v);
-    return ((get3_t)u->get)(u->comp, vr, (size_t)n, v, (size_t)n);
-}
-
-/* 0, an FMI status > 1, or -1 when an FMI 3 unit asked to terminate or returned early */
-static int step_(const Unit *u, double t, double h) {
-    int st, event = 0, term = 0, early = 0;
-    double last = 0.0;
-    if (u->fmi == 2) {
-        st = ((step2_t)u->step)(u->comp, t, h, 1);
-        return st > 1 ? st : 0;
-    }
-    st = ((step3_t)u->step)(u->comp, t, h, 1, &event, &term, &early, &last);
-    if (st > 1) return st;
-    return (term || early) ? -1 : 0;
-}
 
 static int all_finite(const double *v, int n) {
     int i;
@@ -100,10 +63,11 @@ void closed_loop(const Unit *P, const Unit *C, long n, double t0, double h, long
                 if (!(b_lo[i] <= row[b_col[i]] && row[b_col[i]] <= b_hi[i])) FAIL(END_SAMPLE, 0, 0);
         }
         if (k == n) break;
-        if ((st = step_(P, t, h)) != 0) FAIL(st < 0 ? END_TERMINATE : END_PLANT, CALL_STEP, st);
+        if ((st = step_(P, t, h)) > 1 || st < 0) FAIL(st < 0 ? END_TERMINATE : END_PLANT, CALL_STEP, st);
         tn = t0 + (k + 1) * h;
         if ((st = get_(P, p_read, n_y, y)) > 1) FAIL(END_PLANT, CALL_GET, st);
-        if ((st = step_(C, tn - h, h)) != 0) FAIL(st < 0 ? END_TERMINATE_CONTROLLER : END_CONTROLLER, CALL_STEP, st);
+        if ((st = step_(C, tn - h, h)) > 1 || st < 0)
+            FAIL(st < 0 ? END_TERMINATE_CONTROLLER : END_CONTROLLER, CALL_STEP, st);
         bad_y = !all_finite(y, n_y);
         if (bad_y) continue;
         if ((st = set_(C, c_in, n_y, y)) > 1) FAIL(END_CONTROLLER, CALL_SET, st);
