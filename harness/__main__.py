@@ -26,6 +26,9 @@ from .build import INTEGRATORS
 ROOT = Path.cwd()
 
 
+__all__ = ["ROOT", "UsageError", "main", "USER_ERRORS", "cli"]
+
+
 def _cmd_build(args) -> int:
     from .build import build_all
 

@@ -20,6 +20,9 @@ from .errors import FMUError
 from .fmu import Instance
 
 
+__all__ = ["simulate_batch"]
+
+
 def _helper():
     """The compiled lockstep loop (built with the C compiler on first use, then cached)."""
     from .build import runtime_helper

@@ -36,6 +36,11 @@ CFLAGS = ["-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-std=c99", "-D_POSI
 from ._version import __version__  # noqa: E402  (re-exported: the FMUs' generation tool names it)
 
 
+__all__ = ["RUNTIME", "PLATFORM_DIR", "CFLAGS", "BuildResult", "find_compiler", "fmi_headers",
+           "instantiation_token", "runtime_helper", "INTEGRATORS", "find_sundials", "build_model",
+           "package_fmus", "build_all"]
+
+
 @dataclass(frozen=True)
 class BuildResult:
     """FMUs built from one Modelica model."""

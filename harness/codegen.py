@@ -27,6 +27,9 @@ import numpy as np
 from .symbolic import ExplicitModel
 
 
+__all__ = ["Layout", "layout_of", "variables", "generate_sources", "quadrature_split", "dependencies"]
+
+
 @dataclass(frozen=True)
 class Layout:
     """Value-reference layout of an FMU built by the bench."""

@@ -21,6 +21,9 @@ from .fmu import FMU, Instance
 from .units import same_dimension
 
 
+__all__ = ["Binding", "bind", "RunResult", "bound_index", "sample_problem", "simulate"]
+
+
 @dataclass(frozen=True)
 class Binding:
     """A controller's names resolved to value references of one FMU."""

@@ -22,6 +22,10 @@ from .errors import BindingError, FMUError, FMUModeError, UnsupportedFeatureErro
 from .mdcheck import DEFAULT_LIMITS, ArchiveLimits, archive_problems, semantic_problems
 
 
+__all__ = ["shares_interpreter", "FLOAT_TYPES", "INT_TYPES", "VALUE_TYPES", "VariableInfo", "FMU", "settable",
+           "Instance"]
+
+
 def _check_archive(archive: Path, limits: ArchiveLimits) -> None:
     """Check the archive (:func:`~harness.mdcheck.archive_problems`) and its
     modelDescription.xml (:func:`~harness.mdcheck.semantic_problems`) before anything is

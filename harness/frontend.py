@@ -23,6 +23,10 @@ from .errors import ModelicaSyntaxError, UnsupportedConstructError
 KINDS = ("parameter", "calculated_parameter", "state", "input", "algebraic")
 
 
+__all__ = ["KINDS", "Variable", "FlatModel", "ModelicaFrontend", "read_source", "PymocaFrontend", "FRONTENDS",
+           "get_frontend"]
+
+
 @dataclass(frozen=True)
 class Variable:
     """One scalar model variable with the metadata of its Modelica declaration."""

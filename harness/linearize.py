@@ -20,6 +20,10 @@ from .errors import BindingError
 from .fmu import FMU
 
 
+__all__ = ["Linearization", "linearize", "controller_gain", "spectral_radius", "critical_step",
+           "needs_cs_probing", "linearize_cs"]
+
+
 @dataclass(frozen=True)
 class Linearization:
     """Plant and controller Jacobians at one operating point."""

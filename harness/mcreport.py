@@ -16,6 +16,9 @@ from .montecarlo import ResultStore, checks_of
 from .report import CSS, _png_data_uri
 
 
+__all__ = ["clopper_pearson_upper", "write_mc_report"]
+
+
 def clopper_pearson_upper(failures: int, n: int, confidence: float = 0.95) -> float:
     """One-sided upper confidence bound on a failure probability (exact binomial, Clopper–Pearson).
 

@@ -8,6 +8,9 @@ from .symbolic import ExplicitModel
 from .units import BASE, base_units
 
 
+__all__ = ["model_description", "build_description"]
+
+
 def _fmt(v: float) -> str:
     return repr(float(v))
 

@@ -28,6 +28,11 @@ from .progress import Progress  # noqa: F401  (re-exported: montecarlo.Progress)
 from .sandbox import Box
 from .scenario import ScenarioBase, load_scenario, parse_scenario
 
+__all__ = ["checks_of", "MonteCarloSpec", "draw_step", "ray_boundary", "load_study", "sample", "scenario_of",
+           "run_sample", "batchable", "run_ids", "run_chunk", "ResultStore", "BatchWriter",
+           "NO_WORKER_TIMEOUT_S", "StudyOutcome", "run_study", "replay"]
+
+
 def checks_of(spec: "MonteCarloSpec") -> tuple[str, ...]:
     """Names of the checks a run of this study gets (its system's, in report order)."""
     from . import system as systems

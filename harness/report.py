@@ -20,6 +20,10 @@ from .cosim import RunResult
 from .scenario import ScenarioBase
 
 
+__all__ = ["RunRecord", "StudyReport", "safe_name", "study_plots", "by_system", "pyplot", "finish_grid", "CSS",
+           "write_report", "write_junit"]
+
+
 @dataclass(frozen=True)
 class RunRecord:
     scenario: ScenarioBase

@@ -58,6 +58,9 @@ _WARNED = False          #: the incomplete-box warning was printed (once per pro
 _UNITS = {"": 1, "K": 1024, "M": 1024 ** 2, "G": 1024 ** 3, "T": 1024 ** 4}
 
 
+__all__ = ["KEEP_ENV", "Box", "clean_env", "Outcome", "Sandbox", "box_info"]
+
+
 @dataclass(frozen=True)
 class Box:
     """Limits and confinement of a sandbox child that runs untrusted FMUs.

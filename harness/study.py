@@ -9,6 +9,9 @@ from .fmu import FMU, Instance
 from .scenario import ScenarioBase
 
 
+__all__ = ["Run", "Runner"]
+
+
 @dataclass(frozen=True)
 class Run:
     """A scenario and what came of it."""

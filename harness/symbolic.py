@@ -19,6 +19,9 @@ from .errors import UnsupportedConstructError
 from .frontend import FlatModel
 
 
+__all__ = ["ExplicitModel", "causalize"]
+
+
 @dataclass(frozen=True)
 class ExplicitModel:
     """The explicit form of a flat model.

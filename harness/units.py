@@ -21,6 +21,9 @@ _FACTORS = {"g": 1e-3}
 _TOKEN = re.compile(r"^([A-Za-z]+)(-?\d+)?$")
 
 
+__all__ = ["BASE", "base_units", "same_dimension"]
+
+
 @lru_cache(maxsize=None)
 def base_units(unit: str) -> tuple[tuple[int, ...], float]:
     """Exponents of :data:`BASE` and the factor to SI of a Modelica unit string.

@@ -10,6 +10,9 @@ from .scenario import ScenarioBase, load_scenario
 from .study import Run, Runner
 
 
+__all__ = ["check_runs", "verify", "load_all"]
+
+
 def check_runs(runs: list[Run], runner: Runner, overrides: dict | None = None,
                stability: bool = True) -> list[RunRecord]:
     out = []

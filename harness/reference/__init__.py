@@ -4,3 +4,5 @@ These are written from the geometry (3-D positions, geometric Jacobians, complex
 derivatives), not from the Modelica equations, so an error in either shows up as a
 disagreement.
 """
+
+__all__: list[str] = []

@@ -22,6 +22,11 @@ from scipy.integrate import solve_ivp
 Q0 = np.array([-0.28244608, 0.98468568, 0.86855672])
 
 
+__all__ = ["Q0", "FingerParameters", "tip_centre", "com_jacobians", "inertia", "coriolis", "constraints",
+           "constraint_gradient", "accelerations", "kinetic_energy", "eq24_torque", "FingerTrajectory",
+           "simulate"]
+
+
 @dataclass(frozen=True)
 class FingerParameters:
     l: tuple = (0.080, 0.050, 0.030)

@@ -18,6 +18,11 @@ EZ = np.array([0.0, 0.0, 1.0])
 _I3 = np.eye(3)
 
 
+__all__ = ["Q0", "EZ", "ArmParameters", "tip", "inertia", "potential", "gravity", "tip_and_inertia",
+           "constraint_position", "jacobian_tip", "coriolis", "constraint", "accelerations", "rhs",
+           "ReferenceTrajectory", "simulate", "eq5_torque", "simulate_eq5"]
+
+
 @dataclass(frozen=True)
 class ArmParameters:
     """Table 1 of the paper, with the CONVENTIONS.md reading of the inertia tensors."""

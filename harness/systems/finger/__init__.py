@@ -23,6 +23,9 @@ SETS = {
 }
 
 
+__all__ = ["SETS", "SYSTEM"]
+
+
 def _mc_text(spec) -> str:
     return "initial states in " + SETS[spec.set].format(r=spec.r, delta=spec.delta)
 

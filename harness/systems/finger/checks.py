@@ -27,6 +27,10 @@ from .scenario import FingerScenario
 NAMES = ("run", "energy_balance", "lyapunov", "posture", "rest", "constraint", "rolling", "contact", "friction", "stability")
 
 
+__all__ = ["NAMES", "finger_V", "WORK", "energy_balance", "lyapunov", "posture", "rest", "constraint",
+           "slip_velocities", "rolling", "contact", "friction", "check_names", "run_checks"]
+
+
 def finger_V(r: RunResult, s: FingerScenario) -> np.ndarray:
     """V = ½{q̇ᵀHq̇ + Iθ̇² + βlΔθ² + (f_d/r)Y²} (eq 27); with β = 0 it is V0 of eq (30)."""
     g, pm = s.gains(), s.plant_model()

@@ -20,6 +20,9 @@ U3 = ("u[1]", "u[2]", "u[3]")
 STATES = Q3 + QD3 + ("theta", "thetad")
 
 
+__all__ = ["Q3", "QD3", "U3", "STATES", "FingerModel", "FingerGains", "Eq24Controller", "eq24_scalar"]
+
+
 @dataclass(frozen=True)
 class FingerModel:
     """Geometry the controller (and the checks) assume: Table 1 links 2-4, CONVENTIONS.md."""

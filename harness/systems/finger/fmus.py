@@ -30,6 +30,10 @@ EQ24_PARAMETERS = EQ29_PARAMETERS + (
 )
 
 
+__all__ = ["INPUTS", "OUTPUTS", "W_C", "EQ29_PARAMETERS", "EQ24_PARAMETERS", "EQ24", "EQ29", "CONTROLLER_FMUS",
+           "crosscheck_case"]
+
+
 def _model(p) -> FingerModel:
     return FingerModel(l=(p["l[1]"], p["l[2]"], p["l[3]"]), r=p["r"])
 

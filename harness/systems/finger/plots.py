@@ -9,6 +9,9 @@ from ...report import finish_grid, pyplot
 from .checks import finger_V
 
 
+__all__ = ["plots", "notes"]
+
+
 def plots(records, out: Path) -> list[tuple[str, Path]]:
     return [_finger_plots(pyplot(), records, out)]
 

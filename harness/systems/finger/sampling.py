@@ -25,6 +25,9 @@ from ...montecarlo import draw_step, ray_boundary
 from .scenario import FingerScenario
 
 
+__all__ = ["project_to_contact", "reference_state", "SETS", "sample", "scenario_of"]
+
+
 def _finger_parameters(spec, rng):
     from ...reference.finger import FingerParameters
 

@@ -16,6 +16,9 @@ FINGER_FAULTS = ("none", "flip_damping")
 
 
 
+__all__ = ["FINGER_Q0", "FINGER_LAWS", "FINGER_FAULTS", "FingerControllerSpec", "FingerScenario"]
+
+
 @dataclass(frozen=True)
 class FingerControllerSpec:
     """Controller of the finger: eq (24), or eq (29) (the same with β = 0)."""

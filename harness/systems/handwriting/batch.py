@@ -6,6 +6,9 @@ import numpy as np
 from .controllers import Eq5Controller
 
 
+__all__ = ["BatchEq5"]
+
+
 class BatchEq5:
     """Eq (5) for B runs at once; per-run gains, targets and nominal models."""
 

@@ -23,6 +23,11 @@ from .scenario import Scenario
 NAMES = ("run", "energy_balance", "lyapunov", "m1", "constraint", "contact", "nullspace", "stability")
 
 
+__all__ = ["NAMES", "joints", "energy", "WORK", "energy_balance", "continuous_law_work", "lyapunov", "m1",
+           "constraint", "contact", "nullspace", "linearisation_scenario", "stability", "check_names",
+           "run_checks"]
+
+
 def joints(r: RunResult) -> tuple[np.ndarray, np.ndarray]:
     """q and qd of a handwriting run, shape (len(t), 4) each."""
     return r.stack(Q), r.stack(QD)

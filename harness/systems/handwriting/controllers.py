@@ -17,6 +17,9 @@ QD = tuple(f"qd[{i}]" for i in range(1, 5))
 U = tuple(f"u[{i}]" for i in range(1, 5))
 
 
+__all__ = ["Q", "QD", "U", "HandwritingGains", "Eq5Controller", "AdaptiveController"]
+
+
 @dataclass(frozen=True)
 class HandwritingGains:
     """Gains and targets of eq (5) and Section 5 (Tables 2 and 4, CONVENTIONS.md)."""

@@ -37,6 +37,10 @@ ADAPTIVE_PARAMETERS = EQ5_PARAMETERS + (
 )
 
 
+__all__ = ["INPUTS", "OUTPUTS", "W_C", "THETA_HAT", "EQ5_PARAMETERS", "ADAPTIVE_PARAMETERS", "EQ5", "ADAPTIVE",
+           "CONTROLLER_FMUS", "crosscheck_case"]
+
+
 def _model(p) -> ArmModel:
     return ArmModel(l=tuple(p[f"l[{i}]"] for i in (1, 2, 3, 4)), m=tuple(p[f"m[{i}]"] for i in (1, 2, 3, 4)),
                     g0=p["g0"])

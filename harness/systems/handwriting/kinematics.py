@@ -12,6 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 
 
+__all__ = ["ArmModel", "eq5_scalar", "adaptive_rate_scalar"]
+
+
 @dataclass(frozen=True)
 class ArmModel:
     """Nominal lengths (m), masses (kg) and gravity (m/s²) of the 4-joint arm (Table 1)."""

@@ -22,6 +22,10 @@ from .scenario import Scenario
 STEPS_MS = (0.05, 0.1, 0.2, 0.25, 0.32, 0.4, 0.5, 1.0, 2.0)
 
 
+__all__ = ["STEPS_MS", "nullspace_norms", "k_sweep", "adaptive", "step_study", "PAPER_FILES", "FIGURES",
+           "reproduce"]
+
+
 def _plt():
     import matplotlib
 

@@ -9,6 +9,9 @@ from ...report import finish_grid, pyplot
 from .checks import energy
 
 
+__all__ = ["plots", "notes"]
+
+
 def plots(records, out: Path) -> list[tuple[str, Path]]:
     """x − x_d, y − y_d, λ and E of eq (8) over time for the study's runs."""
     plt = pyplot()

@@ -32,6 +32,10 @@ from ...montecarlo import draw_step, ray_boundary
 from .scenario import Scenario
 
 
+__all__ = ["project_to_constraint", "reference_state", "set_energies", "set_measures", "SETS", "sample",
+           "scenario_of", "batchable"]
+
+
 def _plant(spec, rng):
     from ...reference.handwriting import ArmParameters
 

@@ -25,6 +25,9 @@ Q0 = (0.0, -1.221719190373, -1.593618307854, -0.326255155362)
 LAWS = ("eq5", "adaptive")
 FAULTS = ("none", "flip_damping", "drop_gravity")
 
+__all__ = ["Q0", "LAWS", "FAULTS", "ControllerSpec", "Scenario"]
+
+
 @dataclass(frozen=True)
 class ControllerSpec:
     """Controller of the handwriting robot: eq (5) or the adaptive law (36), (37)."""

@@ -1,0 +1,44 @@
+"""The library API: the README's example runs as written, and every public name resolves."""
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _example() -> str:
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## Use as a library", 1)[1]
+    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+
+
+def test_readme_library_example_runs(fmu_dir):
+    code = _example().replace('Path("fmus")', f"Path({str(fmu_dir)!r})")
+    assert 'Path("fmus")' in _example() and str(fmu_dir) in code       # only the FMU folder is swapped
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert p.returncode == 0, p.stderr
+    lines = p.stdout.splitlines()
+    from harness.scenario import load_scenario
+
+    x, y = map(float, re.match(r"ok: x = (\S+) m, y = (\S+) m at t = 5 s", lines[0]).groups())
+    x_d, y_d = load_scenario(ROOT / "scenarios" / "handwriting_eq5.toml").target()
+    assert abs(x - x_d) < 1e-4 and abs(y - y_d) < 1e-4, (lines[0], x_d, y_d)       # the pen reached x_d
+    assert {ln.split()[0] for ln in lines[1:]} >= {"energy_balance", "lyapunov", "m1", "contact", "nullspace"}
+
+
+def test_every_public_name_resolves_and_modules_declare_all():
+    import importlib
+    import pkgutil
+
+    import harness
+
+    for name in harness.__all__:
+        assert getattr(harness, name) is not None, name
+    for m in pkgutil.walk_packages(harness.__path__, "harness."):
+        mod = importlib.import_module(m.name)
+        assert hasattr(mod, "__all__"), m.name
+        assert all(hasattr(mod, n) for n in mod.__all__), m.name
+    assert (Path(harness.__file__).parent / "py.typed").exists()
