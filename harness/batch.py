@@ -15,6 +15,7 @@ import time as _time
 
 import numpy as np
 
+from .compiled import call_name
 from .cosim import Binding, RunResult, bound_index, sample_problem
 from .errors import FMUError
 from .fmu import Instance
@@ -37,11 +38,9 @@ class _Lockstep:
         import ctypes
 
         self.lib = _helper()
-        f = instances[0]._f
-        v2 = instances[0].fmu.fmi_version == 2
-        names = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal") if v2 else ("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64")
-        self.fns = [ctypes.cast(f._functions[n], ctypes.c_void_p) for n in names]
-        self.fmi = ctypes.c_int(2 if v2 else 3)
+        self.version = instances[0].fmu.fmi_version
+        self.set, self.get, self.step = instances[0].call_pointers()
+        self.fmi = ctypes.c_int(self.version)
         B = len(instances)
         self.comps = (ctypes.c_void_p * B)(*[inst._f.component for inst in instances])
         self.wvr = (ctypes.c_uint * len(binding.write_vrs))(*binding.write_vrs)
@@ -50,7 +49,6 @@ class _Lockstep:
         self.nw, self.nr, self.nt = len(binding.write_vrs), len(binding.read_vrs), len(binding.track_vrs)
         self.Tr = np.zeros((len(instances), max(1, self.nt)))
         self.status = np.zeros(B, dtype=np.int32)
-        self.names = ("fmi2SetReal", "fmi2GetReal") if v2 else ("fmi3SetFloat64", "fmi3GetFloat64")
         self.recvr = (ctypes.c_uint * len(binding.record_vrs))(*binding.record_vrs)
         self.nrec = len(binding.record_vrs)
         self.R = np.zeros((B, max(1, self.nrec)))
@@ -67,8 +65,8 @@ class _Lockstep:
         U = np.ascontiguousarray(U, dtype=np.float64)
         self.status[:] = 0
         self.lib.batch_step(
-            self.fmi, ct.c_int(self.B), self.comps, act.ctypes.data_as(ct.c_void_p), self.fns[0], self.fns[1],
-            self.fns[2], self.wvr, ct.c_int(self.nw), U.ctypes.data_as(ct.c_void_p), ct.c_double(t),
+            self.fmi, ct.c_int(self.B), self.comps, act.ctypes.data_as(ct.c_void_p), self.set, self.step,
+            self.get, self.wvr, ct.c_int(self.nw), U.ctypes.data_as(ct.c_void_p), ct.c_double(t),
             ct.c_double(h), self.rvr, ct.c_int(self.nr), Y.ctypes.data_as(ct.c_void_p),
             self.tvr, ct.c_int(self.nt), self.Tr.ctypes.data_as(ct.c_void_p),
             self.status.ctypes.data_as(ct.c_void_p))
@@ -82,7 +80,7 @@ class _Lockstep:
         U = np.ascontiguousarray(U, dtype=np.float64)
         self.rstatus[:] = 0
         self.lib.batch_record(
-            self.fmi, ct.c_int(self.B), self.comps, act.ctypes.data_as(ct.c_void_p), self.fns[0], self.fns[2],
+            self.fmi, ct.c_int(self.B), self.comps, act.ctypes.data_as(ct.c_void_p), self.set, self.get,
             self.wvr, ct.c_int(self.nw), U.ctypes.data_as(ct.c_void_p), self.recvr, ct.c_int(self.nrec),
             self.R.ctypes.data_as(ct.c_void_p), self.tvr, ct.c_int(self.nt if tracked else 0),
             self.Trec.ctypes.data_as(ct.c_void_p), self.rstatus.ctypes.data_as(ct.c_void_p),
@@ -148,7 +146,7 @@ def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list,
             st, call = lock.record(active, U, tracked=bool(nt) and k == n)   # the last point: no doStep reads it
             for i in np.nonzero(was & (st > 1))[0]:
                 try:
-                    instances[i]._check(int(st[i]), lock.names[0 if call[i] == 1 else 1])
+                    instances[i]._check(int(st[i]), call_name(lock.version, int(call[i])))
                 except FMUError as exc:
                     fail(i, f"FMU error: {exc}")
             ok = np.nonzero(was & (st <= 1))[0]

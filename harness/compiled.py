@@ -18,7 +18,7 @@ import os
 
 import numpy as np
 
-__all__ = ["applies", "run_compiled"]
+__all__ = ["applies", "run_compiled", "call_name"]
 
 
 class _Unit(ctypes.Structure):
@@ -28,7 +28,15 @@ class _Unit(ctypes.Structure):
 
 (_END_OK, _END_MEASUREMENT, _END_INPUT, _END_SAMPLE, _END_PLANT, _END_CONTROLLER, _END_TERMINATE,
  _END_TERMINATE_CONTROLLER) = range(8)
-_CALLS = {1: "GetReal", 2: "SetReal", 3: "DoStep"}
+#: which call failed, as the C loops report it (``runtime/fmi_calls.h``)
+CALL_GET, CALL_SET, CALL_STEP = 1, 2, 3
+
+
+def call_name(fmi_version: int, call: int) -> str:
+    """The FMI function a C loop's failure code names (``fmi2SetReal``, ``fmi3DoStep``, ...)."""
+    from .fmu import FLOAT_CALLS
+
+    return FLOAT_CALLS[fmi_version][{CALL_SET: 0, CALL_GET: 1, CALL_STEP: 2}[call]]
 
 
 def applies(instance, controller, master: str) -> bool:
@@ -45,11 +53,7 @@ def applies(instance, controller, master: str) -> bool:
 
 
 def _unit(inst) -> _Unit:
-    v = inst.fmu.fmi_version
-    names = ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep") if v == 2 else ("fmi3SetFloat64", "fmi3GetFloat64",
-                                                                          "fmi3DoStep")
-    fn = [ctypes.cast(inst._raw(n), ctypes.c_void_p) for n in names]
-    return _Unit(inst._f.component, v, fn[0], fn[1], fn[2])
+    return _Unit(inst._f.component, inst.fmu.fmi_version, *inst.call_pointers())
 
 
 def _vr(vrs) -> ctypes.Array:
@@ -76,10 +80,8 @@ def run_compiled(instance, controller, binding, *, n: int, h: float, start_time:
     cols = (ctypes.c_int * max(1, len(bound_idx)))(*[b[0] for b in bound_idx])
     lo = np.array([b[2] for b in bound_idx] or [0.0], dtype=float)
     hi = np.array([b[3] for b in bound_idx] or [0.0], dtype=float)
-    arrays = [np.ascontiguousarray(a) for a in (T, Y, Ui, S, Tt, D)]
-    for a, b in zip(arrays, (T, Y, Ui, S, Tt, D)):
-        if a is not b:
-            raise ValueError("the result buffers must be C-contiguous")
+    if not all(a.flags.c_contiguous for a in (T, Y, Ui, S, Tt, D)):
+        raise ValueError("the result buffers must be C-contiguous")
 
     def ptr(a):
         return a.ctypes.data_as(ctypes.c_void_p)
@@ -110,9 +112,8 @@ def run_compiled(instance, controller, binding, *, n: int, h: float, start_time:
         return k_rec, k_trk, "failed", (f"FMU error: FMU {unit.fmu.name!r} requested termination in the step "
                                         f"from t = {t:.9g} s")
     unit = instance if end == _END_PLANT else controller.inst
-    what = f"fmi{unit.fmu.fmi_version}{_CALLS[call]}".replace("fmi3GetReal", "fmi3GetFloat64").replace(
-        "fmi3SetReal", "fmi3SetFloat64")
-    if call == 3:
+    what = call_name(unit.fmu.fmi_version, call)
+    if call == CALL_STEP:
         t_step = t if unit is instance else start_time + (k + 1) * h - h
         what += f" at t = {t_step:.9g} s"
     try:

@@ -22,8 +22,8 @@ from .errors import BindingError, FMUError, FMUModeError, UnsupportedFeatureErro
 from .mdcheck import DEFAULT_LIMITS, ArchiveLimits, archive_problems, semantic_problems
 
 
-__all__ = ["shares_interpreter", "FLOAT_TYPES", "INT_TYPES", "VALUE_TYPES", "VariableInfo", "FMU", "settable",
-           "Instance"]
+__all__ = ["shares_interpreter", "FLOAT_CALLS", "FLOAT_TYPES", "INT_TYPES", "VALUE_TYPES", "VariableInfo", "FMU",
+           "settable", "Instance"]
 
 
 def _check_archive(archive: Path, limits: ArchiveLimits) -> None:
@@ -78,6 +78,9 @@ def shares_interpreter() -> bool:
 FLOAT_TYPES = ("Real", "Float64", "Float32")
 INT_TYPES = ("Integer", "Enumeration", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64")
 VALUE_TYPES = FLOAT_TYPES + INT_TYPES + ("Boolean", "String", "Binary")
+#: the FMI functions the master's fast paths call directly, by FMI version: set and get of
+#: Float64 (FMI 2: Real) values, doStep (the C loops take them by address: Instance.call_pointers)
+FLOAT_CALLS = {2: ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep"), 3: ("fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep")}
 
 
 @dataclass(frozen=True)
@@ -559,6 +562,13 @@ class Instance:
     def _raw(self, name: str):
         return self._f._functions[name]
 
+    def call_pointers(self) -> tuple:
+        """Addresses (``ctypes.c_void_p``) of this FMU's set, get and doStep functions
+        (:data:`FLOAT_CALLS`), for the compiled loops that call them without Python."""
+        from ctypes import c_void_p, cast
+
+        return tuple(cast(self._raw(n), c_void_p) for n in FLOAT_CALLS[self.fmu.fmi_version])
+
     def _check(self, status: int, what: str) -> None:
         if status > 1:
             raise FMUError(f"FMU {self.fmu.name!r}: {what} returned status {status}{self._log_tail()}")
@@ -599,7 +609,7 @@ class Instance:
         buf = np.zeros(n)
         ptr = buf.ctypes.data_as(POINTER(c_double))
         comp = self._f.component
-        name = "fmi2SetReal" if self.fmu.fmi_version == 2 else "fmi3SetFloat64"
+        name = FLOAT_CALLS[self.fmu.fmi_version][0]
         fn = self._raw(name)
         v2 = self.fmu.fmi_version == 2
 

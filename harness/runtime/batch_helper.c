@@ -24,7 +24,7 @@ void batch_step(int fmi, int B, void **comps, const int *active, void *set, void
 
 /* The recording of a lockstep step: set the inputs, then read the recorded variables (and,
  * with nt > 0, the tracked ones) of every active instance. status[i]: the first FMI status
- * above OK-or-warning, and which call gave it in call[i] (1 set, 2 get recorded, 3 get tracked). */
+ * above OK-or-warning, and which call gave it in call[i] (CALL_SET or CALL_GET). */
 void batch_record(int fmi, int B, void **comps, const int *active, void *set, void *get,
                   const unsigned *wvr, int nw, const double *U, const unsigned *rvr, int nr, double *R,
                   const unsigned *tvr, int nt, double *Tr, int *status, int *call) {
@@ -33,10 +33,10 @@ void batch_record(int fmi, int B, void **comps, const int *active, void *set, vo
         Unit u = {comps[i], fmi, set, get, NULL};
         int st;
         if (!active[i]) continue;
-        call[i] = 1;
+        call[i] = CALL_SET;
         st = set_(&u, wvr, nw, U + (size_t)i * nw);
-        if (st <= 1) { call[i] = 2; st = get_(&u, rvr, nr, R + (size_t)i * nr); }
-        if (st <= 1 && nt > 0) { call[i] = 3; st = get_(&u, tvr, nt, Tr + (size_t)i * nt); }
+        if (st <= 1) { call[i] = CALL_GET; st = get_(&u, rvr, nr, R + (size_t)i * nr); }
+        if (st <= 1 && nt > 0) st = get_(&u, tvr, nt, Tr + (size_t)i * nt);
         status[i] = st;
     }
 }

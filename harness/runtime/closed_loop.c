@@ -11,8 +11,6 @@
 /* what ended the run (out[3]) */
 enum { END_OK = 0, END_MEASUREMENT = 1, END_INPUT = 2, END_SAMPLE = 3, END_PLANT = 4, END_CONTROLLER = 5,
        END_TERMINATE = 6, END_TERMINATE_CONTROLLER = 7 };
-/* which call failed (out[4]) */
-enum { CALL_GET = 1, CALL_SET = 2, CALL_STEP = 3 };
 
 static int all_finite(const double *v, int n) {
     int i;
@@ -21,7 +19,8 @@ static int all_finite(const double *v, int n) {
     return 1;
 }
 
-/* out: [records written, tracked steps written, step index where it ended, END_*, CALL_*, FMI status] */
+/* out: [records written, tracked steps written, step index where it ended, END_*, CALL_* (fmi_calls.h),
+ *       FMI status] */
 void closed_loop(const Unit *P, const Unit *C, long n, double t0, double h, long record_every, long nrec,
                  const unsigned *p_read, const unsigned *c_in, int n_y,
                  const unsigned *c_out, const unsigned *p_write, int n_u,

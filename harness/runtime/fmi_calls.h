@@ -11,6 +11,9 @@ typedef int (*set3_t)(void *, const unsigned *, size_t, const double *, size_t);
 typedef int (*get3_t)(void *, const unsigned *, size_t, double *, size_t);
 typedef int (*step3_t)(void *, double, double, int, int *, int *, int *, double *);
 
+/* which call failed, as the C loops report it (harness/compiled.py: call_name) */
+enum { CALL_GET = 1, CALL_SET = 2, CALL_STEP = 3 };
+
 typedef struct {
     void *comp;
     int fmi;                 /* 2 or 3 */
