@@ -24,7 +24,7 @@ from typing import Callable
 
 
 from .errors import ScenarioError, StudyError
-from .progress import Progress  # noqa: F401  (re-exported: montecarlo.Progress)
+from .progress import Progress
 from .sandbox import Box
 from .scenario import ScenarioBase, load_scenario, parse_scenario
 
@@ -231,7 +231,7 @@ def run_ids(runner, spec: MonteCarloSpec, ids: list[int], overrides: dict | None
         try:
             row = sample(spec, i)
         except ValueError as exc:
-            out[k] = (None, _failed_row({"run_id": i}, f"sampling failed: {exc}", checks_of(spec)))
+            out[k] = (None, _failed_row(spec, i, f"sampling failed: {exc}"))
             continue
         rows.append(row)
         where.append(k)
@@ -289,10 +289,11 @@ def _open_fds() -> int | None:
         return None
 
 
-def _failed_row(row: dict, reason: str, checks: tuple[str, ...]) -> dict:
-    out = {"run_id": row["run_id"], "status": "failed", "reason": reason, "wall_s": None, "t_end": None,
+def _failed_row(spec: MonteCarloSpec, run_id: int, reason: str) -> dict:
+    """The result row of a run that has no result: every check of the study failed with ``reason``."""
+    out = {"run_id": run_id, "status": "failed", "reason": reason, "wall_s": None, "t_end": None,
            "passed": False}
-    for c in checks:
+    for c in checks_of(spec):
         out[f"{c}.pass"] = False
         out[f"{c}.message"] = reason
     return out
@@ -375,13 +376,6 @@ class ResultStore:
         except (sqlite3.Error, OSError) as exc:
             raise _store_error(self.path, exc, "write to") from None
 
-    def add_sample(self, row: dict) -> None:
-        self._write("INSERT OR IGNORE INTO samples VALUES (?, ?)", (row["run_id"], json.dumps(row)))
-
-    def add_result(self, row: dict) -> None:
-        self._write("INSERT OR REPLACE INTO results VALUES (?, ?, ?)",
-                    (row["run_id"], int(bool(row.get("passed"))), json.dumps(row)))
-
     def integrity(self) -> str:
         """SQLite's own ``PRAGMA integrity_check`` (``"ok"`` when the file is sound)."""
         return "; ".join(r[0] for r in self.db.execute("PRAGMA integrity_check"))
@@ -437,12 +431,14 @@ def _chunks(spec: MonteCarloSpec, ids: list[int]) -> list[list[int]]:
     return [ids[i:i + size] for i in range(0, len(ids), size)]
 
 
-def _sample_or_none(spec: MonteCarloSpec, i: int) -> dict | None:
-    """The sample of a run that crashed its worker, drawn again in the master for the store."""
+def _lost(spec: MonteCarloSpec, i: int, reason: str) -> tuple[dict | None, dict]:
+    """(sample, failed result) of run ``i`` whose worker gave no result (crashed, hung, killed):
+    the sample is drawn again in the master for the store."""
     try:
-        return sample(spec, i)
+        smp = sample(spec, i)
     except ValueError:
-        return None
+        smp = None
+    return smp, _failed_row(spec, i, reason)
 
 
 def _call_chunk(box, spec, ids, overrides) -> list[tuple]:
@@ -452,12 +448,11 @@ def _call_chunk(box, spec, ids, overrides) -> list[tuple]:
     if out.ok:
         return out.value
     if len(ids) == 1:
-        return [(_sample_or_none(spec, ids[0]), _failed_row({"run_id": ids[0]}, out.reason, checks_of(spec)))]
+        return [_lost(spec, ids[0], out.reason)]
     results = []
     for i in ids:
         one = box.call(run_ids, (spec, [i], overrides), spec.timeout_s)
-        results.extend(one.value if one.ok else
-                       [(_sample_or_none(spec, i), _failed_row({"run_id": i}, one.reason, checks_of(spec)))])
+        results.extend(one.value if one.ok else [_lost(spec, i, one.reason)])
     return results
 
 
@@ -594,10 +589,8 @@ def _run_dask(spec, ids, fmu_dir, scheduler, overrides, on_result, no_worker_tim
                     if attempt == 0:
                         retry.extend(chunk)           # once more at the end, each run alone
                         continue
-                    results = [(_sample_or_none(spec, i),
-                                _failed_row({"run_id": i}, f"the run failed on the Dask cluster twice, each time "
-                                                           f"after Dask's own retries (does it take its worker "
-                                                           f"down?): {err}", checks_of(spec))) for i in chunk]
+                    results = [_lost(spec, i, f"the run failed on the Dask cluster twice, each time after Dask's "
+                                              f"own retries (does it take its worker down?): {err}") for i in chunk]
                 for smp, res in results:
                     on_result(smp, res)
                 fut.release()
