@@ -24,6 +24,7 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from ._version import __version__  # re-exported: the FMUs' generation tool names it
 from .errors import BuildError, CompilerNotFoundError
 from .frontend import ModelicaFrontend, get_frontend
 from .modeldesc import build_description, model_description
@@ -33,7 +34,6 @@ from . import codegen
 RUNTIME = Path(__file__).with_name("runtime")
 PLATFORM_DIR = {2: "linux64", 3: "x86_64-linux"}
 CFLAGS = ["-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-std=c99", "-D_POSIX_C_SOURCE=200809L"]
-from ._version import __version__  # noqa: E402  (re-exported: the FMUs' generation tool names it)
 
 
 __all__ = ["RUNTIME", "PLATFORM_DIR", "CFLAGS", "BuildResult", "find_compiler", "fmi_headers",

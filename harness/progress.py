@@ -25,8 +25,8 @@ class Progress:
     ----------
     total, already : int
         Runs of the study, and how many were finished before (they count as done).
-    stream : file
-        Where to write (``sys.stderr``).
+    stream : file, optional
+        Where to write (default ``sys.stderr``).
     label : str
         The study's name, at the head of each line.
     every_s : float
@@ -36,12 +36,12 @@ class Progress:
         checks come after the runs (the flag is then ignored).
     """
 
-    def __init__(self, total: int, already: int = 0, stream=sys.stderr, label: str = "", every_s: float = 0.0,
+    def __init__(self, total: int, already: int = 0, stream=None, label: str = "", every_s: float = 0.0,
                  verdicts: bool = True):
         self.verdicts = verdicts
         self.total, self.done, self.failed = total, already, 0
         self.start_done = already
-        self.stream = stream
+        self.stream = sys.stderr if stream is None else stream
         self.label = label
         self.tty = hasattr(stream, "isatty") and stream.isatty()
         self.t0 = time.monotonic()

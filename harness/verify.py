@@ -54,12 +54,9 @@ def verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, out_dir: Pat
     an FMU that crashes, hangs, or reaches past its limits fails its run only, and its
     native code never runs inside this process.
 
-    Progress (runs done of the total, elapsed, ETA) goes to ``stream`` (``sys.stderr``;
+    Progress (runs done of the total, elapsed, ETA) goes to ``stream`` (default ``sys.stderr``;
     :class:`~harness.progress.Progress`).
     """
-    import sys
-
-    stream = sys.stderr if stream is None else stream
     expanded = [r for sc in scenarios for r in sc.expand()]
     progress = Progress(len(expanded), stream=stream, label=name)
     records = []

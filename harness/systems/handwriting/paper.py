@@ -238,8 +238,6 @@ def reproduce(fmu_dir: Path, out_dir: Path, scenarios_dir: Path = Path("scenario
     done of the total, elapsed, ETA) goes to ``stream`` (``sys.stderr``); the verdicts come
     later, so the lines do not count failures.
     """
-    import sys
-
     import pandas as pd
 
     from ...progress import Progress
@@ -250,7 +248,7 @@ def reproduce(fmu_dir: Path, out_dir: Path, scenarios_dir: Path = Path("scenario
     ks = load_scenario(scenarios_dir / "handwriting_k_sweep.toml")
     ad = load_scenario(scenarios_dir / "handwriting_adaptive.toml")
     total = len(ks.expand()) + len(ad.expand()) + len(STEPS_MS) + 1          # + the step study's final run
-    progress = Progress(total, stream=sys.stderr if stream is None else stream, label="paper", verdicts=False)
+    progress = Progress(total, stream=stream, label="paper", verdicts=False)
     with Runner(fmu_dir, on_run=lambda s, r: progress.update(r.ok)) as runner:
         summary["k_sweep"], sweep_runs = k_sweep(runner, ks, out_dir)
         summary["adaptive"], adaptive_runs = adaptive(runner, ad, out_dir)
