@@ -58,3 +58,17 @@ def plant_variant(tmp_path_factory, model: str, old: str, new: str):
     (d / f"{model}.mo").write_text(bad)
     build_model(d / f"{model}.mo", d / "out", fmi_versions=(2,))
     return d / "out" / "fmi2" / f"{model}.fmu"
+
+
+def run_in_each(fmu_dirs, s):
+    """The same scenario run with the FMUs of each folder (builds of one plant compared); each
+    run must complete."""
+    from harness.study import Runner
+
+    out = []
+    for d in fmu_dirs:
+        with Runner(d) as R:
+            r = R.run(s)
+            assert r.ok, r.reason
+            out.append(r)
+    return out

@@ -16,7 +16,7 @@ import pytest
 
 from harness.build import BuildError, build_model, find_sundials
 from harness.scenario import load_scenario
-from harness.study import Runner
+from plant_helpers import run_in_each
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,26 +32,16 @@ def cvode_dir(tmp_path_factory):
     return out
 
 
-def _runs(fmu_dir, cvode_dir, s):
-    out = []
-    for d in (fmu_dir, cvode_dir):
-        with Runner(d) as R:
-            r = R.run(s)
-            assert r.ok, r.reason
-            out.append(r)
-    return out
-
-
 def test_default_study_agrees_between_both_integrators(fmu_dir, cvode_dir):
     """The default scenario (eq 5, k = 15, 5 s at h = 0.1 ms): x, y within 1e-7 m at every
     recorded sample; with both tolerances 100x tighter the difference shrinks at least 30x,
     so both converge to one solution."""
     s = load_scenario(ROOT / "scenarios" / "handwriting_eq5.toml")
-    a, b = _runs(fmu_dir, cvode_dir, s)
+    a, b = run_in_each((fmu_dir, cvode_dir), s)
     d = max(np.abs(a["x"] - b["x"]).max(), np.abs(a["y"] - b["y"]).max())
     assert d <= 1e-7
     tight = replace(s, tolerance=s.tolerance / 100, horizon=1.0)
-    a2, b2 = _runs(fmu_dir, cvode_dir, tight)
+    a2, b2 = run_in_each((fmu_dir, cvode_dir), tight)
     n = len(a2.t)
     d_loose = max(np.abs(a["x"][:n] - b["x"][:n]).max(), np.abs(a["y"][:n] - b["y"][:n]).max())
     d_tight = max(np.abs(a2["x"] - b2["x"]).max(), np.abs(a2["y"] - b2["y"]).max())

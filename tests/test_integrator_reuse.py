@@ -18,7 +18,7 @@ import pytest
 
 from harness.build import build_model
 from harness.scenario import load_scenario
-from harness.study import Runner
+from plant_helpers import run_in_each
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -57,13 +57,7 @@ def test_quadrature_states_are_those_no_derivative_reads(fmu_dir):
 
 def test_default_study_equals_the_integrator_before(fmu_dir, dense_dir):
     s = load_scenario(ROOT / "scenarios" / "handwriting_eq5.toml")
-    out = []
-    for d in (fmu_dir, dense_dir):
-        with Runner(d) as R:
-            r = R.run(s)
-            assert r.ok, r.reason
-            out.append(r)
-    a, b = out
+    a, b = run_in_each((fmu_dir, dense_dir), s)
     for name in ("x", "y"):
         assert np.max(np.abs(a[name] - b[name])) < 1e-9, name
     assert np.max(np.abs(a["lambda"] - b["lambda"])) < 1e-6
