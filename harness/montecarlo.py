@@ -20,15 +20,18 @@ import tomllib
 import queue as _queue
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Annotated, Any, Callable
+
+from pydantic import BaseModel, Field
 
 
 from .errors import ScenarioError, StudyError
 from .progress import Progress
 from .sandbox import Box
 from .scenario import ScenarioBase, load_scenario, parse_scenario
+from .schema import FORBID, Fraction, NonNeg, NonNegInt, PosInt, PosInterval, Positive, validate
 
-__all__ = ["checks_of", "MonteCarloSpec", "draw_step", "ray_boundary", "load_study", "sample", "scenario_of",
+__all__ = ["checks_of", "MonteCarloSpec", "StudyFile", "draw_step", "ray_boundary", "load_study", "sample", "scenario_of",
            "run_sample", "batchable", "run_ids", "run_chunk", "ResultStore", "BatchWriter",
            "NO_WORKER_TIMEOUT_S", "StudyOutcome", "run_study", "replay"]
 
@@ -68,10 +71,6 @@ class MonteCarloSpec:
     source: str = ""
 
 
-#: "region": the region search's table, read by harness.region.load_region
-_SPEC_KEYS = {"name", "scenario", "runs", "seed", "description", "sampling", "perturb", "execution", "gate", "region"}
-
-
 def draw_step(spec: "MonteCarloSpec", rng, base_step: float) -> float:
     """The communication step of one sample: log-uniform in ``spec.step_range`` (one draw from
     ``rng``), or ``base_step`` when the study has no range (no draw)."""
@@ -96,6 +95,53 @@ def ray_boundary(inside: Callable[[float], bool], start: float, cap: float = 10.
     return lo
 
 
+class _Table(BaseModel):
+    model_config = FORBID
+
+
+class _Sampling(_Table):
+    r: NonNeg | None = None
+    delta: NonNeg | None = None
+    set: str | None = None
+
+
+class _Perturb(_Table):
+    plant_mass_rel: Fraction | None = None
+    plant_length_rel: Fraction | None = None
+    model_mass_rel: Fraction | None = None
+    gain_rel: Fraction | None = None
+    step_range: PosInterval | None = None
+
+
+class _Execution(_Table):
+    timeout_s: Positive | None = None
+    batch_size: PosInt | None = None
+    isolate: Annotated[bool, Field(strict=True)] = False
+    #: the limits of the isolate box (harness.sandbox.Box: sizes may end in K, M, G, T)
+    limits: dict[str, bool | int | float | str] = {}
+
+
+class _Gate(_Table):
+    max_fail_fraction: Annotated[float, Field(strict=True, ge=0, le=1)] | None = None
+
+
+class StudyFile(_Table):
+    """The schema of a Monte-Carlo study file (its tables map to :class:`MonteCarloSpec`)."""
+
+    name: str
+    #: a scenario file (relative to the study file) or an inline scenario table
+    scenario: str | dict[str, Any]
+    runs: NonNegInt | None = None
+    seed: NonNegInt | None = None
+    description: str = ""
+    sampling: _Sampling = _Sampling()
+    perturb: _Perturb = _Perturb()
+    execution: _Execution = _Execution()
+    gate: _Gate = _Gate()
+    #: the region search's table, read by :func:`harness.region.load_region`
+    region: dict[str, Any] | None = None
+
+
 def load_study(path) -> MonteCarloSpec:
     """Read a study file (TOML); the scenario path is relative to the study file."""
     path = Path(path)
@@ -103,67 +149,24 @@ def load_study(path) -> MonteCarloSpec:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise ScenarioError(f"{path}: cannot read study: {exc}") from None
-    unknown = sorted(set(data) - _SPEC_KEYS)
-    if unknown:
-        raise ScenarioError(f"{path}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_SPEC_KEYS))}")
-    for key in ("name", "scenario"):
-        if key not in data:
-            raise ScenarioError(f"{path}: missing key {key!r}")
-    scen = data["scenario"]
-    base = load_scenario(path.parent / scen) if isinstance(scen, str) else parse_scenario(scen, str(path))
+    f = validate(StudyFile, data, str(path))
+    base = load_scenario(path.parent / f.scenario) if isinstance(f.scenario, str) else parse_scenario(f.scenario,
+                                                                                                        str(path))
     if base.sweep:
         raise ScenarioError(f"{path}: the base scenario {base.source or base.name} has a [sweep]; "
                             "a Monte-Carlo study needs a single run to perturb")
-    kw: dict = {"name": data["name"], "base": base, "source": str(path), "description": data.get("description", "")}
-    for key, typ in (("runs", int), ("seed", int)):
-        if key in data:
-            if isinstance(data[key], bool) or not isinstance(data[key], typ) or data[key] < 0:
-                raise ScenarioError(f"{path}: {key} must be a non-negative integer")
-            kw[key] = data[key]
-    allowed = {"sampling": {"r", "delta", "set"},
-               "perturb": {"plant_mass_rel", "plant_length_rel", "model_mass_rel", "gain_rel", "step_range"},
-               "execution": {"timeout_s", "batch_size", "isolate", "limits"}, "gate": {"max_fail_fraction"}}
-    for table, keys in allowed.items():
-        val = data.get(table, {})
-        if not isinstance(val, dict):
-            raise ScenarioError(f"{path}: [{table}] must be a table")
-        if table == "execution":
-            val = dict(val)
-            isolate, limits = val.pop("isolate", False), val.pop("limits", {})
-            if not isinstance(isolate, bool) or not isinstance(limits, dict):
-                raise ScenarioError(f"{path}: execution.isolate must be true or false, [execution.limits] a table")
-            if limits and not isolate:
-                raise ScenarioError(f"{path}: [execution.limits] are the limits of the isolate box: set "
-                                    f"execution.isolate = true too")
-            if isolate:
-                try:
-                    kw["box"] = Box.parse(limits)
-                except ValueError as exc:
-                    raise ScenarioError(f"{path}: [execution.limits]: {exc}") from None
-        bad = sorted(set(val) - keys)
-        if bad:
-            raise ScenarioError(f"{path}: unknown key(s) in [{table}]: {', '.join(bad)}; allowed: {', '.join(sorted(keys))}")
-        for k, v in val.items():
-            if k == "set":
-                if not isinstance(v, str):
-                    raise ScenarioError(f"{path}: sampling.set must be a string, got {v!r}")
-                kw[k] = v
-            elif k == "step_range":
-                if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, (int, float)) and x > 0 for x in v)
-                        and v[0] < v[1]):
-                    raise ScenarioError(f"{path}: perturb.step_range must be [low, high] with 0 < low < high")
-                kw[k] = (float(v[0]), float(v[1]))
-            else:
-                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                    raise ScenarioError(f"{path}: {table}.{k} must be a non-negative number, got {v!r}")
-                if k.endswith("_rel") and v >= 1:
-                    raise ScenarioError(f"{path}: {table}.{k} must be below 1, got {v!r}")
-                if k == "batch_size":
-                    if not isinstance(v, int) or v < 1:
-                        raise ScenarioError(f"{path}: execution.batch_size must be a positive integer")
-                    kw[k] = int(v)
-                    continue
-                kw[k] = float(v)
+    kw: dict = {"name": f.name, "base": base, "source": str(path), "description": f.description,
+                **f.model_dump(include={"runs", "seed"}, exclude_none=True)}
+    for table in (f.sampling, f.perturb, f.execution, f.gate):
+        kw.update(table.model_dump(exclude_none=True, exclude={"isolate", "limits"}))
+    if f.execution.limits and not f.execution.isolate:
+        raise ScenarioError(f"{path}: [execution.limits] are the limits of the isolate box: set "
+                            f"execution.isolate = true too")
+    if f.execution.isolate:
+        try:
+            kw["box"] = Box.parse(f.execution.limits)
+        except ValueError as exc:
+            raise ScenarioError(f"{path}: [execution.limits]: {exc}") from None
     spec = MonteCarloSpec(**kw)
     from . import system as systems
 

@@ -24,9 +24,14 @@ import tomllib
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+from typing import Annotated, Literal
+
+from pydantic import AfterValidator, BaseModel, Field
+
 from .errors import ScenarioError
 from .mcreport import clopper_pearson_upper
 from .montecarlo import MonteCarloSpec, ResultStore, load_study, run_study
+from .schema import FORBID, NonNegInterval, PosInt, validate
 
 __all__ = ["RegionSpec", "Level", "Search", "RegionResult", "load_region", "run_region", "clopper_pearson",
            "write_region_report"]
@@ -110,11 +115,26 @@ class RegionResult:
                           "fixed": s.fixed} for s in self.searches}
 
 
-def _number_pair(path, key, v) -> tuple[float, float]:
-    if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                                                         for x in v) and 0 <= v[0] < v[1]):
-        raise ScenarioError(f"{path}: region.{key} must be [low, high] with 0 <= low < high, got {v!r}")
-    return float(v[0]), float(v[1])
+def _unique(v: list[str]) -> list[str]:
+    if len(set(v)) != len(v):
+        raise ValueError("names a parameter twice")
+    return v
+
+
+class RegionTable(BaseModel):
+    """The schema of a study file's ``[region]`` table (defaults: :class:`RegionSpec`)."""
+
+    model_config = FORBID
+
+    search: Annotated[list[Literal["delta", "r"]], Field(min_length=1), AfterValidator(_unique)] = ["delta"]
+    #: the brackets [low, high] of the searched parameters
+    delta: NonNegInterval | None = None
+    r: NonNegInterval | None = None
+    levels: PosInt | None = None
+    runs_per_level: PosInt | None = None
+    max_fail_prob: Annotated[float, Field(strict=True, gt=0, lt=1)] | None = None
+    #: gated checks (names of checks of the study); empty: every check
+    checks: list[str] = []
 
 
 def load_region(path) -> RegionSpec:
@@ -127,38 +147,21 @@ def load_region(path) -> RegionSpec:
         raise ScenarioError(f"{path}: cannot read study: {exc}") from None
     if not isinstance(data, dict):
         raise ScenarioError(f"{path}: a region search needs a [region] table (see harness/region.py)")
-    allowed = {"search", "delta", "r", "levels", "runs_per_level", "max_fail_prob", "checks"}
-    bad = sorted(set(data) - allowed)
-    if bad:
-        raise ScenarioError(f"{path}: unknown key(s) in [region]: {', '.join(bad)}; allowed: {', '.join(sorted(allowed))}")
-    search = data.get("search", ["delta"])
-    if (not isinstance(search, list) or not search or any(p not in PARAMS for p in search)
-            or len(set(search)) != len(search)):
-        raise ScenarioError(f"{path}: region.search must list 'delta' and/or 'r', got {search!r}")
+    t = validate(RegionTable, data, str(path), prefix="region.")
     brackets = {}
-    for p in search:
-        if p not in data:
+    for p in t.search:
+        if getattr(t, p) is None:
             raise ScenarioError(f"{path}: region.{p} = [low, high] is missing: the bracket of the search on {p}")
-        brackets[p] = _number_pair(path, p, data[p])
-    kw: dict = {}
-    for key in ("levels", "runs_per_level"):
-        if key in data:
-            v = data[key]
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ScenarioError(f"{path}: region.{key} must be a positive integer, got {v!r}")
-            kw[key] = v
-    if "max_fail_prob" in data:
-        v = data["max_fail_prob"]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 1:
-            raise ScenarioError(f"{path}: region.max_fail_prob must be a probability in (0, 1), got {v!r}")
-        kw["max_fail_prob"] = float(v)
+        brackets[p] = getattr(t, p)
     from .montecarlo import checks_of
 
     known = checks_of(study)
-    checks = data.get("checks", [])
-    if not isinstance(checks, list) or any(c not in known for c in checks):
-        raise ScenarioError(f"{path}: region.checks must name checks of this study ({', '.join(known)}), got {checks!r}")
-    return RegionSpec(study=study, search=tuple(search), brackets=brackets, checks=tuple(checks), **kw)
+    bad = [c for c in t.checks if c not in known]
+    if bad:
+        raise ScenarioError(f"{path}: region.checks: {', '.join(map(repr, bad))} not a check of this study "
+                            f"({', '.join(known)})")
+    return RegionSpec(study=study, search=tuple(t.search), brackets=brackets, checks=tuple(t.checks),
+                      **t.model_dump(include={"levels", "runs_per_level", "max_fail_prob"}, exclude_none=True))
 
 
 def _level_name(param: str, value: float) -> str:

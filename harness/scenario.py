@@ -10,39 +10,45 @@ and the key.
 from __future__ import annotations
 
 import itertools
-import math
 import tomllib
+import typing
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Annotated, Any, ClassVar, Literal
+
+from pydantic import Field, with_config
 
 from .errors import ScenarioError
+from .schema import FORBID, Finite, Interval, PosInt, Positive, check, check_value, validate
 
-__all__ = ["ScenarioBase", "parse_scenario", "load_scenario"]
+__all__ = ["ScenarioBase", "MASTERS", "parse_scenario", "load_scenario"]
 
 
+#: master algorithms of :func:`harness.cosim.simulate`
+Master = Literal["sample-and-hold", "jacobi"]
+MASTERS = typing.get_args(Master)
+
+
+@with_config(FORBID)
 @dataclass(frozen=True)
 class ScenarioBase:
     """What every system's scenario shares: the run settings, sweeps, validation.
 
     A system's scenario is a frozen dataclass deriving from this one. It redeclares
-    ``model``, ``controller`` (with its controller spec as ``default_factory``) and whatever
-    defaults differ (``horizon``, ``step``), adds its initial state, and sets the class
-    variables
+    ``model``, ``controller`` (with its controller spec, a frozen dataclass, as
+    ``default_factory``) and whatever defaults differ (``horizon``, ``step``), adds its
+    initial state, and sets the class variables
 
     - ``system``: the name of its :class:`~harness.system.System`;
-    - ``SIZES``: fixed lengths of list fields; ``INITIAL``: keys of the ``[initial]`` table;
-    - ``POSITIVE``, ``NONNEG``: fields that must be > 0 or ≥ 0; ``CHOICES``: allowed strings.
+    - ``INITIAL``: keys of the ``[initial]`` table -> field names;
 
-    and the methods ``make_controller()``, ``start_values()``, ``state_names()``.
+    and the methods ``make_controller()``, ``start_values()``, ``state_names()``. Fields are
+    annotated with the types of :mod:`harness.schema` (``Positive``, ``Vec4``, ``Literal``
+    choices ...): they are the schema the file is checked against.
     """
 
     system: ClassVar[str] = ""
-    SIZES: ClassVar[dict] = {}
-    INITIAL: ClassVar[dict] = {}
-    POSITIVE: ClassVar[set] = set()
-    NONNEG: ClassVar[set] = set()
-    CHOICES: ClassVar[dict] = {}
+    INITIAL: ClassVar[dict[str, str]] = {}
 
     name: str
     model: str = ""
@@ -50,24 +56,25 @@ class ScenarioBase:
     #: a plant FMU exported by another tool, used instead of building ``model`` (path relative
     #: to the scenario file); its variables must carry the model's names
     fmu: str = ""
-    fmi_version: int = 2
-    interface: str = "CS"
+    fmi_version: Literal[2, 3] = 2
+    interface: Literal["CS", "ME"] = "CS"
     #: run the law as an FMU: the name of one of the system's controller FMUs (``fmus/fmi<N>/<name>.fmu``,
     #: its parameters from this scenario), or a path to a controller FMU (relative to the scenario file)
     controller_fmu: str = ""
     #: master algorithm: "sample-and-hold" (plant steps, the controller sees its fresh outputs and
     #: acts at once) or "jacobi" (libcosim's fixed step: every unit steps, then values are
     #: exchanged, so a direct-feedthrough controller acts one step later)
-    master: str = "sample-and-hold"
-    horizon: float = 1.0
-    step: float = 1e-3
-    tolerance: float | None = None
-    record_every: int = 10
-    controller: object = None
-    plant: dict[str, float] = field(default_factory=dict)
-    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
-    thresholds: dict[str, float] = field(default_factory=dict)
-    sweep: dict[str, tuple] = field(default_factory=dict)
+    master: Master = "sample-and-hold"
+    horizon: Positive = 1.0
+    step: Positive = 1e-3
+    tolerance: Positive | None = None
+    record_every: PosInt = 10
+    controller: Any = None
+    plant: dict[str, Finite] = field(default_factory=dict)
+    bounds: dict[str, Interval] = field(default_factory=dict)
+    thresholds: dict[str, Finite] = field(default_factory=dict)
+    #: dotted key -> the values it takes (non-empty)
+    sweep: dict[str, Annotated[tuple[Any, ...], Field(min_length=1)]] = field(default_factory=dict)
     source: str = ""
 
     def validate(self) -> None:
@@ -96,86 +103,18 @@ class ScenarioBase:
 
 
 
-def _set_path(s: ScenarioBase, key: str, val, src: str) -> ScenarioBase:
+def _set_path(s: ScenarioBase, key: str, val: Any, src: str) -> ScenarioBase:
     if key.startswith("controller."):
         sub = key.split(".", 1)[1]
         ccls = type(s.controller)
         if sub not in {f.name for f in fields(ccls)}:
             raise ScenarioError(f"{src}: sweep key {key!r}: {ccls.__name__} has no field {sub!r}")
-        return replace(s, controller=replace(s.controller, **{sub: _check_field(ccls, sub, val, src, key)}))
+        return replace(s, controller=replace(s.controller, **{sub: check_value(ccls, sub, val, src, key)}))
     if key.startswith("plant."):
-        return replace(s, plant={**s.plant, key.split(".", 1)[1]: _number(val, src, key)})
-    if key in {f.name for f in fields(type(s))} - {"controller", "plant", "sweep", "bounds", "thresholds"}:
-        return replace(s, **{key: _check_field(type(s), key, val, src, key)})
+        return replace(s, plant={**s.plant, key.split(".", 1)[1]: check(Finite, val, src, key)})
+    if key in {f.name for f in fields(type(s))} - {"controller", "plant", "sweep", "bounds", "thresholds", "source"}:
+        return replace(s, **{key: check_value(type(s), key, val, src, key)})
     raise ScenarioError(f"{src}: unknown sweep key {key!r}")
-
-
-def _number(v, src, key) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ScenarioError(f"{src}: {key} must be a finite number, got {v!r}")
-    return float(v)
-
-
-#: master algorithms of :func:`harness.cosim.simulate`
-MASTERS = ("sample-and-hold", "jacobi")
-#: fields every scenario shares that must be positive
-_POSITIVE = {"horizon", "step", "tolerance"}
-
-
-def _check_field(cls, name: str, v: Any, src: str, key: str):
-    """Type-check one value against the dataclass field ``name`` of ``cls``."""
-    f = fields_by_name(cls)[name]
-    typ = str(f.type)
-    sizes = getattr(cls, "SIZES", {})
-    positive = _POSITIVE | getattr(cls, "POSITIVE", set())
-    nonneg = getattr(cls, "NONNEG", set())
-    if typ.startswith("tuple") or name in sizes:
-        if typ.startswith("float") and not isinstance(v, list):      # a number or a list (e.g. theta_hat0)
-            return _number(v, src, key)
-        if v is None and "None" in typ:
-            return None
-        if not isinstance(v, list):
-            raise ScenarioError(f"{src}: {key} must be a list of numbers, got {v!r}")
-        n = sizes.get(name)
-        if n is not None and len(v) != n:
-            raise ScenarioError(f"{src}: {key} must have {n} numbers, got {len(v)}")
-        vals = tuple(_number(x, src, key) for x in v)
-        if name in positive and vals and min(vals) <= 0:
-            raise ScenarioError(f"{src}: {key} must be positive")
-        return vals
-    if "int" in typ and "float" not in typ:
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise ScenarioError(f"{src}: {key} must be an integer, got {v!r}")
-        if name == "fmi_version" and v not in (2, 3):
-            raise ScenarioError(f"{src}: {key} must be 2 or 3, got {v}")
-        if name == "record_every" and v < 1:
-            raise ScenarioError(f"{src}: {key} must be at least 1, got {v}")
-        return v
-    if "float" in typ:
-        if v is None and "None" in typ:
-            return None
-        x = _number(v, src, key)
-        if name in positive and x <= 0:
-            raise ScenarioError(f"{src}: {key} must be positive, got {v!r}")
-        if name in nonneg and x < 0:
-            raise ScenarioError(f"{src}: {key} must not be negative, got {v!r}")
-        return x
-    if "str" in typ:
-        if not isinstance(v, str):
-            raise ScenarioError(f"{src}: {key} must be a string, got {v!r}")
-        choices = getattr(cls, "CHOICES", {}).get(name)
-        if choices is not None and v not in choices:
-            raise ScenarioError(f"{src}: {key} must be one of {', '.join(choices)}, got {v!r}")
-        if name == "interface" and v not in ("CS", "ME"):
-            raise ScenarioError(f"{src}: {key} must be 'CS' or 'ME', got {v!r}")
-        if name == "master" and v not in MASTERS:
-            raise ScenarioError(f"{src}: {key} must be one of {', '.join(MASTERS)}, got {v!r}")
-        return v
-    return v
-
-
-def fields_by_name(cls) -> dict:
-    return {f.name: f for f in fields(cls)}
 
 
 def parse_scenario(data: dict, source: str = "<scenario>") -> ScenarioBase:
@@ -212,60 +151,28 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> ScenarioBase:
             raise ScenarioError(f"{source}: model must be a string, got {model!r}")
         sys_ = systems.by_model(model, source)
     cls = sys_.scenario
-    ccls = fields_by_name(cls)["controller"].default_factory
-    top = {f.name for f in fields(cls)} - {"source"} - set(cls.INITIAL.values())
-    allowed = top | {"initial"}
-    unknown = sorted(set(data) - allowed)
-    if unknown:
-        raise ScenarioError(f"{source}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}")
-    kw: dict[str, Any] = {"source": source}
-    for key, val in data.items():
-        if key == "controller":
-            if not isinstance(val, dict):
-                raise ScenarioError(f"{source}: [controller] must be a table")
-            names = {f.name for f in fields(ccls)}
-            bad = sorted(set(val) - names)
-            if bad:
-                raise ScenarioError(f"{source}: unknown key(s) in [controller]: {', '.join(bad)}; "
-                                    f"allowed: {', '.join(sorted(names))}")
-            kw["controller"] = ccls(**{k: _check_field(ccls, k, v, source, f"controller.{k}") for k, v in val.items()})
-        elif key == "initial":
-            if not isinstance(val, dict) or set(val) - set(cls.INITIAL):
-                raise ScenarioError(f"{source}: [initial] takes only {', '.join(cls.INITIAL)}")
-            for k, v in val.items():
-                kw[cls.INITIAL[k]] = _check_field(cls, cls.INITIAL[k], v, source, f"initial.{k}")
-        elif key in ("plant", "thresholds"):
-            if not isinstance(val, dict):
-                raise ScenarioError(f"{source}: [{key}] must be a table")
-            kw[key] = {str(k): _number(v, source, f"{key}.{k}") for k, v in val.items()}
-        elif key == "bounds":
-            if not isinstance(val, dict):
-                raise ScenarioError(f"{source}: [bounds] must be a table")
-            b = {}
-            for k, v in val.items():
-                if not isinstance(v, list) or len(v) != 2:
-                    raise ScenarioError(f"{source}: bounds.{k} must be [low, high]")
-                lo, hi = (_number(x, source, f"bounds.{k}") for x in v)
-                if lo >= hi:
-                    raise ScenarioError(f"{source}: bounds.{k}: low must be below high")
-                b[str(k)] = (lo, hi)
-            kw["bounds"] = b
-        elif key == "sweep":
-            if not isinstance(val, dict):
-                raise ScenarioError(f"{source}: [sweep] must be a table")
-            sw = {}
-            for k, v in val.items():
-                if not isinstance(v, list) or not v:
-                    raise ScenarioError(f"{source}: sweep.{k} must be a non-empty list")
-                sw[str(k)] = tuple(v)
-            kw["sweep"] = sw
-        else:
-            kw[key] = _check_field(cls, key, val, source, key)
+    initial = data.pop("initial", {})
+    # the initial state is given only in [initial], the source only by the parser
+    hidden = {"source", *cls.INITIAL.values()} & set(data)
+    if hidden:
+        raise ScenarioError(f"{source}: {sorted(hidden)[0]}: unknown key"
+                            + ("" if "source" in hidden else " (the initial state goes in [initial])"))
+    if not isinstance(initial, dict):
+        raise ScenarioError(f"{source}: initial: must be a table, got {initial!r}")
+    for k, v in initial.items():
+        if k not in cls.INITIAL:
+            raise ScenarioError(f"{source}: initial.{k}: unknown key; allowed: {', '.join(cls.INITIAL)}")
+        data[cls.INITIAL[k]] = v
+    data["source"] = source
+    s = validate(cls, data, source, rename={f: f"initial.{k}" for k, f in cls.INITIAL.items()},
+                 hidden={"source", *cls.INITIAL.values()}, extra={"initial", "system"})
+    kw: dict[str, Any] = {}
     for key in ("fmu", "controller_fmu"):
-        if kw.get(key) and (key == "fmu" or kw[key].endswith(".fmu")):
-            f = Path(kw[key])
+        val = getattr(s, key)
+        if val and (key == "fmu" or val.endswith(".fmu")):
+            f = Path(val)
             kw[key] = str(f if f.is_absolute() or source.startswith("<") else Path(source).parent / f)
-    s = cls(**kw)
+    s = replace(s, **kw)
     n = s.horizon / s.step
     if abs(n - round(n)) > 1e-6 * n:
         raise ScenarioError(f"{source}: horizon {s.horizon} is not a multiple of step {s.step}")

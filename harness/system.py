@@ -25,9 +25,13 @@ import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Annotated, Any, Callable
+
+from pydantic import ConfigDict, Field, with_config
 
 from .errors import ScenarioError
+from .scenario import ScenarioBase
+from .schema import Finite, validate
 
 __all__ = ["System", "ENTRY_POINT_GROUP", "registry", "get", "by_model", "of", "load_path", "preload",
            "loaded_paths"]
@@ -41,6 +45,7 @@ def _none(*_a, **_k):
     return []
 
 
+@with_config(ConfigDict(extra="forbid", arbitrary_types_allowed=True, revalidate_instances="always"))
 @dataclass(frozen=True)
 class System:
     """A plant and what the bench needs to verify it.
@@ -107,28 +112,28 @@ class System:
         for the report (``{r}`` and ``{delta}`` are filled in). Empty: the sampler has one.
     """
 
-    name: str
-    model: str
-    scenario: type
+    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z_][A-Za-z0-9_.-]*$")]
+    model: Annotated[str, Field(min_length=1)]
+    scenario: type[ScenarioBase]
     checks: Callable
     check_names: Callable
     model_file: Path | None = None
-    thresholds: dict = field(default_factory=dict)
+    thresholds: dict[str, Finite] = field(default_factory=dict)
     sample: Callable | None = None
     scenario_of: Callable | None = None
     plots: Callable = _none
     notes: Callable = _none
-    mc_histograms: tuple = ()
-    mc_scatter: tuple = ()
+    mc_histograms: tuple[tuple[Any, ...], ...] = ()
+    mc_scatter: tuple[tuple[Any, ...], ...] = ()
     mc_energy: str = ""
-    mc_state: tuple = ()
+    mc_state: tuple[str, ...] = ()
     mc_text: Callable = lambda spec: ""
     batch: Callable | None = None
     batchable: Callable = lambda spec: False
-    controller_fmus: tuple = ()
+    controller_fmus: tuple[Any, ...] = ()
     crosscheck: Callable | None = None
-    every_step: tuple = ()
-    sets: dict = field(default_factory=dict)
+    every_step: tuple[str, ...] = ()
+    sets: dict[str, Any] = field(default_factory=dict)
     source: str = ""                  #: where it was found (entry point or path)
 
 
@@ -138,8 +143,11 @@ _ENTRY_POINTS_LOADED = False
 
 
 def _check(obj: Any, where: str) -> System:
+    """``obj`` checked against the System schema, its scenario class against its own."""
     if not isinstance(obj, System):
         raise ScenarioError(f"{where}: does not define a harness.system.System (got {type(obj).__name__})")
+    validate(System, obj, where)
+    validate(obj.scenario, {"name": "schema check"}, f"{where}: the scenario class {obj.scenario.__name__}")
     if getattr(obj.scenario, "system", None) != obj.name:
         raise ScenarioError(f"{where}: the scenario class {obj.scenario.__name__} must carry "
                             f"system = {obj.name!r} (has {getattr(obj.scenario, 'system', None)!r})")

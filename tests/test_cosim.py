@@ -155,11 +155,11 @@ def test_fmu_from_another_exporter_pythonfmu(pythonfmu_lag):
 def test_scenario_files_are_checked(tmp_path):
     good = (ROOT / "scenarios" / "handwriting_eq5.toml").read_text()
     for text, words in [
-        ("speed = 3\n" + good, "unknown key(s) speed"),
-        (good.replace("k = 15.0", "k = 'fast'"), "controller.k must be a finite number"),
-        (good.replace("k = 15.0", "k = -1.0"), "controller.k must be positive"),
-        (good.replace("k = 15.0", "kk = 15.0"), "unknown key(s) in [controller]: kk"),
-        (good.replace('law = "eq5"', 'law = "pid"'), "must be one of eq5, adaptive"),
+        ("speed = 3\n" + good, "speed: unknown key; allowed: bounds, controller, "),
+        (good.replace("k = 15.0", "k = 'fast'"), "controller.k: must be a valid number, got 'fast'"),
+        (good.replace("k = 15.0", "k = -1.0"), "controller.k: must be greater than 0, got -1.0"),
+        (good.replace("k = 15.0", "kk = 15.0"), "controller.kk: unknown key; allowed: alpha, c, "),
+        (good.replace('law = "eq5"', 'law = "pid"'), "controller.law: must be 'eq5' or 'adaptive', got 'pid'"),
         (good.replace("horizon = 5.0", "horizon = 5.00005"), "not a multiple of step"),
         ("name = 1\n[[", "not valid TOML"),
     ]:

@@ -308,11 +308,11 @@ def test_finger_scenarios_are_checked():
                                                                              (2.0, -0.2)}
     with pytest.raises(ScenarioError, match="not on the contact"):
         parse_scenario({"name": "x", "model": "FingerObject", "initial": {"theta": 0.1}}, "f.toml")
-    with pytest.raises(ScenarioError, match="law"):
+    with pytest.raises(ScenarioError, match="^f.toml: controller.law: must be 'eq24' or 'eq29', got 'eq5'$"):
         parse_scenario({"name": "x", "model": "FingerObject", "controller": {"law": "eq5"}}, "f.toml")
-    with pytest.raises(ScenarioError, match="k"):
+    with pytest.raises(ScenarioError, match="^f.toml: controller.k: unknown key; allowed: beta, c, f_d, fault, l, law, r, theta_d$"):
         parse_scenario({"name": "x", "model": "FingerObject", "controller": {"k": 15.0}}, "f.toml")
-    with pytest.raises(ScenarioError, match="initial.q must have 3"):
+    with pytest.raises(ScenarioError, match=r"^f.toml: initial.q: must have at most 3 items, not 4, got \[0, 0, 0, 0\]$"):
         parse_scenario({"name": "x", "model": "FingerObject", "initial": {"q": [0, 0, 0, 0]}}, "f.toml")
     # c0 of eq (18) follows the initial state
     sv = s.expand()[0].start_values()

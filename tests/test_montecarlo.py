@@ -109,10 +109,10 @@ def test_study_file_errors_name_the_file_and_key(tmp_path):
 
     p = write_study(tmp_path / "s.toml")
     p.write_text(p.read_text() + "[perturb]\nmass = 0.1\n")
-    with pytest.raises(ScenarioError, match="unknown key\\(s\\) in \\[perturb\\]: mass"):
+    with pytest.raises(ScenarioError, match="s.toml: perturb.mass: unknown key; allowed: gain_rel, model_mass_rel, "):
         load_study(p)
     p.write_text(p.read_text().replace("mass = 0.1", "model_mass_rel = 1.5"))
-    with pytest.raises(ScenarioError, match="must be below 1"):
+    with pytest.raises(ScenarioError, match="s.toml: perturb.model_mass_rel: must be less than 1, got 1.5$"):
         load_study(p)
 
 

@@ -17,15 +17,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import numpy as np
 
 from harness import checks as C
 from harness.controller import Controller, DampingWork
+from pydantic import with_config
+
 from harness.ctlfmu import ControllerFMU, Parameter, Signal
 from harness.report import finish_grid, pyplot
 from harness.scenario import ScenarioBase
+from harness.schema import FORBID, Positive, Vec2, Vec3
 from harness.system import System
 
 HERE = Path(__file__).resolve().parent
@@ -180,34 +183,31 @@ REACH_FMU = ControllerFMU(
     implements=lambda s: s.controller.fault == "none")
 
 
+@with_config(FORBID)
 @dataclass(frozen=True)
 class ReachControllerSpec:
-    SIZES: ClassVar[dict] = {"target_offset": 2, "x_d": 2}
-    CHOICES: ClassVar[dict] = {"fault": ("none", "flip_damping")}
-    POSITIVE: ClassVar[set] = {"k", "c"}
-
-    k: float = 50.0
-    c: float = 0.5
+    k: Positive = 50.0
+    c: Positive = 0.5
     #: x_d = x(q(0)) + target_offset; ignored when x_d is given
-    target_offset: tuple[float, float] = (0.10, -0.05)
-    x_d: tuple[float, float] | None = None
-    fault: str = "none"
+    target_offset: Vec2 = (0.10, -0.05)
+    x_d: Vec2 | None = None
+    fault: Literal["none", "flip_damping"] = "none"
 
 
+@with_config(FORBID)
 @dataclass(frozen=True)
 class ReachScenario(ScenarioBase):
     """One run of the planar arm reaching x_d."""
 
     system: ClassVar[str] = "planar_reach"
-    SIZES: ClassVar[dict] = {"q0": 3, "qd0": 3}
-    INITIAL: ClassVar[dict] = {"q": "q0", "qd": "qd0"}
+    INITIAL: ClassVar[dict[str, str]] = {"q": "q0", "qd": "qd0"}
 
     model: str = "PlanarReach"
-    horizon: float = 10.0
-    step: float = 1e-3
+    horizon: Positive = 10.0
+    step: Positive = 1e-3
     controller: ReachControllerSpec = field(default_factory=ReachControllerSpec)
-    q0: tuple[float, ...] = Q0
-    qd0: tuple[float, ...] = (0.0, 0.0, 0.0)
+    q0: Vec3 = Q0
+    qd0: Vec3 = (0.0, 0.0, 0.0)
 
     def arm(self) -> Arm3:
         p, d = self.plant, Arm3()

@@ -1,45 +1,48 @@
 """Scenario schema of the finger and the pivoted object (Section 3): eqs (24) and (29)."""
 from __future__ import annotations
 
+import typing
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import ClassVar, Literal
+
+from pydantic import with_config
 
 from ...controller import Controller
 from ...errors import ScenarioError
 from ...scenario import ScenarioBase
+from ...schema import FORBID, Finite, NonNeg, Positive, PosVec3, Vec3
 from .controllers import STATES, Eq24Controller, FingerGains, FingerModel
 
 #: CONVENTIONS.md finger posture: θ = 0, tip on the surface at Y = 0.005 m, ψ3 = π/2
 FINGER_Q0 = (-0.28244608, 0.98468568, 0.86855672)
-FINGER_LAWS = ("eq24", "eq29")
-FINGER_FAULTS = ("none", "flip_damping")
+FingerLaw = Literal["eq24", "eq29"]
+FingerFault = Literal["none", "flip_damping"]
+FINGER_LAWS = typing.get_args(FingerLaw)
+FINGER_FAULTS = typing.get_args(FingerFault)
 
 
 
 __all__ = ["FINGER_Q0", "FINGER_LAWS", "FINGER_FAULTS", "FingerControllerSpec", "FingerScenario"]
 
 
+@with_config(FORBID)
 @dataclass(frozen=True)
 class FingerControllerSpec:
     """Controller of the finger: eq (24), or eq (29) (the same with β = 0)."""
 
-    SIZES: ClassVar[dict] = {"l": 3}
-    CHOICES: ClassVar[dict] = {"law": FINGER_LAWS, "fault": FINGER_FAULTS}
-    POSITIVE: ClassVar[set] = {"c", "f_d", "r", "l"}
-    NONNEG: ClassVar[set] = {"beta"}
-
-    law: str = "eq24"
-    c: float = 0.005
-    f_d: float = 0.5
-    beta: float = 0.5
-    theta_d: float = 0.2
+    law: FingerLaw = "eq24"
+    c: Positive = 0.005
+    f_d: Positive = 0.5
+    beta: NonNeg = 0.5
+    theta_d: Finite = 0.2
     #: nominal model of the controller (CONVENTIONS.md unless given)
-    l: tuple[float, float, float] = FingerModel.l
-    r: float = FingerModel.r
+    l: PosVec3 = FingerModel.l
+    r: Positive = FingerModel.r
     #: deliberate fault for self-tests of the checks: "none", "flip_damping"
-    fault: str = "none"
+    fault: FingerFault = "none"
 
 
+@with_config(FORBID)
 @dataclass(frozen=True)
 class FingerScenario(ScenarioBase):
     """One closed-loop run of the finger and the pivoted object (Section 3).
@@ -48,18 +51,17 @@ class FingerScenario(ScenarioBase):
     ``[plant]`` table gives it.
     """
 
-    SIZES: ClassVar[dict] = {"q0": 3, "qd0": 3}
-    INITIAL: ClassVar[dict] = {"q": "q0", "qd": "qd0", "theta": "theta0", "thetad": "thetad0"}
+    INITIAL: ClassVar[dict[str, str]] = {"q": "q0", "qd": "qd0", "theta": "theta0", "thetad": "thetad0"}
     system: ClassVar[str] = "finger"
 
     model: str = "FingerObject"
-    horizon: float = 60.0
-    step: float = 1e-3
+    horizon: Positive = 60.0
+    step: Positive = 1e-3
     controller: FingerControllerSpec = field(default_factory=FingerControllerSpec)
-    q0: tuple[float, ...] = FINGER_Q0
-    qd0: tuple[float, ...] = (0.0, 0.0, 0.0)
-    theta0: float = 0.0
-    thetad0: float = 0.0
+    q0: Vec3 = FINGER_Q0
+    qd0: Vec3 = (0.0, 0.0, 0.0)
+    theta0: Finite = 0.0
+    thetad0: Finite = 0.0
 
     def gains(self) -> FingerGains:
         cs = self.controller

@@ -12,64 +12,66 @@ Example (``scenarios/handwriting_eq5.toml``)::
 """
 from __future__ import annotations
 
+import typing
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import ClassVar, Literal
+
+from pydantic import with_config
 
 from ...controller import Controller
 from ...scenario import ScenarioBase
+from ...schema import FORBID, Finite, NonNeg, Positive, PosVec4, Vec2, Vec3, Vec4
 from .controllers import QD, AdaptiveController, Eq5Controller, HandwritingGains, Q
 from .kinematics import ArmModel
 
 #: CONVENTIONS.md initial posture (pen at (0, 0.0912, 0) m, pen link vertical)
 Q0 = (0.0, -1.221719190373, -1.593618307854, -0.326255155362)
-LAWS = ("eq5", "adaptive")
-FAULTS = ("none", "flip_damping", "drop_gravity")
+Law = Literal["eq5", "adaptive"]
+Fault = Literal["none", "flip_damping", "drop_gravity"]
+LAWS = typing.get_args(Law)
+FAULTS = typing.get_args(Fault)
 
 __all__ = ["Q0", "LAWS", "FAULTS", "ControllerSpec", "Scenario"]
 
 
+@with_config(FORBID)
 @dataclass(frozen=True)
 class ControllerSpec:
     """Controller of the handwriting robot: eq (5) or the adaptive law (36), (37)."""
 
-    SIZES: ClassVar[dict] = {"x_d": 2, "target_offset": 2, "l": 4, "m": 4, "theta_hat0": 3}
-    CHOICES: ClassVar[dict] = {"law": LAWS, "fault": FAULTS}
-    POSITIVE: ClassVar[set] = {"k", "c", "gamma", "alpha", "g0", "l", "m"}
-    NONNEG: ClassVar[set] = {"lambda_d"}
-
-    law: str = "eq5"
-    k: float = 15.0
-    c: float = 0.02
-    lambda_d: float = 0.5
+    law: Law = "eq5"
+    k: Positive = 15.0
+    c: Positive = 0.02
+    lambda_d: NonNeg = 0.5
     #: x_d = x(q0) + target_offset (Table 4: +0.03 m in x and y); ignored when x_d is given
-    target_offset: tuple[float, float] = (0.03, 0.03)
-    x_d: tuple[float, float] | None = None
-    gamma: float = 500.0
-    alpha: float = 50.0
+    target_offset: Vec2 = (0.03, 0.03)
+    x_d: Vec2 | None = None
+    gamma: Positive = 500.0
+    alpha: Positive = 50.0
     #: Θ̂(0) as a fraction of the nominal Θ (1.0 = exact, 0.8, 0 = none) or three numbers
-    theta_hat0: float | tuple[float, float, float] = 1.0
+    theta_hat0: Finite | Vec3 = 1.0
     #: nominal model of the controller (Table 1 unless given)
-    l: tuple[float, float, float, float] = ArmModel.l
-    m: tuple[float, float, float, float] = ArmModel.m
-    g0: float = 9.81
+    l: PosVec4 = ArmModel.l
+    m: PosVec4 = ArmModel.m
+    g0: Positive = 9.81
     #: deliberate fault for self-tests of the checks: "none", "flip_damping", "drop_gravity"
-    fault: str = "none"
+    fault: Fault = "none"
 
 
+@with_config(FORBID)
 @dataclass(frozen=True)
 class Scenario(ScenarioBase):
     """One closed-loop run of the handwriting robot (or, with ``sweep``, a family of runs)."""
 
-    SIZES: ClassVar[dict] = {"q0": 4, "qd0": 4}
-    INITIAL: ClassVar[dict] = {"q": "q0", "qd": "qd0"}
+    INITIAL: ClassVar[dict[str, str]] = {"q": "q0", "qd": "qd0"}
     system: ClassVar[str] = "handwriting"
 
     model: str = "HandwritingRobot"
-    horizon: float = 5.0
-    step: float = 1e-4
+    horizon: Positive = 5.0
+    step: Positive = 1e-4
     controller: ControllerSpec = field(default_factory=ControllerSpec)
-    q0: tuple[float, ...] = Q0
-    qd0: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    q0: Vec4 = Q0
+    qd0: Vec4 = (0.0, 0.0, 0.0, 0.0)
 
     # -- derived ------------------------------------------------------------------------
     def target(self) -> tuple[float, float]:
