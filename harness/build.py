@@ -28,6 +28,7 @@ from ._version import __version__  # re-exported: the FMUs' generation tool name
 from .errors import BuildError, CompilerNotFoundError
 from .frontend import ModelicaFrontend, get_frontend
 from .modeldesc import build_description, model_description
+from .pages import render
 from .symbolic import ExplicitModel, causalize
 from . import codegen
 
@@ -253,8 +254,8 @@ def package_fmus(em: ExplicitModel, out_dir: Path, tool: str, provenance: str, *
             doc = root / "documentation"
             doc.mkdir()
             (doc / "index.html").write_text(
-                f"<html><body><h1>{flat.name}</h1><p>{flat.description}</p>{flat.documentation}"
-                f"<p>{provenance}</p></body></html>\n", encoding="utf-8")
+                render("fmu_doc.html", name=flat.name, description=flat.description,
+                       documentation=flat.documentation, provenance=provenance), encoding="utf-8")
             archive = tmp / f"{flat.name}.fmi{version}.fmu"
             _zip_dir(root, archive)
             fmus[version] = archive

@@ -2,18 +2,17 @@
 distributions, initial states coloured by verdict, and the failing runs with a replay command."""
 from __future__ import annotations
 
-import html
 import json
 import math
 import shlex
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from .junit import Case, Suite, write_junit
 from .montecarlo import ResultStore, checks_of
-from .report import CSS, _png_data_uri
+from .pages import render, save_figure
 
 
 __all__ = ["clopper_pearson_upper", "write_mc_report"]
@@ -59,8 +58,7 @@ def _plots(sys_, res, smp, out: Path) -> list[tuple[str, Path]]:
             ax.set_ylabel("runs")
             ax.grid(True, alpha=0.3)
         fig.tight_layout()
-        p = out / "mc_distributions.png"
-        fig.savefig(p, dpi=100)
+        p = save_figure(fig, out / "mc_distributions.svg")
         plt.close(fig)
         figs.append(("Distributions over the runs: " + ", ".join(t for t, *_ in series), p))
 
@@ -78,8 +76,7 @@ def _plots(sys_, res, smp, out: Path) -> list[tuple[str, Path]]:
             ax.grid(True, alpha=0.3)
         axes[0][0].legend()
         fig.tight_layout()
-        p = out / "mc_initial_states.png"
-        fig.savefig(p, dpi=100)
+        p = save_figure(fig, out / "mc_initial_states.svg")
         plt.close(fig)
         figs.append(("Initial states coloured by verdict", p))
     energy = sys_.mc_energy
@@ -95,8 +92,7 @@ def _plots(sys_, res, smp, out: Path) -> list[tuple[str, Path]]:
         ax.grid(True, which="both", alpha=0.3)
         ax.set_title("verdict against the communication step")
         fig.tight_layout()
-        p = out / "mc_step.png"
-        fig.savefig(p, dpi=100)
+        p = save_figure(fig, out / "mc_step.svg")
         plt.close(fig)
         figs.append(("Verdict against the communication step", p))
     return figs
@@ -142,78 +138,37 @@ def _write_mc_files(outcome, res, smp, out: Path) -> None:
                "wall_s": outcome.wall_s, "checks": table,
                "mean_run_wall_s": float(res["wall_s"].dropna().mean()) if n and "wall_s" in res else None}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
-    _junit(spec.name, res, out / "junit.xml", names)
+    write_junit(out / "junit.xml", spec.name, [Suite(spec.name, tuple(_junit_cases(spec.name, res, names)))])
     figs = _plots(sys_, res, smp, out) if n else []
     failing = res[~res["passed"].astype(bool)] if n else res
     study_file = spec.source or "STUDY.toml"
-    parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(spec.name)} — Monte-Carlo report</title>"
-             f"<style>{CSS}</style></head><body><h1>{html.escape(spec.name)}</h1>"
-             f"<p class='sub'>{html.escape(spec.description)}</p>",
-             f"<div class='banner {'pass' if outcome.passed else 'fail'}'>{'PASS' if outcome.passed else 'FAIL'}: "
-             f"{n - n_fail} of {n} runs pass every check (allowed failure fraction {spec.max_fail_fraction:g})</div>",
-             f"<p>Seed {spec.seed}; {html.escape(sys_.mc_text(spec))}; "
-             + f"perturbations: plant masses ±{spec.plant_mass_rel:g}, plant lengths ±{spec.plant_length_rel:g}, "
-             f"controller masses ±{spec.model_mass_rel:g}, gains ±{spec.gain_rel:g}"
-             + (f", h ∈ [{spec.step_range[0] * 1e3:g}, {spec.step_range[1] * 1e3:g}] ms" if spec.step_range else
-                f", h = {spec.base.step * 1e3:g} ms") + ".</p>",
-             "<h2>Verdicts per check</h2><table><tr><th>check</th><th>runs</th><th>pass</th><th>pass fraction</th>"
-             "<th>failures</th><th>failure probability, 95 % upper bound (Clopper–Pearson)</th></tr>"]
-    for row in table:
-        cls = "pass" if row["failures"] == 0 else "fail"
-        parts.append(f"<tr><td>{row['check']}</td><td>{row['runs']}</td><td>{row['pass']}</td>"
-                     f"<td class='{cls}'>{row['pass_fraction']:.4f}</td><td>{row['failures']}</td>"
-                     f"<td>{row['failure_prob_upper_95']:.4g}</td></tr>")
-    parts.append("</table>")
-    for cap, p in figs:
-        parts.append(f"<figure><img alt='{html.escape(cap)}' src='{_png_data_uri(p)}'><figcaption>{html.escape(cap)}"
-                     "</figcaption></figure>")
-    parts.append(f"<h2>Failing runs ({len(failing)})</h2>")
-    if len(failing):
-        sm = smp.set_index("run_id") if len(smp) else None
-        parts.append("<table><tr><th>run</th><th>seed</th><th>failed checks</th><th>initial state q(0), q̇(0)</th>"
-                     "<th>replay</th></tr>")
-        for _, r in failing.head(200).iterrows():
-            rid = int(r["run_id"])
-            bad = "; ".join(f"{c}: {r.get(f'{c}.message', '')}" for c in names
-                            if f"{c}.pass" in r and not pd.isna(r[f"{c}.pass"]) and not bool(r[f"{c}.pass"]))
-            init = ""
-            if sm is not None and rid in sm.index:
-                row = sm.loc[rid]
-                init = ", ".join(f"{c} = {row[c]:.6g}" for c in sys_.mc_state if c in row)
-            cmd = f"python -m harness replay {shlex.quote(study_file)} {rid}"
-            parts.append(f"<tr><td>{rid}</td><td>{spec.seed}</td><td>{html.escape(bad[:600])}</td>"
-                         f"<td>{html.escape(init)}</td><td><code>{html.escape(cmd)}</code></td></tr>")
-        parts.append("</table>")
-    else:
-        parts.append("<p>None.</p>")
-    parts.append("<p class='small'>Data: <a href='samples.csv'>samples.csv</a> (one row per sample), "
-                 "<a href='results.csv'>results.csv</a>, <a href='summary.json'>summary.json</a>, "
-                 "<a href='junit.xml'>junit.xml</a>; all results are also in results.sqlite.</p></body></html>")
-    (out / "index.html").write_text("\n".join(parts), encoding="utf-8")
+    sm = smp.set_index("run_id") if len(smp) else None
+    rows = []
+    for _, r in failing.head(200).iterrows():
+        rid = int(r["run_id"])
+        bad = "; ".join(f"{c}: {r.get(f'{c}.message', '')}" for c in names
+                        if f"{c}.pass" in r and not pd.isna(r[f"{c}.pass"]) and not bool(r[f"{c}.pass"]))
+        init = ""
+        if sm is not None and rid in sm.index:
+            row = sm.loc[rid]
+            init = ", ".join(f"{c} = {row[c]:.6g}" for c in sys_.mc_state if c in row)
+        rows.append({"run_id": rid, "bad": bad, "init": init,
+                     "replay": f"python -m harness replay {shlex.quote(study_file)} {rid}"})
+    page = render("montecarlo.html", spec=spec, passed=outcome.passed, n=n, n_fail=n_fail, table=table, figures=figs,
+                  sampling=sys_.mc_text(spec), failing=rows, n_failing=len(failing))
+    (out / "index.html").write_text(page, encoding="utf-8")
 
 
-def _junit(name: str, res, path: Path, checks) -> None:
-    suites = ET.Element("testsuites", name=name)
-    tests = fails = 0
-    suite = ET.SubElement(suites, "testsuite", name=name)
+def _junit_cases(name: str, res, checks) -> list[Case]:
+    """One case per check per run (classname ``<study>.run<id>``), the metric as a property."""
+    cases = []
     for _, r in res.iterrows():
         for c in checks:
             if f"{c}.pass" not in r:
                 continue
-            tests += 1
-            tc = ET.SubElement(suite, "testcase", classname=f"{name}.run{int(r['run_id'])}", name=c, time="0")
             metric = r.get(f"{c}.metric")
-            if metric is not None and not (isinstance(metric, float) and math.isnan(metric)):
-                props = ET.SubElement(tc, "properties")
-                ET.SubElement(props, "property", name="metric", value=repr(float(metric)))
-            if not bool(r[f"{c}.pass"]):
-                fails += 1
-                msg = str(r.get(f"{c}.message", ""))
-                f = ET.SubElement(tc, "failure", message=msg[:500], type="VerificationFailure")
-                f.text = msg
-    for el in (suites, suite):
-        el.set("tests", str(tests))
-        el.set("failures", str(fails))
-        el.set("errors", "0")
-    ET.indent(suites)
-    path.write_bytes(ET.tostring(suites, encoding="UTF-8", xml_declaration=True))
+            props = {} if metric is None or (isinstance(metric, float) and math.isnan(metric)) else \
+                {"metric": repr(float(metric))}
+            cases.append(Case(f"{name}.run{int(r['run_id'])}", c, properties=props,
+                              failure=None if bool(r[f"{c}.pass"]) else str(r.get(f"{c}.message", ""))))
+    return cases

@@ -31,6 +31,7 @@ from pydantic import AfterValidator, BaseModel, Field
 from .errors import ScenarioError
 from .mcreport import clopper_pearson_upper
 from .montecarlo import MonteCarloSpec, ResultStore, load_study, run_study
+from .pages import render, save_figure
 from .schema import FORBID, NonNegInterval, PosInt, validate
 
 __all__ = ["RegionSpec", "Level", "Search", "RegionResult", "load_region", "run_region", "clopper_pearson",
@@ -277,17 +278,13 @@ def _plot(result: RegionResult, search: Search, out: Path) -> Path:
     ax.legend(fontsize=7)
     ax.grid(True, alpha=0.3)
     fig.tight_layout()
-    path = out / f"region_{search.param}.png"
-    fig.savefig(path, dpi=110)
+    path = save_figure(fig, out / f"region_{search.param}.svg")
     plt.close(fig)
     return path
 
 
 def write_region_report(result: RegionResult) -> Path:
     """``region.json``, ``region.csv``, a plot per search and ``index.html`` in the region folder."""
-    import base64
-    import html
-
     from . import system as systems
 
     out = result.folder
@@ -301,28 +298,12 @@ def write_region_report(result: RegionResult) -> Path:
                "levels": [asdict(lv) for s in result.searches for lv in s.levels]}
     (out / "region.json").write_text(json.dumps(summary, indent=2, default=str))
     result.to_dataframe().to_csv(out / "region.csv", index=False)
-    parts = [f"<h1>Region estimate: {html.escape(spec.name)}</h1>",
-             f"<p>{html.escape(spec.study.description)}</p>",
-             f"<p>Sampled set (<code>{html.escape(spec.study.set)}</code>): {html.escape(sets_text)}.</p>",
-             f"<p>A level holds when the 95 % Clopper–Pearson upper bound on the probability that a run fails "
-             f"({html.escape(gated)}, or does not complete) is at most {spec.max_fail_prob:g}; "
-             f"{spec.runs_per_level} runs per level, the same seed ({spec.study.seed}) at every level.</p>"]
+    searches = []
     for s in result.searches:
-        png = _plot(result, s, out)
-        b64 = base64.b64encode(png.read_bytes()).decode()
         fixed = ", ".join(f"{k} = {v:g}" for k, v in s.fixed.items())
         est = (f"{s.param}* ≥ {s.estimate:.4g} (the top of the bracket held)" if s.at_top
                else f"{s.param}* = {s.estimate:.4g} (the next {s.resolution:.2g} up did not hold)")
-        parts.append(f"<h2>Largest {html.escape(s.param)} at {html.escape(fixed)}: {html.escape(est)}</h2>")
-        parts.append(f'<img alt="failure fraction against {html.escape(s.param)}" src="data:image/png;base64,{b64}">')
-        rows = "".join(f"<tr><td>{lv.value:.6g}</td><td>{lv.failures}/{lv.n}</td><td>{lv.band[0]:.3g} – {lv.band[1]:.3g}"
-                       f"</td><td>{lv.upper:.3g}</td><td>{'holds' if lv.passed else 'does not hold'}</td></tr>"
-                       for lv in s.levels)
-        parts.append("<table><tr><th>value (in the order run)</th><th>failures</th><th>95 % band</th>"
-                     f"<th>upper bound</th><th>verdict</th></tr>{rows}</table>")
-    page = ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>Region "
-            f"{html.escape(spec.name)}</title><style>body{{font-family:sans-serif;max-width:60em;margin:2em auto}}"
-            "td,th{padding:2px 8px;border-bottom:1px solid #ddd}</style></head><body>"
-            + "".join(parts) + "</body></html>")
+        searches.append((s, _plot(result, s, out), fixed, est))
+    page = render("region.html", spec=spec, sets_text=sets_text, gated=gated, searches=searches)
     (out / "index.html").write_text(page, encoding="utf-8")
     return out / "index.html"

@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 
 from harness.mcreport import clopper_pearson_upper
-from harness.montecarlo import MonteCarloSpec, load_study, run_study, sample
+from harness.montecarlo import MonteCarloSpec, checks_of, load_study, run_study, sample
 from harness.reference import handwriting as hw
 from harness.scenario import load_scenario
 
@@ -85,13 +85,19 @@ def test_local_pool_runs_every_sample_and_reports(local_results):
     assert set(df["status"]) == {"ok"}
     assert df["pid"].nunique() == 2                            # two worker processes shared the runs
     html = (res.folder / "index.html").read_text()
-    assert "Clopper" in html and "data:image/png;base64," in html
+    assert "Clopper" in html and "data:image/svg+xml;base64," in html
     samples = pd.read_csv(res.folder / "samples.csv")
     assert len(samples) == 6 and {"q0_1", "qd0_4", "E0", "k", "h"} <= set(samples.columns)
-    from lxml import etree
+    from junitparser import JUnitXml
 
-    schema = etree.XMLSchema(etree.parse(str(ROOT / "tests" / "data" / "junit.xsd")))
-    assert schema.validate(etree.parse(str(res.folder / "junit.xml")))
+    (suite,) = JUnitXml.fromfile(str(res.folder / "junit.xml"))
+    cases = list(suite)
+    assert suite.tests == len(cases) == 6 * sum(f"{c}.pass" in df for c in checks_of(small_spec())) > 0
+    assert {c.classname for c in cases} == {f"{small_spec().name}.run{i}" for i in range(6)}
+    for _, row in df.iterrows():        # each case's verdict is the store's
+        for c in cases:
+            if c.classname.endswith(f".run{row['run_id']}"):
+                assert c.is_passed == bool(row[f"{c.name}.pass"]), (c.classname, c.name)
 
 
 def test_same_seed_same_results_and_a_rerun_skips_finished_runs(fmu_dir, local_results, tmp_path):

@@ -9,11 +9,11 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import xml.etree.ElementTree as ET
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from junitparser import JUnitXml
 
 from harness.scenario import load_scenario
 from harness.verify import verify
@@ -53,11 +53,10 @@ def test_heavier_link_fails_the_regression_while_physics_passes(baseline, fmu_di
     assert not reg.passed and "Epot" in reg.message
     bad = [sig["name"] for sig in reg.details["signals"] if not sig["passed"]]
     assert "Epot" in bad
-    junit = ET.parse(tmp_path / "heavier" / "junit.xml").getroot()
-    cases = {tc.get("name"): tc for tc in junit.iter("testcase")}
-    assert cases["regression[Epot]"].find("failure") is not None
-    assert cases["regression[x]"].find("failure") is None                   # the pen's path is unchanged
-    assert cases["lyapunov"].find("failure") is None
+    cases = {c.name: c for s in JUnitXml.fromfile(str(tmp_path / "heavier" / "junit.xml")) for c in s}
+    assert cases["regression[Epot]"].is_failure
+    assert cases["regression[x]"].is_passed                                 # the pen's path is unchanged
+    assert cases["lyapunov"].is_passed
     html = (tmp_path / "heavier" / "index.html").read_text()
     assert "Regression against the baseline" in html and "Epot" in html
 

@@ -12,12 +12,12 @@ import signal
 import subprocess
 import sys
 import time
-import xml.etree.ElementTree as ET
 from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
 import pytest
+from junitparser import JUnitXml
 
 from harness.montecarlo import ResultStore
 from harness.scenario import load_scenario
@@ -200,8 +200,8 @@ def _report_is_whole(folder: Path) -> None:
     assert summary["n_runs"] == len(summary["runs"]) > 0
     for run in summary["runs"]:
         assert len(pd.read_csv(folder / run["data"])) > 10
-    suites = ET.parse(folder / "junit.xml").getroot()
-    assert int(suites.get("tests")) == len(suites.findall(".//testcase")) > 0
+    suites = JUnitXml.fromfile(str(folder / "junit.xml"))
+    assert suites.tests == sum(len(list(s)) for s in suites) > 0
     assert set(pd.read_csv(folder / "verdicts.csv")["run"]) == {r["name"] for r in summary["runs"]}
     html = (folder / "index.html").read_text(encoding="utf-8")
     assert html.startswith("<!DOCTYPE html>") and html.rstrip().endswith("</html>")

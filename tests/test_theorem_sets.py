@@ -184,7 +184,7 @@ def test_region_search_bisects_resumes_and_reports(fmu_dir, tmp_path):
     summary = json.loads((out / "tiny" / "region.json").read_text())
     assert "N_6(δ) ∩ N^8(r)" in summary["sets"] and summary["estimates"]["delta"]["estimate"] == s.estimate
     page = (out / "tiny" / "index.html").read_text()
-    assert "Clopper" in page and "data:image/png;base64," in page
+    assert "Clopper" in page and "data:image/svg+xml;base64," in page
 
 
 def test_region_cli_refuses_a_study_without_a_region_table(tmp_path):

@@ -1,7 +1,9 @@
 """Checks and reports: verdicts that a CI job can fail on and a person can read."""
 from __future__ import annotations
 
+import base64
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -54,17 +56,24 @@ def test_default_study_passes_and_writes_every_artefact(default_report):
     assert csv.exists() and "lambda" in csv.read_text().splitlines()[0]
 
 
-def test_junit_is_valid_and_has_one_testcase_per_check(default_report):
-    from lxml import etree
+def test_junit_reads_back_with_one_testcase_per_check(default_report):
+    """junitparser (the reader CI plugins build on) reads the file: one suite per run, one case
+    per check, the same verdicts and metrics as summary.json."""
+    from junitparser import JUnitXml, Properties
 
     _, out = default_report
-    schema = etree.XMLSchema(etree.parse(str(ROOT / "tests" / "data" / "junit.xsd")))
-    doc = etree.parse(str(out / "junit.xml"))
-    assert schema.validate(doc), schema.error_log
-    cases = doc.findall(".//testcase")
-    assert len(cases) == 8
-    props = {p.get("name") for p in cases[0].findall("properties/property")}
-    assert {"metric", "threshold", "where"} <= props
+    summary = json.loads((out / "summary.json").read_text())
+    suites = list(JUnitXml.fromfile(str(out / "junit.xml")))
+    assert len(suites) == 1 and suites[0].tests == 8 and suites[0].failures == 0
+    cases = {c.name: c for c in suites[0]}
+    checks = {c["name"]: c for c in summary["runs"][0]["checks"]}
+    assert set(cases) == set(checks)
+    for name, c in cases.items():
+        assert c.is_passed == (checks[name]["verdict"] == "pass")
+        assert c.classname == f"{summary['study']}.handwriting_eq5"
+        props = {p.name: p.value for p in c.child(Properties)}
+        assert float(props["metric"]) == checks[name]["metric"]
+        assert {"metric", "threshold", "where"} <= set(props)
 
 
 def test_stability_poles_agree_with_the_reference_linearisation(default_report):
@@ -108,7 +117,9 @@ def test_report_reads_well_in_a_real_browser(default_report, tmp_path):
     assert green > 2000                              # the PASS banner and pass cells
     assert img.std() > 20                            # text and plots, not a blank page
     html = (out / "index.html").read_text()
-    assert "data:image/png;base64," in html and "http://" not in html and "https://" not in html
+    assert "http://" not in html and "https://" not in html           # self-contained
+    figs = re.findall(r'src="data:image/svg\+xml;base64,([^"]+)"', html)
+    assert figs and all(b"<svg" in base64.b64decode(f)[:2000] for f in figs)   # vector figures
 
 
 def _checks(runner, s):
@@ -154,8 +165,10 @@ def test_broken_controller_makes_the_cli_fail_with_junit_failures(fmu_dir, tmp_p
     bad.write_text(text.replace("horizon = 5.0", "horizon = 0.02").replace("record_every = 10", "record_every = 1"))
     proc = verify_cli(fmu_dir, tmp_path / "reports", "--study", "broken", bad)
     assert proc.returncode == 1 and "broken: FAIL" in proc.stderr
-    junit = (tmp_path / "reports" / "broken" / "junit.xml").read_text()
-    assert 'name="lyapunov"' in junit and "<failure" in junit
+    from junitparser import JUnitXml
+
+    cases = {c.name: c for s in JUnitXml.fromfile(str(tmp_path / "reports" / "broken" / "junit.xml")) for c in s}
+    assert cases["lyapunov"].is_failure and "E" in cases["lyapunov"].result[0].message
     html = (tmp_path / "reports" / "broken" / "index.html").read_text()
     assert "FAIL" in html and "Failing runs (1)" in html
 
@@ -189,3 +202,22 @@ def test_a_report_keeps_its_attachments_when_its_folder_is_replaced(tmp_path):
     write_report(StudyReport(name="paper", attachments=[out / "table.csv"]), out)
     assert (out / "table.csv").read_text() == "a,b\n1,2\n"
     assert (out / "index.html").exists() and not (out / "stale.txt").exists()
+
+
+def test_report_escapes_what_the_files_say(fmu_dir, tmp_path):
+    """Names, descriptions and messages come from users' files: the templates escape them, so a
+    scenario cannot inject markup into the page (autoescape), and the JUnit file stays XML."""
+    from junitparser import JUnitXml
+
+    from harness.verify import load_all, verify
+
+    p = tmp_path / "evil.toml"
+    p.write_text((ROOT / "scenarios" / "handwriting_eq5.toml").read_text()
+                 .replace('name = "handwriting_eq5"', 'name = "<script>alert(1)</script>&\\u0001"')
+                 .replace("horizon = 5.0", "horizon = 0.01"))
+    rep = verify("evil", load_all([p]), fmu_dir, tmp_path / "r", description="<b>bold</b> & more")
+    page = (tmp_path / "r" / "evil" / "index.html").read_text()
+    assert "<script>alert(1)</script>" not in page and "&lt;script&gt;alert(1)&lt;/script&gt;&amp;" in page
+    assert "<b>bold</b>" not in page and "&lt;b&gt;bold&lt;/b&gt; &amp; more" in page
+    (suite,) = JUnitXml.fromfile(str(tmp_path / "r" / "evil" / "junit.xml"))
+    assert suite.name == f"evil.{rep.runs[0].scenario.name}".replace("\x01", "\ufffd")   # XML has no U+0001

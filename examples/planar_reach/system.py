@@ -321,7 +321,7 @@ def plots(records, out: Path) -> list:
         axes[1, 0].plot(r.t, np.linalg.norm(r.stack(QD), axis=1), label=s.name)
         axes[1, 1].semilogy(r.t, np.maximum(energy(r, s), 1e-16), label=s.name)
     path = finish_grid(plt, fig, axes, ("x − x_d [m]", "y − y_d [m]", "‖q̇‖ [rad/s]", "E [J]"),
-                       out / "planar_reach_signals.png")
+                       out / "planar_reach_signals.svg")
     return [("Planar reach: tip error, joint speed and E = ½q̇ᵀHq̇ + ½k|Δx|² of each run", path)]
 
 

@@ -30,7 +30,7 @@ def _finger_plots(plt, runs, out: Path) -> tuple[str, Path]:
         axes[1, 0].plot(r.t, r["lambda"], color=line.get_color(), ls="--", lw=0.8)
         axes[1, 1].semilogy(r.t, np.maximum(finger_V(r, s), 1e-16), label=lab)
     path = finish_grid(plt, fig, axes, ("θ [rad] (dotted: θ_d)", "Y [mm]", "f [N] (dashed: λ [N])",
-                                         "V of eq (27) / V0 of eq (30) [J]"), out / "finger_signals.png")
+                                         "V of eq (27) / V0 of eq (30) [J]"), out / "finger_signals.svg")
     return ("Finger: object angle, contact position, contact forces and the Lyapunov-like function of each run",
             path)
 

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ...linearize import critical_step, linearize, spectral_radius
+from ...pages import save_figure
 from ...scenario import load_scenario
 from ...study import Run, Runner
 from ...checks import thresholds_for
@@ -78,7 +79,7 @@ def k_sweep(runner: Runner, scenario: Scenario, out: Path) -> dict:
     axes[0].legend(fontsize=8)
     axes[-1].set_xlabel("t [s]")
     fig.tight_layout()
-    fig.savefig(out / "fig5-7_x_y_lambda.png", dpi=110)
+    save_figure(fig, out / "fig5-7_x_y_lambda.svg")
     plt.close(fig)
 
     # Fig 8 and the pen path, for every k
@@ -105,7 +106,7 @@ def k_sweep(runner: Runner, scenario: Scenario, out: Path) -> dict:
     a2.legend(fontsize=7)
     a2.grid(True, alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out / "fig8_norms_and_pen_path.png", dpi=110)
+    save_figure(fig, out / "fig8_norms_and_pen_path.svg")
     plt.close(fig)
     return {"runs": rows}, runs
 
@@ -144,7 +145,7 @@ def adaptive(runner: Runner, scenario: Scenario, out: Path) -> dict:
         ax.legend(fontsize=7)
         ax.set_xlabel("t [s]")
     fig.tight_layout()
-    fig.savefig(out / "section5_adaptive.png", dpi=110)
+    save_figure(fig, out / "section5_adaptive.svg")
     plt.close(fig)
     return {"runs": rows}, runs
 
@@ -213,7 +214,7 @@ def step_study(runner: Runner, base: Scenario, out: Path, horizon: float = 1.0) 
     ax.legend(fontsize=7)
     ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out / "communication_step_study.png", dpi=110)
+    save_figure(fig, out / "communication_step_study.svg")
     plt.close(fig)
     return {"horizon_s": horizon, "rows": rows, "critical_step_ms": h_crit * 1e3,
             "spectral_radius": rho, "poles": [[float(p.real), float(p.imag)] for p in sorted(poles, key=lambda p: p.real)]}
@@ -223,10 +224,10 @@ def step_study(runner: Runner, base: Scenario, out: Path, horizon: float = 1.0) 
 PAPER_FILES = ("k_sweep_summary.csv", "adaptive_summary.csv", "communication_step_study.csv", "paper_summary.json")
 
 FIGURES = (
-    ("fig5-7_x_y_lambda.png", "Figs 5-7: x(t), y(t) and λ(t) under eq (5) for k = 5, 10, 15, 20, 30 N/m, c = 0.02"),
-    ("fig8_norms_and_pen_path.png", "Fig 8: ‖q‖² and ‖Δq‖² with Δq = (I − J⁺J) q, and the pen's path on the paper"),
-    ("section5_adaptive.png", "Section 5: adaptive gravity compensation (eqs 36-37) from Θ̂(0) = 0 and 0.8 Θ"),
-    ("communication_step_study.png", "Error of the co-simulation against the continuous-time reference vs the communication step"),
+    ("fig5-7_x_y_lambda.svg", "Figs 5-7: x(t), y(t) and λ(t) under eq (5) for k = 5, 10, 15, 20, 30 N/m, c = 0.02"),
+    ("fig8_norms_and_pen_path.svg", "Fig 8: ‖q‖² and ‖Δq‖² with Δq = (I − J⁺J) q, and the pen's path on the paper"),
+    ("section5_adaptive.svg", "Section 5: adaptive gravity compensation (eqs 36-37) from Θ̂(0) = 0 and 0.8 Θ"),
+    ("communication_step_study.svg", "Error of the co-simulation against the continuous-time reference vs the communication step"),
 )
 
 

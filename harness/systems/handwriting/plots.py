@@ -25,7 +25,7 @@ def plots(records, out: Path) -> list[tuple[str, Path]]:
         axes[1, 0].plot(r.t, r["lambda"], label=lab)
         axes[1, 1].semilogy(r.t, np.maximum(energy(r, s), 1e-16), label=lab)
     path = finish_grid(plt, fig, axes, ("x − x_d [m]", "y − y_d [m]", "λ [N]", "E of eq (8) [J]"),
-                       out / "study_signals.png")
+                       out / "study_signals.svg")
     return [("Pen position error, constraint force and the Lyapunov-like function E of each run", path)]
 
 
