@@ -4,20 +4,27 @@
     python3 run.py main     # build FMUs into fmus/, run the default study, write reports/
     python3 run.py test     # run the test suite through tox
 
-Both create ``.venv/`` on first use (pinned dependencies from pyproject.toml) and reuse it.
+Both create ``.venv/`` on first use, with the newest supported Python found (3.11 to 3.13:
+this interpreter, ``python3.13`` ... on PATH, pyenv's versions) and the exact versions of
+``constraints.txt``, and reuse it. ``test`` runs tox: the full suite on the oldest and the
+newest supported Python, a build-and-verify smoke test on the one in between, and the lint
+(ruff, mypy). ``BENCH_TOX_ENVS=py311,lint python3 run.py test`` runs only some of them.
 """
 from __future__ import annotations
 
 import os
 import subprocess
 import sys
-import venv
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
 VENV = ROOT / ".venv"
 PY = VENV / "bin" / "python"
 STAMP = VENV / ".installed"
+#: the Python versions the bench supports (pyproject.toml: requires-python >= 3.11)
+SUPPORTED = ((3, 11), (3, 12), (3, 13))
+#: tox environments of `run.py test`: full suite on the oldest and the newest, smoke in between
+TOX_ENVS = "lint,py311,py313,py312"
 
 
 def sh(*cmd: str | os.PathLike) -> None:
@@ -25,14 +32,56 @@ def sh(*cmd: str | os.PathLike) -> None:
     subprocess.run([str(c) for c in cmd], check=True, cwd=ROOT)
 
 
+def _version(python: str) -> tuple[int, int] | None:
+    """(major, minor) of an interpreter, or None when it does not run (a pyenv shim without a
+    version selected answers with an error)."""
+    try:
+        out = subprocess.run([python, "-c", "import sys; print(*sys.version_info[:2])"], capture_output=True,
+                             text=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    parts = out.stdout.split()
+    return (int(parts[0]), int(parts[1])) if out.returncode == 0 and len(parts) == 2 else None
+
+
+def interpreters() -> dict[tuple[int, int], str]:
+    """The supported interpreters found: this one, ``python3.X`` on PATH, pyenv's versions."""
+    import glob
+    import shutil
+
+    pyenv = os.environ.get("PYENV_ROOT") or str(Path.home() / ".pyenv")
+    cands = [sys.executable]
+    for major, minor in SUPPORTED:
+        cands += sorted(glob.glob(f"{pyenv}/versions/{major}.{minor}.*/bin/python{major}.{minor}"), reverse=True)
+        cands.append(shutil.which(f"python{major}.{minor}") or "")
+    found: dict[tuple[int, int], str] = {}
+    for c in filter(None, cands):
+        v = _version(c)
+        if v in SUPPORTED and v not in found:
+            found[v] = str(Path(c).resolve()) if "/shims/" not in c else c
+    return found
+
+
+def newest() -> tuple[tuple[int, int], str]:
+    found = interpreters()
+    if not found:
+        names = " or ".join(f"python{a}.{b}" for a, b in SUPPORTED)
+        sys.exit(f"error: no supported Python found: the bench needs {names} "
+                 f"(looked at {sys.executable}, PATH and pyenv's versions)")
+    v = max(found)
+    return v, found[v]
+
+
 def ensure_venv(extra: tuple[str, ...] = ()) -> None:
-    key = (ROOT / "pyproject.toml").read_text() + repr(extra)
-    if PY.exists() and STAMP.exists() and STAMP.read_text() == key:
+    version, python = newest()
+    print(f"run.py: Python {version[0]}.{version[1]} ({python})", flush=True)
+    key = (ROOT / "pyproject.toml").read_text() + (ROOT / "constraints.txt").read_text() + repr(extra) + python
+    if PY.exists() and STAMP.exists() and STAMP.read_text() == key and _version(str(PY)) == version:
         return
-    if not PY.exists():
-        venv.EnvBuilder(with_pip=True, clear=True).create(VENV)
+    if not PY.exists() or _version(str(PY)) != version:
+        subprocess.run([python, "-m", "venv", "--clear", str(VENV)], check=True)
     sh(PY, "-m", "pip", "install", "--quiet", "--upgrade", "pip==25.3")
-    sh(PY, "-m", "pip", "install", "--quiet", "-e", ".[test]", *extra)
+    sh(PY, "-m", "pip", "install", "--quiet", "-c", "constraints.txt", "-e", ".[test]", *extra)
     STAMP.write_text(key)
 
 
@@ -84,11 +133,20 @@ def main(argv: list[str]) -> int:
     if argv[0] == "main":
         ensure_venv()
         return subprocess.run([str(PY), "-m", "harness", "run", *argv[1:]], cwd=ROOT).returncode
-    ensure_venv(("tox==4.68.3",))
+    ensure_venv(("tox",))
     ensure_chromium()
     ensure_sundials()
     env = dict(os.environ, MPLBACKEND="Agg")
-    return subprocess.run([str(PY), "-m", "tox", "-e", "py311", "--", *argv[1:]], cwd=ROOT, env=env).returncode
+    found = interpreters()
+    for (major, minor), python in found.items():     # tox.ini names them by these variables
+        env[f"BENCH_PY{major}{minor}"] = python
+    envs = os.environ.get("BENCH_TOX_ENVS", TOX_ENVS)
+    missing = [f"{a}.{b}" for a, b in SUPPORTED if f"py{a}{b}" in envs and (a, b) not in found]
+    if missing:
+        print(f"error: no Python {', '.join(missing)} found for the tox environments {envs} "
+              f"(BENCH_TOX_ENVS selects fewer)", file=sys.stderr)
+        return 2
+    return subprocess.run([str(PY), "-m", "tox", "-e", envs, "--", *argv[1:]], cwd=ROOT, env=env).returncode
 
 
 if __name__ == "__main__":
