@@ -15,13 +15,21 @@ simulate
 
 Exit status: 0 success, 1 a check failed, 2 bad input (one line on stderr naming the file,
 key or variable; ``--debug`` shows the traceback).
+
+Verdict lines and results are printed whatever the level; what the bench does on the way
+(FMUs built, progress, warnings) is logged to stderr: ``-v`` adds debug messages (each naming its module, FMUs' own log messages
+among them), ``-q`` leaves warnings and errors only, ``-q -q`` errors only.
 """
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from pathlib import Path
+
 from .build import INTEGRATORS
+
+log = logging.getLogger("harness.cli")
 
 ROOT = Path.cwd()
 
@@ -138,7 +146,7 @@ def _build_systems(scenarios, out: Path, controllers: bool = False) -> None:
     for mo in files.values():
         res = build_model(Path(mo), out)
         for v, p in sorted(res.fmus.items()):
-            print(f"built {p} (FMI {v}.0, ME+CS)", file=sys.stderr)
+            log.info("built %s (FMI %d.0, ME+CS)", p, v)
     named = {systems.of(s).name: systems.of(s) for s in scenarios
              if controllers or (s.controller_fmu and not s.controller_fmu.endswith(".fmu"))}
     if named:
@@ -173,7 +181,7 @@ def _cmd_verify(args) -> int:
     rep = verify(args.study, scen, Path(args.out), Path(args.reports), overrides, isolate=_box(args),
                  baseline=Path(args.baseline) if args.baseline else None, accept=args.accept)
     if args.accept:
-        print(f"accepted {len(rep.runs)} run(s) as the baseline in {args.baseline}", file=sys.stderr)
+        log.info("accepted %d run(s) as the baseline in %s", len(rep.runs), args.baseline)
     return _verdict(rep, args.reports)
 
 
@@ -274,7 +282,7 @@ def _cmd_region(args) -> int:
     for s in res.searches:
         print(f"{rspec.name}: {s.param}* {'>=' if s.at_top else '='} {s.estimate:.4g} "
               f"({', '.join(f'{k} = {v:g}' for k, v in s.fixed.items())})")
-    print(f"report: {res.folder / 'index.html'}", file=sys.stderr)
+    log.info("report: %s", res.folder / "index.html")
     return 0
 
 
@@ -290,7 +298,7 @@ def _cmd_replay(args) -> int:
     index = write_report(rep, folder / "replays" / str(args.run_id))
     for c in checks:
         print(f"{c.name:11s} {c.verdict}  {c.message}")
-    print(f"trajectory and report: {index.parent}", file=sys.stderr)
+    log.info("trajectory and report: %s", index.parent)
     return 0 if rep.passed else 1
 
 
@@ -308,9 +316,9 @@ def _cmd_export_ssp(args) -> int:
     out = Path(args.output) if args.output else Path(f"{s.name}.ssp")
     exp = export_ssp(s, Path(args.out), out, version=args.ssp_version)
     for w in exp.warnings:
-        print(f"warning: {w}", file=sys.stderr)
-    print(f"wrote {exp.path} (SSP {exp.version}: {exp.plant_fmu} + {exp.controller_fmu}, {len(exp.connections)} "
-          f"connections, {exp.stop_time:g} s at h = {exp.step:g} s)", file=sys.stderr)
+        log.warning("%s", w)
+    log.info("wrote %s (SSP %s: %s + %s, %d connections, %g s at h = %g s)", exp.path, exp.version, exp.plant_fmu,
+             exp.controller_fmu, len(exp.connections), exp.stop_time, exp.step)
     return 0
 
 
@@ -431,7 +439,14 @@ def main(argv: list[str] | None = None) -> int:
     sp.set_defaults(func=_cmd_simulate)
     for sp_ in sub.choices.values():
         sp_.add_argument("--debug", action="store_true", help="show the traceback of an error")
+        sp_.add_argument("-v", "--verbose", action="count", default=0,
+                         help="log more: debug messages, each naming its module (FMUs' own messages among them)")
+        sp_.add_argument("-q", "--quiet", action="count", default=0,
+                         help="log less: no progress or FMUs built, only warnings and errors (-qq: errors only)")
     args = p.parse_args(argv)
+    from .log import configure
+
+    configure(args.verbose, args.quiet)
     try:
         return args.func(args)
     except KeyboardInterrupt:

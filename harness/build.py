@@ -14,6 +14,7 @@ failing build leaves no partial file in the output folder.
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import shutil
 import subprocess
@@ -31,6 +32,8 @@ from .modeldesc import build_description, model_description
 from .pages import render
 from .symbolic import ExplicitModel, causalize
 from . import codegen
+
+log = logging.getLogger(__name__)
 
 RUNTIME = Path(__file__).with_name("runtime")
 PLATFORM_DIR = {2: "linux64", 3: "x86_64-linux"}
@@ -272,9 +275,9 @@ def package_fmus(em: ExplicitModel, out_dir: Path, tool: str, provenance: str, *
     return final
 
 
-def build_all(models_dir: Path, out_dir: Path, stream=sys.stderr,
-              integrator: str = "limex") -> tuple[list[BuildResult], list[str]]:
-    """Build every ``*.mo`` in ``models_dir``; returns the results and the error messages."""
+def build_all(models_dir: Path, out_dir: Path, integrator: str = "limex") -> tuple[list[BuildResult], list[str]]:
+    """Build every ``*.mo`` in ``models_dir``; returns the results and the error messages (each
+    also logged as an error; each FMU built is logged at info level)."""
     results, errors = [], []
     for mo in sorted(Path(models_dir).glob("*.mo")):
         try:
@@ -282,9 +285,9 @@ def build_all(models_dir: Path, out_dir: Path, stream=sys.stderr,
         except Exception as exc:  # one broken model must not stop the others
             msg = str(exc)
             errors.append(msg)
-            print(f"error: {msg}", file=stream)
+            log.error("%s", msg)
             continue
         results.append(res)
         for v, p in sorted(res.fmus.items()):
-            print(f"built {p} (FMI {v}.0, ME+CS{', doStep by CVODE' if integrator == 'cvode' else ''})", file=stream)
+            log.info("built %s (FMI %d.0, ME+CS%s)", p, v, ", doStep by CVODE" if integrator == "cvode" else "")
     return results, errors

@@ -8,6 +8,7 @@ an error, a value becomes NaN or infinite, or a recorded value leaves a stated b
 from __future__ import annotations
 
 import difflib
+import logging
 import math
 import time as _time
 from dataclasses import dataclass, field
@@ -18,6 +19,8 @@ from . import compiled
 from .controller import Controller
 from .errors import BindingError, FMUError
 from .fmu import FMU, Instance
+
+log = logging.getLogger(__name__)
 from .units import same_dimension
 
 
@@ -257,7 +260,10 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
             set_u, step = me_stepper.set_inputs, me_stepper.step
         else:
             set_u, step = instance.setter(binding.write_vrs), instance.stepper()
-        if compiled.applies(instance, controller, master):      # the whole run in C (issue 14)
+        fast = compiled.applies(instance, controller, master)
+        log.debug("%s with %s: %d steps of %g s, %s master, %s loop", instance.fmu.name, type(controller).__name__, n,
+                  h, master, "compiled" if fast else "Python")
+        if fast:      # the whole run in C (issue 14)
             k_rec, k_trk, status, reason = compiled.run_compiled(
                 instance, controller, binding, n=n, h=h, start_time=start_time, record_every=record_every,
                 bound_idx=bound_idx, T=T, Y=Y, Ui=Ui, S=S, Tt=Tt, D=D)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +28,8 @@ import numpy as np
 
 from .compare import SignalComparison, Tolerance, compare_table
 from .errors import BenchError
+
+log = logging.getLogger(__name__)
 
 __all__ = ["CrossCheckCase", "CrossCheckResult", "write_case", "write_system_cases", "check_case", "check_tree",
            "read_opt", "TOOL"]
@@ -130,9 +133,8 @@ def write_case(case: CrossCheckCase, fmu_path: Path, folder: Path, interface: st
     return folder
 
 
-def write_system_cases(systems, fmu_dir: Path, root: Path | None = None, stream=None) -> list[Path]:
+def write_system_cases(systems, fmu_dir: Path, root: Path | None = None) -> list[Path]:
     """The cross-check folders of every system with a case, for its FMI 2 and 3 FMUs in ``fmu_dir``."""
-    import sys
 
     from .build import __version__
 
@@ -149,7 +151,7 @@ def write_system_cases(systems, fmu_dir: Path, root: Path | None = None, stream=
             for itf in ("cs", "me"):
                 folder = root / f"{v}.0" / itf / PLATFORM[v] / TOOL / __version__ / case.model
                 out.append(write_case(case, fmu, folder, itf.upper(), f"{TOOL} {__version__}"))
-        print(f"wrote the cross-check folders of {case.model} under {root}", file=stream or sys.stderr)
+        log.info("wrote the cross-check folders of %s under %s", case.model, root)
     return out
 
 

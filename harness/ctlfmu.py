@@ -26,6 +26,7 @@ master, hence the 1e-10 m agreement of the closed loops (:class:`FMUController`)
 from __future__ import annotations
 
 import hashlib
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -34,6 +35,8 @@ import numpy as np
 
 from .controller import Controller
 from .errors import BindingError, FMUError
+
+log = logging.getLogger(__name__)
 
 __all__ = ["Signal", "Parameter", "ControllerFMU", "explicit_model", "build_controller", "FMUController",
            "controller_fmu_path", "build_system_controllers", "resolve", "parameters_for", "controller_for"]
@@ -247,17 +250,15 @@ class FMUController(Controller):
         self.inst.free()
 
 
-def build_system_controllers(systems, out_dir: Path, stream=None) -> list[Path]:
-    """Build the controller FMUs of ``systems`` (FMI 2 and 3) into ``out_dir``; returns the paths."""
-    import sys
-
+def build_system_controllers(systems, out_dir: Path) -> list[Path]:
+    """Build the controller FMUs of ``systems`` (FMI 2 and 3) into ``out_dir``; returns the paths
+    (each logged at info level)."""
     out = []
     for sys_ in systems:
         for spec in sys_.controller_fmus:
             for v, p in sorted(build_controller(spec, out_dir).items()):
                 out.append(p)
-                print(f"built {p} (FMI {v}.0, CS: controller {spec.name} of system {sys_.name!r})",
-                      file=stream or sys.stderr)
+                log.info("built %s (FMI %d.0, CS: controller %s of system %r)", p, v, spec.name, sys_.name)
     return out
 
 

@@ -10,6 +10,7 @@ carrying the FMU's own log messages.
 from __future__ import annotations
 
 import difflib
+import logging
 import shutil
 import tempfile
 import zipfile
@@ -20,6 +21,8 @@ import numpy as np
 
 from .errors import BindingError, FMUError, FMUModeError, UnsupportedFeatureError
 from .mdcheck import DEFAULT_LIMITS, ArchiveLimits, archive_problems, semantic_problems
+
+log = logging.getLogger(__name__)
 
 
 __all__ = ["shares_interpreter", "FLOAT_CALLS", "FLOAT_TYPES", "INT_TYPES", "VALUE_TYPES", "VariableInfo", "FMU",
@@ -341,10 +344,17 @@ class Instance:
 
     # -- logging ------------------------------------------------------------------------
     def _log2(self, env, name, status, category, message):
-        self.messages.append(message.decode("utf-8", "replace") if message else "")
+        self._message(status, category, message)
 
     def _log3(self, env, status, category, message):
-        self.messages.append(message.decode("utf-8", "replace") if message else "")
+        self._message(status, category, message)
+
+    def _message(self, status, category, message) -> None:
+        text = message.decode("utf-8", "replace") if message else ""
+        self.messages.append(text)
+        if log.isEnabledFor(logging.DEBUG):
+            cat = category.decode("utf-8", "replace") if isinstance(category, bytes) else category
+            log.debug("FMU %s [%s, status %s]: %s", self.fmu.name, cat, status, text)
 
     def _log_tail(self) -> str:
         return f": {' | '.join(self.messages[-3:])}" if self.messages else ""

@@ -10,10 +10,10 @@ cluster (``scheduler="tcp://host:port"``).
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import sqlite3
-import sys
 import threading
 import time
 import tomllib
@@ -30,6 +30,8 @@ from .progress import Progress
 from .sandbox import Box
 from .scenario import ScenarioBase, load_scenario, parse_scenario
 from .schema import FORBID, Fraction, NonNeg, NonNegInt, PosInt, PosInterval, Positive, validate
+
+log = logging.getLogger(__name__)
 
 __all__ = ["checks_of", "MonteCarloSpec", "StudyFile", "draw_step", "ray_boundary", "load_study", "sample", "scenario_of",
            "run_sample", "batchable", "run_ids", "run_chunk", "ResultStore", "BatchWriter",
@@ -621,7 +623,7 @@ class StudyOutcome:
 
 
 def run_study(spec: MonteCarloSpec, fmu_dir: Path, reports_dir: Path, *, workers: int | None = None,
-              scheduler: str | None = None, overrides: dict | None = None, stream=sys.stderr,
+              scheduler: str | None = None, overrides: dict | None = None, stream=None,
               write_html: bool = True) -> StudyOutcome:
     """Run (or resume) a study; results go to ``reports_dir/<name>/results.sqlite``.
 
@@ -635,8 +637,8 @@ def run_study(spec: MonteCarloSpec, fmu_dir: Path, reports_dir: Path, *, workers
     folder = Path(reports_dir) / spec.name
     lock = StudyLock(folder).acquire()
     if lock.took_over:
-        stream.write(f"note: took over the lock of {folder} from pid {lock.took_over.get('pid')}, "
-                     f"which is no longer running; resuming its study\n")
+        log.warning("took over the lock of %s from pid %s, which is no longer running; resuming its study", folder,
+                    lock.took_over.get("pid"))
     try:
         outcome = _run_locked(spec, folder, fmu_dir, workers, scheduler, overrides, stream)
         if write_html:
@@ -657,6 +659,11 @@ def _run_locked(spec, folder, fmu_dir, workers, scheduler, overrides, stream) ->
         store.check_meta("spec", key)
         done = store.done()
         ids = [i for i in range(spec.runs) if i not in done]
+        if done:
+            log.info("%s: %d of %d runs already stored in %s; running the other %d", spec.name, len(done), spec.runs,
+                     folder, len(ids))
+        log.debug("%s: %s, batches of %d", spec.name, f"Dask scheduler {scheduler}" if scheduler else
+                  f"{workers or os.cpu_count() or 1} local worker processes", spec.batch_size)
         progress = Progress(spec.runs, len(done), stream, label=spec.name)
         writer = BatchWriter(store)
 

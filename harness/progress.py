@@ -5,6 +5,7 @@ run. Used by the Monte-Carlo studies and by ``verify`` (so also by the main job)
 """
 from __future__ import annotations
 
+import logging
 import math
 import sys
 import time
@@ -26,7 +27,8 @@ class Progress:
     total, already : int
         Runs of the study, and how many were finished before (they count as done).
     stream : file, optional
-        Where to write (default ``sys.stderr``).
+        Where to write (default ``sys.stderr``). Nothing is written when the command line
+        asked for quiet (``-q``: the ``harness`` logger above info level).
     label : str
         The study's name, at the head of each line.
     every_s : float
@@ -47,13 +49,15 @@ class Progress:
         self.t0 = time.monotonic()
         self.last = -math.inf
         self.every = every_s
+        level = logging.getLogger("harness").level        # NOTSET: not configured (a library call)
+        self.enabled = level == logging.NOTSET or level <= logging.INFO
 
     def update(self, passed: bool) -> None:
         """One more run finished (``passed``: every check held)."""
         self.done += 1
         self.failed += 0 if passed else 1
         now = time.monotonic()
-        if self.tty or now - self.last >= self.every or self.done == self.total:
+        if self.enabled and (self.tty or now - self.last >= self.every or self.done == self.total):
             self.last = now
             self._print(now)
 
