@@ -263,6 +263,11 @@ def _cmd_mc(args) -> int:
         _build_systems([spec.base], Path(args.out))
     out = run_study(spec, Path(args.out), Path(args.reports), workers=args.workers, scheduler=args.scheduler,
                     overrides=overrides, write_html=not args.no_report)
+    for fmt in args.export or ():
+        from .montecarlo import export
+
+        for p in export(out.folder, fmt):
+            log.info("wrote %s", p)
     where = (f"results: {out.folder / 'results.sqlite'} (no report written)" if args.no_report
              else f"report: {out.folder / 'index.html'}")
     print(f"{spec.name}: {'PASS' if out.passed else 'FAIL'} ({out.n_runs - out.n_failed}/{out.n_runs} runs pass every "
@@ -392,6 +397,8 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--no-build", action="store_true", help="use the FMUs already in --out")
     sp.add_argument("--no-report", action="store_true",
                     help="only run and store (results.sqlite); no HTML, CSV or JUnit report")
+    sp.add_argument("--export", action="append", choices=("parquet",),
+                    help="also write the samples and results tables as samples.parquet and results.parquet")
     _isolate_options(sp)
     sp.set_defaults(func=_cmd_mc)
     sp3 = sub.add_parser("region", help="estimate the largest delta (and r) on which every gated check holds, by "

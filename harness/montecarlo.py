@@ -33,7 +33,7 @@ from .schema import FORBID, Fraction, NonNeg, NonNegInt, PosInt, PosInterval, Po
 
 log = logging.getLogger(__name__)
 
-__all__ = ["checks_of", "MonteCarloSpec", "StudyFile", "draw_step", "ray_boundary", "load_study", "sample", "scenario_of",
+__all__ = ["checks_of", "MonteCarloSpec", "StudyFile", "export", "draw_step", "ray_boundary", "load_study", "sample", "scenario_of",
            "run_sample", "batchable", "run_ids", "run_chunk", "ResultStore", "BatchWriter",
            "NO_WORKER_TIMEOUT_S", "StudyOutcome", "run_study", "replay"]
 
@@ -321,14 +321,43 @@ def _store_error(path: Path, exc: Exception, what: str) -> Exception:
     return storage_error(path, OSError(code, str(exc)), what)
 
 
+#: how a value is stored and read back: SQLite's declared type, and the Python type it reads as
+_KINDS = {"bool": "INTEGER", "int": "INTEGER", "real": "REAL", "text": "TEXT", "json": "TEXT", "null": ""}
+
+
+def _kind(v) -> str:
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return "bool"
+    if isinstance(v, int):
+        return "int"
+    if isinstance(v, float):
+        return "real"
+    return "text" if isinstance(v, str) else "json"
+
+
+def _quote(name: str) -> str:
+    return '"' + name.replace('"', '""') + '"'
+
+
 class ResultStore:
     """Results of finished runs; a study started again skips them.
+
+    Two tables, ``samples`` and ``results``, with a column per field of the rows (``run_id``
+    the key; ``m1.metric``, ``q0_1``, ...): ``sqlite3`` and ``pandas.read_sql`` can query a
+    study while it runs (WAL mode). Columns are added as new fields appear; the ``columns``
+    table records each one's kind (bool, int, real, text) so that :meth:`samples` and
+    :meth:`results` give back the types the rows had. A store of the older layout (a JSON row
+    per run) is converted when opened.
 
     Every write is a transaction (:meth:`add_many` writes a batch of runs in one), so the
     file stays consistent when a write fails
     (full disk, read-only folder): :class:`~harness.errors.StorageError` names the file,
     and the runs already stored are kept for the next start.
     """
+
+    TABLES = ("samples", "results")
 
     def __init__(self, path: Path):
         self.path = Path(path)
@@ -337,11 +366,54 @@ class ResultStore:
             self.db = sqlite3.connect(str(self.path), timeout=60, isolation_level=None, check_same_thread=False)
             self.db.execute("PRAGMA journal_mode=WAL")
             self.db.execute("PRAGMA synchronous=FULL")
-            self.db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)")
-            self.db.execute("CREATE TABLE IF NOT EXISTS samples (run_id INTEGER PRIMARY KEY, row TEXT)")
-            self.db.execute("CREATE TABLE IF NOT EXISTS results (run_id INTEGER PRIMARY KEY, passed INTEGER, row TEXT)")
+            tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            if "columns" not in tables:       # a new store, or one of the older layout: set up, in one transaction
+                self._create()
+            self.kinds: dict[str, dict[str, str]] = {t: {} for t in self.TABLES}
+            self._load_kinds()
         except (sqlite3.Error, OSError) as exc:
             raise _store_error(self.path, exc, "open the results store") from None
+
+    def _create(self) -> None:
+        """The tables of a new store; a store of the older layout converted (whole, or not at all)."""
+        self.db.execute("BEGIN IMMEDIATE")
+        try:
+            legacy = self._legacy_rows()
+            self.db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)")
+            self.db.execute("CREATE TABLE IF NOT EXISTS samples (run_id INTEGER PRIMARY KEY)")
+            self.db.execute("CREATE TABLE IF NOT EXISTS results (run_id INTEGER PRIMARY KEY, passed INTEGER)")
+            self.db.execute("CREATE TABLE IF NOT EXISTS columns (tbl TEXT, name TEXT, kind TEXT, "
+                            "PRIMARY KEY (tbl, name))")
+            self.db.execute("INSERT OR IGNORE INTO columns VALUES ('samples', 'run_id', 'int'), "
+                            "('results', 'run_id', 'int'), ('results', 'passed', 'bool')")
+            self.kinds = {t: {} for t in self.TABLES}
+            self._load_kinds()
+            if legacy is not None:
+                self._insert("samples", "IGNORE", [smp for smp, _ in legacy if smp is not None])
+                self._insert("results", "REPLACE", [res for _, res in legacy if res is not None])
+            self.db.execute("COMMIT")
+        except BaseException:
+            if self.db.in_transaction:
+                self.db.execute("ROLLBACK")
+            raise
+
+    def _load_kinds(self) -> None:
+        self.kinds = {t: {} for t in self.TABLES}
+        for tbl, name, kind in self.db.execute("SELECT tbl, name, kind FROM columns ORDER BY rowid"):
+            self.kinds[tbl][name] = kind
+
+    def _legacy_rows(self) -> list[tuple] | None:
+        """The (sample, result) pairs of a store with the older layout (a JSON ``row`` column),
+        its two tables dropped; None for any other store."""
+        cols = [r[1] for r in self.db.execute("PRAGMA table_info(results)")]
+        if "row" not in cols:
+            return None
+        smp = {r[0]: json.loads(r[1]) for r in self.db.execute("SELECT run_id, row FROM samples")}
+        pairs = [(smp.pop(i, None), json.loads(row)) for i, row in self.db.execute("SELECT run_id, row FROM results")]
+        pairs += [(s, None) for s in smp.values()]
+        self.db.execute("DROP TABLE samples")
+        self.db.execute("DROP TABLE results")
+        return pairs
 
     def _write(self, sql: str, args: tuple) -> None:
         try:
@@ -360,16 +432,39 @@ class ResultStore:
     def done(self) -> set[int]:
         return {r[0] for r in self.db.execute("SELECT run_id FROM results")}
 
+    def _columns(self, tbl: str, rows: list[dict]) -> list[str]:
+        """The columns ``rows`` fill (added to the table where new), in the table's order."""
+        kinds = self.kinds[tbl]
+        for row in rows:
+            for k, v in row.items():
+                kind = _kind(v)
+                if k not in kinds:
+                    self.db.execute(f"ALTER TABLE {tbl} ADD COLUMN {_quote(k)} {_KINDS[kind]}")
+                    self.db.execute("INSERT INTO columns VALUES (?, ?, ?)", (tbl, k, kind))
+                    kinds[k] = kind
+                elif kinds[k] == "null" and kind != "null":      # first value after NULLs: its kind
+                    self.db.execute("UPDATE columns SET kind = ? WHERE tbl = ? AND name = ?", (kind, tbl, k))
+                    kinds[k] = kind
+        return [k for k in kinds if any(k in row for row in rows)]
+
+    def _insert(self, tbl: str, verb: str, rows: list[dict]) -> None:
+        if not rows:
+            return
+        cols = self._columns(tbl, rows)
+        enc = [(lambda v: json.dumps(v) if v is not None else None) if self.kinds[tbl][c] == "json" else
+               (lambda v: v) for c in cols]
+        sql = (f"INSERT OR {verb} INTO {tbl} ({', '.join(map(_quote, cols))}) "
+               f"VALUES ({', '.join('?' * len(cols))})")
+        self.db.executemany(sql, [tuple(e(row.get(c)) for e, c in zip(enc, cols)) for row in rows])
+
     def add_many(self, pairs: list[tuple]) -> None:
-        """``(sample or None, result)`` pairs in one transaction: all of them or none."""
+        """``(sample or None, result or None)`` pairs in one transaction: all of them or none."""
         try:
             self.db.execute("BEGIN")
             try:
-                self.db.executemany("INSERT OR IGNORE INTO samples VALUES (?, ?)",
-                                    [(smp["run_id"], json.dumps(smp)) for smp, _ in pairs if smp is not None])
-                self.db.executemany("INSERT OR REPLACE INTO results VALUES (?, ?, ?)",
-                                    [(res["run_id"], int(bool(res.get("passed"))), json.dumps(res))
-                                     for _, res in pairs])
+                self._insert("samples", "IGNORE", [smp for smp, _ in pairs if smp is not None])
+                self._insert("results", "REPLACE", [{**res, "passed": bool(res.get("passed"))}
+                                                    for _, res in pairs if res is not None])
                 self.db.execute("COMMIT")
             except BaseException:
                 if self.db.in_transaction:        # a failed COMMIT (full disk) may have rolled back already
@@ -377,6 +472,7 @@ class ResultStore:
                         self.db.execute("ROLLBACK")
                     except sqlite3.Error:
                         pass
+                self._load_kinds()                # the columns added in the transaction are gone with it
                 raise
         except (sqlite3.Error, OSError) as exc:
             raise _store_error(self.path, exc, "write to") from None
@@ -385,17 +481,26 @@ class ResultStore:
         """SQLite's own ``PRAGMA integrity_check`` (``"ok"`` when the file is sound)."""
         return "; ".join(r[0] for r in self.db.execute("PRAGMA integrity_check"))
 
-    def samples(self):
+    def _frame(self, tbl: str):
         import pandas as pd
 
-        rows = [json.loads(r[0]) for r in self.db.execute("SELECT row FROM samples ORDER BY run_id")]
-        return pd.DataFrame(rows)
+        df = pd.read_sql_query(f"SELECT * FROM {tbl} ORDER BY run_id", self.db)
+        kinds = dict(self.db.execute("SELECT name, kind FROM columns WHERE tbl = ?", (tbl,)).fetchall())
+        for c in df.columns:
+            kind = kinds.get(c)
+            if kind == "bool":
+                df[c] = df[c].map({1: True, 0: False}).astype("boolean" if df[c].isna().any() else bool)
+            elif kind == "json":
+                df[c] = df[c].map(lambda v: json.loads(v) if isinstance(v, str) else v)
+        return df
+
+    def samples(self):
+        """The samples table (a DataFrame, a row per run)."""
+        return self._frame("samples")
 
     def results(self):
-        import pandas as pd
-
-        rows = [json.loads(r[0]) for r in self.db.execute("SELECT row FROM results ORDER BY run_id")]
-        return pd.DataFrame(rows)
+        """The results table (a DataFrame, a row per finished run)."""
+        return self._frame("results")
 
     def counts(self) -> tuple[int, int]:
         n, p = self.db.execute("SELECT COUNT(*), COALESCE(SUM(passed), 0) FROM results").fetchone()
@@ -403,6 +508,24 @@ class ResultStore:
 
     def close(self):
         self.db.close()
+
+
+def export(folder: Path, fmt: str = "parquet") -> list[Path]:
+    """Write a study's samples and results tables (its ``results.sqlite``) as ``samples.<fmt>``
+    and ``results.<fmt>`` in ``folder`` (pandas with pyarrow); returns the two paths."""
+    if fmt != "parquet":
+        raise ValueError(f"unknown export format {fmt!r}; known: parquet")
+    from .atomic import atomic_files
+
+    store = ResultStore(Path(folder) / "results.sqlite")
+    try:
+        tables = {"samples": store.samples(), "results": store.results()}
+    finally:
+        store.close()
+    with atomic_files(Path(folder)) as stage:
+        for name, df in tables.items():
+            df.to_parquet(stage / f"{name}.parquet", index=False)
+    return [Path(folder) / f"{name}.parquet" for name in tables]
 
 
 class BatchWriter:

@@ -189,3 +189,80 @@ def test_lockstep_batches_give_the_same_results(fmu_dir, local_results, tmp_path
         st.close()
     pd.testing.assert_frame_equal(single[COMPARE].reset_index(drop=True), got[COMPARE].reset_index(drop=True),
                                   check_dtype=False, rtol=1e-6)
+
+
+# ---- the store as a table: real columns, parquet --------------------------------------------
+def test_store_has_a_typed_column_per_field_that_sqlite_can_query(local_results):
+    """sqlite3 alone (no bench code) reads the verdicts and metrics as numbers, and pandas reads
+    the same table; both agree with results.csv."""
+    res, df = local_results
+    db = res.folder / "results.sqlite"
+    with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as con:
+        types = {r[1]: r[2] for r in con.execute("PRAGMA table_info(results)")}
+        assert types["m1.metric"] == "REAL" and types["m1.pass"] == "INTEGER" and types["status"] == "TEXT"
+        rows = con.execute('SELECT run_id, "m1.pass", "m1.metric", passed FROM results ORDER BY run_id').fetchall()
+        q0 = dict(con.execute("SELECT run_id, q0_2 FROM samples").fetchall())
+    assert [r[0] for r in rows] == list(range(6))
+    for (rid, p, metric, passed), (_, want) in zip(rows, df.sort_values("run_id").iterrows()):
+        assert p == int(bool(want["m1.pass"])) and passed == int(bool(want["passed"]))
+        assert isinstance(metric, float) and metric == pytest.approx(want["m1.metric"], rel=1e-12)
+    assert q0 == pytest.approx(dict(zip(pd.read_csv(res.folder / "samples.csv")["run_id"],
+                                        pd.read_csv(res.folder / "samples.csv")["q0_2"])), rel=1e-12)
+    with sqlite3.connect(str(db)) as con:
+        via_pandas = pd.read_sql_query('SELECT run_id, "m1.metric" FROM results ORDER BY run_id', con)
+    assert via_pandas["m1.metric"].tolist() == [r[2] for r in rows]
+
+
+def test_store_gives_back_the_types_it_was_given_and_converts_the_old_layout(tmp_path):
+    import json
+
+    from harness.montecarlo import ResultStore
+
+    rows = [({"run_id": 0, "q0_1": 0.5, "tries": 1}, {"run_id": 0, "status": "ok", "m1.pass": True, "wall_s": None,
+                                                       "m1.metric": 1e-5, "passed": True}),
+            ({"run_id": 1, "q0_1": -0.25, "tries": 3}, {"run_id": 1, "status": "failed", "m1.pass": False,
+                                                        "wall_s": 2.5, "m1.metric": None, "passed": False,
+                                                        "extra.note": "only here"})]
+    st = ResultStore(tmp_path / "new.sqlite")
+    st.add_many(rows)
+    res, smp = st.results(), st.samples()
+    st.close()
+    assert res["m1.pass"].tolist() == [True, False] and res["passed"].dtype == bool
+    assert smp["tries"].tolist() == [1, 3] and smp["q0_1"].tolist() == [0.5, -0.25]
+    assert res["wall_s"].isna().tolist() == [True, False] and res["extra.note"].tolist()[1] == "only here"
+    # a store written by the JSON-row layout of earlier versions: converted on open, nothing lost
+    old = tmp_path / "old.sqlite"
+    with sqlite3.connect(str(old)) as con:
+        con.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT)")
+        con.execute("INSERT INTO meta VALUES ('spec', 'x')")
+        con.execute("CREATE TABLE samples (run_id INTEGER PRIMARY KEY, row TEXT)")
+        con.execute("CREATE TABLE results (run_id INTEGER PRIMARY KEY, passed INTEGER, row TEXT)")
+        for smp_row, res_row in rows:
+            con.execute("INSERT INTO samples VALUES (?, ?)", (smp_row["run_id"], json.dumps(smp_row)))
+            con.execute("INSERT INTO results VALUES (?, ?, ?)", (res_row["run_id"], int(res_row["passed"]),
+                                                                   json.dumps(res_row)))
+    st = ResultStore(old)
+    pd.testing.assert_frame_equal(st.results()[res.columns], res)
+    pd.testing.assert_frame_equal(st.samples()[smp.columns], smp)
+    assert st.done() == {0, 1} and st.counts() == (2, 1)
+    st.check_meta("spec", "x")                              # the study's key survived the conversion
+    st.close()
+
+
+def test_mc_exports_parquet(fmu_dir, tmp_path):
+    """`mc --export parquet` writes the two tables; pandas (pyarrow) reads them back equal to the store."""
+    from harness.montecarlo import ResultStore
+
+    study = write_study(tmp_path / "s.toml", runs=3)
+    p = subprocess.run([sys.executable, "-m", "harness", "mc", str(study), "--no-build", "--out", str(fmu_dir),
+                        "--reports", str(tmp_path / "r"), "--workers", "1", "--no-report", "--export", "parquet"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert p.returncode == 0, p.stderr
+    folder = tmp_path / "r" / "small"
+    st = ResultStore(folder / "results.sqlite")
+    want_res, want_smp = st.results(), st.samples()
+    st.close()
+    assert len(want_res) == 3
+    pd.testing.assert_frame_equal(pd.read_parquet(folder / "results.parquet"), want_res)
+    pd.testing.assert_frame_equal(pd.read_parquet(folder / "samples.parquet"), want_smp)
+    assert f"wrote {folder / 'results.parquet'}" in p.stderr
