@@ -35,8 +35,8 @@ sys.path.insert(0, str(ROOT))
 
 from harness.cosim import bind, simulate  # noqa: E402
 from harness.fmu import FMU  # noqa: E402
-from harness.systems.handwriting.kinematics import ArmModel  # noqa: E402
 from harness.scenario import load_scenario  # noqa: E402
+from harness.systems.handwriting.kinematics import ArmModel  # noqa: E402
 
 EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"
 
@@ -206,7 +206,8 @@ def throughput(fmu_dir: Path, runs: int, horizon: float) -> dict:
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
         time.sleep(2)
         for i in range(2):
-            procs.append(subprocess.Popen([dask, "worker", addr, "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
+            procs.append(subprocess.Popen([dask, "worker", addr, "--nworkers", "1", "--nthreads", "1",
+                                           "--no-dashboard"],
                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         try:
             from distributed import Client
@@ -239,7 +240,8 @@ def peak_memory(fmu_dir: Path, runs: int) -> dict:
             "from dataclasses import replace; from pathlib import Path;"
             "from harness.montecarlo import MonteCarloSpec, run_study; from harness.scenario import load_scenario;"
             f"b = replace(load_scenario({str(EQ5)!r}), horizon=0.002);"
-            f"s = MonteCarloSpec(name='mem', base=b, runs={runs}, seed=3, max_fail_fraction=1.0, set='euclidean', r=0.1, delta=0.2);"
+            f"s = MonteCarloSpec(name='mem', base=b, runs={runs}, seed=3, max_fail_fraction=1.0, set='euclidean', "
+            "r=0.1, delta=0.2);"
             f"run_study(s, Path({str(fmu_dir)!r}), Path(sys.argv[1]), workers=2, write_html=False)")
     tmp = tempfile.mkdtemp(prefix="bench-mem-")
     proc = subprocess.Popen([sys.executable, "-c", code, tmp], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -288,7 +290,8 @@ def main() -> int:
     fmu_path = fmu_dir / "fmi2" / "HandwritingRobot.fmu"
     s = replace(load_scenario(EQ5), horizon=args.horizon)
     n = int(round(s.horizon / s.step))
-    res: dict = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
+    res: dict = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                             "platform": platform.platform()},
                  "scenario": {"horizon_s": s.horizon, "h_s": s.step, "steps": n, "tolerance": s.tolerance}}
 
     # 2. the harness (also gives the input table for the limit)

@@ -8,7 +8,8 @@ controller FMU ``HandwritingEq5`` (the compiled closed loop) or, with ``--law py
 the Python law in lockstep batches. One worker runs a subset (its rate is per run, so a
 subset gives it); the others run the whole study. The goal of issue 14: wall time per run
 at most 1.4 x the limit's per-run time (50,000 doSteps from C, ``bench_cosim.py``) divided
-by the number of workers, the limit measured at the start of the same sitting. Results go into ``benchmarks/results.json`` under ``"mc_eq5"``.
+by the number of workers, the limit measured at the start of the same sitting. Results go
+into ``benchmarks/results.json`` under ``"mc_eq5"``.
 """
 from __future__ import annotations
 
@@ -62,6 +63,7 @@ def main() -> int:
 
     # the limit of this sitting: the default run's inputs replayed into the plant's doStep from C
     import bench_cosim as bc
+
     from harness.cosim import bind, simulate
     from harness.fmu import FMU
 

@@ -8,8 +8,54 @@ command line stay quick; each lives in the module named in ``_EXPORTS``::
 from __future__ import annotations
 
 import importlib
+from typing import TYPE_CHECKING
 
 from ._version import __version__
+
+if TYPE_CHECKING:          # the same names for type checkers (the imports stay lazy at run time)
+    from .batch import simulate_batch
+    from .build import build_all, build_model
+    from .checks import (
+        CheckResult,
+        bounded,
+        converges,
+        default_thresholds,
+        energy_balance,
+        lyapunov,
+        lyapunov_split,
+        nullspace,
+        run_checks,
+        run_completed,
+        stability,
+        stays_above,
+        thresholds_for,
+    )
+    from .controller import Controller
+    from .cosim import Binding, RunResult, bind, simulate
+    from .errors import (
+        BenchError,
+        BindingError,
+        BuildError,
+        CompilerNotFoundError,
+        FMUError,
+        FMUModeError,
+        ModelicaSyntaxError,
+        ScenarioError,
+        StorageError,
+        StudyError,
+        StudyLockedError,
+        ThresholdError,
+        UnsupportedConstructError,
+        UnsupportedFeatureError,
+    )
+    from .fmu import FMU, Instance
+    from .montecarlo import MonteCarloSpec, StudyOutcome, load_study, run_study
+    from .region import load_region, run_region
+    from .report import RunRecord, StudyReport, write_report
+    from .scenario import ScenarioBase, load_scenario, parse_scenario
+    from .study import Run, Runner
+    from .system import System
+    from .verify import load_all, verify
 
 _EXPORTS = {
     # FMU import and co-simulation
@@ -39,7 +85,7 @@ _EXPORTS = {
 __all__ = ["__version__", *_EXPORTS]
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> object:
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'harness' has no attribute {name!r}")

@@ -17,8 +17,9 @@ Exit status: 0 success, 1 a check failed, 2 bad input (one line on stderr naming
 key or variable; ``--debug`` shows the traceback).
 
 Verdict lines and results are printed whatever the level; what the bench does on the way
-(FMUs built, progress, warnings) is logged to stderr: ``-v`` adds debug messages (each naming its module, FMUs' own log messages
-among them), ``-q`` leaves warnings and errors only, ``-q -q`` errors only.
+(FMUs built, progress, warnings) is logged to stderr: ``-v`` adds debug messages (each
+naming its module, FMUs' own log messages among them), ``-q`` leaves warnings and errors
+only, ``-q -q`` errors only.
 """
 from __future__ import annotations
 
@@ -204,12 +205,13 @@ def _cmd_run(args) -> int:
     rc = _cmd_build(args)
     if rc:
         return rc
-    from .systems.handwriting.paper import FIGURES, PAPER_FILES, reproduce
+    import pandas as pd
+
+    from .checks import thresholds_for
     from .report import StudyReport, write_report
     from .study import Runner
+    from .systems.handwriting.paper import FIGURES, PAPER_FILES, reproduce
     from .verify import check_runs, load_all, verify
-    from .checks import thresholds_for
-    import pandas as pd
 
     overrides = _parse_thresholds(args.threshold)
     paper_dir = Path(args.reports) / "paper"
@@ -229,7 +231,8 @@ def _cmd_run(args) -> int:
                f"{st['critical_step_ms']:.3f} ms; fastest pole {st['poles'][0][0]:.0f} 1/s.",
                "For the adaptive runs, E of eq (8) is not a Lyapunov function of the loop: gravity is "
                "compensated only through the estimate, so the identity of eq (7) does not hold; their "
-               "lyapunov verdicts are informational. Their stability check linearises with Θ̂ frozen at its final value.",
+               "lyapunov verdicts are informational. Their stability check linearises with Θ̂ frozen at its "
+               "final value.",
                "Verdicts of this study do not gate the main job; k = 5 and 10 have not settled at 5 s and "
                "k = 30 makes λ dip below zero, which the contact check reports."])
     write_report(paper, paper_dir)
@@ -248,9 +251,9 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_mc(args) -> int:
-    from .montecarlo import load_study, run_study
-
     from dataclasses import replace
+
+    from .montecarlo import load_study, run_study
 
     spec = load_study(args.study_file)
     if args.runs is not None:
@@ -298,7 +301,8 @@ def _cmd_replay(args) -> int:
     spec = load_study(args.study_file)
     folder = Path(args.reports) / spec.name
     s, r, checks = replay(folder, args.run_id, Path(args.out), spec)
-    rep = StudyReport(name=f"{spec.name}-replay-{args.run_id}", description=f"replay of run {args.run_id} of {spec.name}",
+    rep = StudyReport(name=f"{spec.name}-replay-{args.run_id}",
+                      description=f"replay of run {args.run_id} of {spec.name}",
                       runs=[RunRecord(s, r, tuple(checks))])
     index = write_report(rep, folder / "replays" / str(args.run_id))
     for c in checks:
@@ -420,8 +424,10 @@ def main(argv: list[str] | None = None) -> int:
     sp = sub.add_parser("export-ssp", help="write a scenario's closed loop (plant + controller FMU) as an SSP archive")
     sp.add_argument("scenario", help="scenario file (one run: no [sweep])")
     sp.add_argument("-o", "--output", help="the .ssp to write (default: <scenario name>.ssp)")
-    sp.add_argument("--ssp-version", choices=("1.0", "2.0"), default="1.0", help="SSP version (1.0: what libcosim reads)")
-    sp.add_argument("--controller-fmu", help="a controller FMU name of the system, or a path (default: the one for the law)")
+    sp.add_argument("--ssp-version", choices=("1.0", "2.0"), default="1.0",
+                    help="SSP version (1.0: what libcosim reads)")
+    sp.add_argument("--controller-fmu",
+                    help="a controller FMU name of the system, or a path (default: the one for the law)")
     sp.add_argument("--out", default="fmus", help="folder of the FMUs (default: fmus)")
     sp.add_argument("--no-build", action="store_true", help="use the FMUs already in --out")
     sp.set_defaults(func=_cmd_export_ssp)
@@ -432,7 +438,8 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--time-shift", type=float, default=0.0, help="tube widening along time [s] (0)")
     sp.add_argument("--report", default="reports/crosscheck", help="folder for crosscheck.json (reports/crosscheck)")
     sp.set_defaults(func=_cmd_crosscheck)
-    sp = sub.add_parser("simulate", help="simulate any FMU open loop and write a CSV of its outputs (like fmpy simulate)")
+    sp = sub.add_parser("simulate",
+                        help="simulate any FMU open loop and write a CSV of its outputs (like fmpy simulate)")
     sp.add_argument("fmu", help="the .fmu file")
     sp.add_argument("--interface", choices=("CS", "ME"), default="CS", help="Co-Simulation (default) or Model Exchange")
     sp.add_argument("--start-time", type=float, help="default: the FMU's DefaultExperiment, else 0")

@@ -12,6 +12,7 @@ stops alone and the others go on.
 from __future__ import annotations
 
 import time as _time
+from typing import Any
 
 import numpy as np
 
@@ -20,11 +21,10 @@ from .cosim import Binding, RunResult, bound_index, sample_problem
 from .errors import FMUError
 from .fmu import Instance
 
-
 __all__ = ["simulate_batch"]
 
 
-def _helper():
+def _helper() -> Any:
     """The compiled lockstep loop (built with the C compiler on first use, then cached)."""
     from .build import runtime_helper
 
@@ -88,7 +88,7 @@ class _Lockstep:
         return self.rstatus, self.rcall
 
 
-def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list, ctl) -> list[RunResult]:
+def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list, ctl: Any) -> list[RunResult]:
     """Run ``scenarios`` (same FMU, horizon, step, tolerance, recording) in lockstep with the
     vectorised controller ``ctl``."""
     s0 = scenarios[0]
@@ -126,7 +126,7 @@ def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list,
         steps.append(inst.stepper())
     Yr = np.zeros((B, len(binding.read_vrs)))
 
-    def fail(i, why):
+    def fail(i: int, why: str) -> None:
         active[i] = False
         status[i], reason[i] = "failed", why
 
@@ -137,14 +137,14 @@ def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list,
     for k in range(n + 1):
         t = k * h
         bad = ~np.isfinite(Yr).all(1) & active
-        for i in np.nonzero(bad)[0]:
+        for i in map(int, np.nonzero(bad)[0]):
             fail(i, f"non-finite measurement at t = {t:.6g} s")
         U = ctl(Yr)
         if k % every == 0 or k == n:                 # outputs at t see u(t), as in simulate()
             sig = ctl.signals()
             was = active.copy()
             st, call = lock.record(active, U, tracked=bool(nt) and k == n)   # the last point: no doStep reads it
-            for i in np.nonzero(was & (st > 1))[0]:
+            for i in map(int, np.nonzero(was & (st > 1))[0]):
                 try:
                     instances[i]._check(int(st[i]), call_name(lock.version, int(call[i])))
                 except FMUError as exc:
@@ -170,7 +170,7 @@ def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list,
             idx = np.nonzero(was & (st <= 1))[0]
             D[idx, k_trk[idx]] = lock.Tr[idx, :nt]
             k_trk[idx] += 1
-        for i in np.nonzero(active & (st > 1))[0]:
+        for i in map(int, np.nonzero(active & (st > 1))[0]):
             fail(i, f"FMU error: doStep at t = {t:.9g} s returned status {st[i]}"
                     f"{instances[i]._log_tail()}")
         ctl.observe(Yr, h)

@@ -24,14 +24,15 @@ import uuid
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
+from . import codegen
 from ._version import __version__  # re-exported: the FMUs' generation tool names it
 from .errors import BuildError, CompilerNotFoundError
 from .frontend import ModelicaFrontend, get_frontend
 from .modeldesc import build_description, model_description
 from .pages import render
 from .symbolic import ExplicitModel, causalize
-from . import codegen
 
 log = logging.getLogger(__name__)
 
@@ -110,7 +111,7 @@ def _compile(cc: str, sources: list[Path], include: Path, out: Path, extra: tupl
 _HELPERS: dict = {}
 
 
-def runtime_helper(name: str):
+def runtime_helper(name: str) -> Any:
     """``harness/runtime/<name>`` (a C loop the master calls) as a loaded shared library.
 
     Compiled with the C compiler on first use and cached by content (the file and the runtime's
@@ -154,7 +155,8 @@ def find_sundials() -> tuple[Path, Path]:
     of the checkout, or of the running environment) and in ``/usr``. Raises :class:`BuildError` naming what is missing.
     """
     prefixes = [Path(os.environ["BENCH_SUNDIALS_DIR"])] if os.environ.get("BENCH_SUNDIALS_DIR") else []
-    prefixes += [Path(sys.prefix) / "sundials" / "usr", Path(__file__).resolve().parents[1] / ".venv" / "sundials" / "usr",
+    prefixes += [Path(sys.prefix) / "sundials" / "usr",
+                 Path(__file__).resolve().parents[1] / ".venv" / "sundials" / "usr",
                  Path("/usr")]
     prefixes = list(dict.fromkeys(prefixes))
     for pre in prefixes:
@@ -230,8 +232,8 @@ def package_fmus(em: ExplicitModel, out_dir: Path, tool: str, provenance: str, *
     token = instantiation_token(em, tool)
     fmus: dict[int, Path] = {}
     out_dir = Path(out_dir)
-    with tempfile.TemporaryDirectory(prefix="bench-build-") as tmp:
-        tmp = Path(tmp)
+    with tempfile.TemporaryDirectory(prefix="bench-build-") as tmp_name:
+        tmp = Path(tmp_name)
         gen_dir = tmp / "gen"
         generated = codegen.generate_sources(em, token, gen_dir)
         for version in fmi_versions:

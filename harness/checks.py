@@ -27,14 +27,24 @@ from __future__ import annotations
 
 import math
 import tomllib
+import typing
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
 from .cosim import RunResult
 from .errors import ThresholdError
+
+if typing.TYPE_CHECKING:
+    from .controller import Controller
+    from .scenario import ScenarioBase
+    from .system import System
+
+    #: ``linearizer(scenario, controller, x)``: the closed loop linearised at ``x`` (Runner.linearize)
+    Linearizer = Callable[[ScenarioBase, Controller, np.ndarray], Any]
 
 __all__ = ["CheckResult", "default_thresholds", "thresholds_for", "run_checks", "run_completed", "lyapunov",
            "converges", "bounded", "stays_above", "nullspace", "stability", "failed", "settle_time", "trapezoid",
@@ -43,7 +53,7 @@ __all__ = ["CheckResult", "default_thresholds", "thresholds_for", "run_checks", 
 DEFAULTS_FILE = Path(__file__).with_name("thresholds.toml")
 
 
-def default_thresholds(system=None) -> dict[str, float]:
+def default_thresholds(system: System | None = None) -> dict[str, float]:
     """The shared defaults of ``thresholds.toml``, plus those of ``system`` (a :class:`~harness.system.System`)."""
     th = {k: float(v) for k, v in tomllib.loads(DEFAULTS_FILE.read_text()).items()}
     if system is not None:
@@ -51,7 +61,7 @@ def default_thresholds(system=None) -> dict[str, float]:
     return th
 
 
-def thresholds_for(scenario=None, overrides: dict[str, float] | None = None) -> dict[str, float]:
+def thresholds_for(scenario: ScenarioBase | None = None, overrides: dict[str, float] | None = None) -> dict[str, float]:
     """Defaults (shared and the scenario's system's), then the scenario's table, then
     ``overrides``; unknown names are errors."""
     from . import system as systems
@@ -66,7 +76,7 @@ def thresholds_for(scenario=None, overrides: dict[str, float] | None = None) -> 
         if unknown:
             import difflib
 
-            where = f"{scenario.source}: " if src == "scenario" and getattr(scenario, "source", "") else ""
+            where = f"{scenario.source}: " if src == "scenario" and scenario is not None and scenario.source else ""
             close = list(dict.fromkeys(c for u in unknown                # best match first
                                        for c in difflib.get_close_matches(u, list(known), n=3, cutoff=0.5)))
             raise ThresholdError(f"{where}unknown threshold(s) {', '.join(unknown)} ({src})"
@@ -99,7 +109,7 @@ class CheckResult:
                 "details": {k: (_num(v) if isinstance(v, (int, float)) else v) for k, v in self.details.items()}}
 
 
-def _num(v):
+def _num(v: Any) -> Any:
     if v is None:
         return None
     v = float(v)
@@ -111,7 +121,7 @@ def failed(name: str, r: RunResult) -> CheckResult:
     return CheckResult(name, False, float("nan"), float("nan"), message=f"run failed: {r.reason}")
 
 
-def trapezoid(t, f) -> np.ndarray:
+def trapezoid(t: np.ndarray, f: np.ndarray) -> np.ndarray:
     """Cumulative trapezoidal integral of samples ``f`` over ``t``, starting at 0
     (``scipy.integrate.cumulative_trapezoid`` along the first axis)."""
     from scipy.integrate import cumulative_trapezoid
@@ -122,7 +132,7 @@ def trapezoid(t, f) -> np.ndarray:
     return cumulative_trapezoid(f, np.asarray(t, dtype=float), axis=0, initial=0.0)
 
 
-def settle_time(t, err, frac) -> float:
+def settle_time(t: np.ndarray, err: np.ndarray, frac: float) -> float:
     """Time after which ``err`` stays within ``frac`` of its initial value (inf: never)."""
     e0 = err[0] if err[0] > 0 else err.max()
     above = np.nonzero(err > frac * e0)[0]
@@ -133,7 +143,7 @@ def settle_time(t, err, frac) -> float:
     return float(t[above[-1] + 1])
 
 
-def damping_work(r: RunResult, qd: np.ndarray, c0, signal: str = "W_c") -> np.ndarray:
+def damping_work(r: RunResult, qd: np.ndarray, c0: float | np.ndarray, signal: str = "W_c") -> np.ndarray:
     """D(t) = ∫q̇ᵀ(C + C0)q̇ dt: the controller's damping work (its signal ``signal``, integrated
     every communication step, see :class:`harness.controller.DampingWork`) plus the plant's
     diagonal joint damping ``c0`` integrated over the recorded samples."""
@@ -188,7 +198,7 @@ def lyapunov(t: np.ndarray, V: np.ndarray, dissipated: np.ndarray, th: dict, *, 
                                 "identity_threshold": th["lyapunov.identity_residual_rel"]})
 
 
-def _scale(*terms) -> float:
+def _scale(*terms: float | np.ndarray) -> float:
     """The largest magnitude among arrays (and numbers) ``terms``: what a balance is relative to."""
     return float(max((np.max(np.abs(np.asarray(x, dtype=float))) for x in terms), default=0.0))
 
@@ -220,13 +230,14 @@ def energy_balance(t: np.ndarray, mechanical: np.ndarray, supplied: np.ndarray, 
     lim = th["energy.balance_rel"]
     return CheckResult("energy_balance", bool(rel <= lim), rel, lim, where=float(t[j]),
                        message=f"ΔE_m = W_in − W_d + W_con to {rel:.3g} of the largest term ({scale:.3g} J); "
-                               f"W_in {supplied[-1]:.4g} J, W_d {dissipated[-1]:.4g} J, W_con {constraint_work[-1]:.3g} J",
+                               f"W_in {supplied[-1]:.4g} J, W_d {dissipated[-1]:.4g} J, "
+                               f"W_con {constraint_work[-1]:.3g} J",
                        details={"residual_J": float(resid[j]), "scale_J": scale, "W_in_end": float(supplied[-1]),
                                 "W_d_end": float(dissipated[-1]), "W_con_end": float(constraint_work[-1]),
                                 **(details or {})})
 
 
-def missing_outputs(r: RunResult, names, check: str) -> CheckResult | None:
+def missing_outputs(r: RunResult, names: Iterable[str], check: str) -> CheckResult | None:
     """A failed ``check`` naming the outputs the plant FMU lacks, or None when it has them all."""
     lack = [n for n in names if n not in r.names]
     if not lack:
@@ -298,7 +309,7 @@ def converges(t: np.ndarray, finals: dict[str, float], check: str, th: dict, *,
     ``error``: a scalar error signal whose 2 % and 5 % settle times are reported.
     """
     ratios = {k: float(v) / th[f"{check}.{k}"] for k, v in finals.items()}
-    worst = max(ratios, key=ratios.get)
+    worst = max(ratios, key=lambda k: ratios[k])
     bad = [k for k, v in ratios.items() if v > 1.0]
     msg = ("converged" if not bad else "not converged: " + ", ".join(
         f"{k} = {finals[k]:.3g} > {th[check + '.' + k]:g}" for k in bad))
@@ -335,7 +346,8 @@ def stays_above(t: np.ndarray, signal: np.ndarray, lim: float, *, sym: str, what
     t_below = float(np.diff(t, append=t[-1])[below].sum())
     ok = bool(signal[k] > lim)
     msg = (f"{sym} stays above {lim:g} {unit} (min {signal[k]:.4g} {unit})" if ok else
-           f"{sym} <= {lim:g} {unit} for {t_below * 1e3:.3g} ms (min {signal[k]:.4g} {unit} at t = {t[k]:.4g} s): {what}")
+           f"{sym} <= {lim:g} {unit} for {t_below * 1e3:.3g} ms (min {signal[k]:.4g} {unit} at t = {t[k]:.4g} s): "
+           f"{what}")
     return CheckResult(name, ok, float(signal[k]), lim, where=float(t[k]), message=msg,
                        details={"time_below_s": t_below,
                                 "first_below_s": float(t[np.argmax(below)]) if below.any() else None,
@@ -364,7 +376,8 @@ def nullspace(t: np.ndarray, q: np.ndarray, qd: np.ndarray, projector: Callable[
                                 "norm_q2_range": float(np.ptp(nq)), "norm_dq2_range": float(np.ptp(ndq))})
 
 
-def stability(r: RunResult, s, th: dict, linearizer, note: str = "") -> CheckResult:
+def stability(r: RunResult, s: ScenarioBase, th: dict, linearizer: Linearizer | None,
+              note: str = "") -> CheckResult:
     """Poles of the closed loop of scenario ``s`` linearised at the final state of ``r``;
     zero modes (directions along an equilibrium manifold) allowed.
 
@@ -374,6 +387,9 @@ def stability(r: RunResult, s, th: dict, linearizer, note: str = "") -> CheckRes
     """
     if not r.ok:
         return failed("stability", r)
+    if linearizer is None:
+        return CheckResult("stability", False, float("nan"), th["stability.zero_mode_tol"],
+                           message="no linearizer given: the poles cannot be computed")
     try:
         return _stability(r, s, th, linearizer, note)
     except Exception as exc:
@@ -381,7 +397,7 @@ def stability(r: RunResult, s, th: dict, linearizer, note: str = "") -> CheckRes
                            message=f"linearisation failed: {exc}")
 
 
-def _stability(r, s, th, linearizer, note) -> CheckResult:
+def _stability(r: RunResult, s: ScenarioBase, th: dict, linearizer: Linearizer, note: str) -> CheckResult:
     import control
 
     from .linearize import linearize
@@ -409,7 +425,7 @@ def _stability(r, s, th, linearizer, note) -> CheckResult:
                  "zero_modes": int(zero.sum())})
 
 
-def run_checks(r: RunResult, s, th: dict, linearizer=None) -> list[CheckResult]:
+def run_checks(r: RunResult, s: ScenarioBase, th: dict, linearizer: Linearizer | None = None) -> list[CheckResult]:
     """The checks of the scenario's system (:attr:`harness.system.System.checks`)."""
     from . import system as systems
 

@@ -26,7 +26,6 @@ import numpy as np
 
 from .symbolic import ExplicitModel
 
-
 __all__ = ["Layout", "layout_of", "variables", "generate_sources", "quadrature_split", "dependencies"]
 
 

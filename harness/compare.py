@@ -60,7 +60,8 @@ def compare_signal(name: str, t_ref, y_ref, t, y, tol: Tolerance = Tolerance()) 
         return SignalComparison(name, False, np.inf, np.inf, len(t_ref), None, np.inf, 0.0, "no samples")
     if t[0] > t_ref[0] + 1e-12 * max(1, abs(t_ref[0])) or t[-1] < t_ref[-1] - 1e-9 * max(1.0, abs(t_ref[-1])):
         return SignalComparison(name, False, np.inf, np.inf, len(t_ref), float(t_ref[0]), np.inf, 0.0,
-                                f"the result covers [{t[0]:g}, {t[-1]:g}] s, the reference [{t_ref[0]:g}, {t_ref[-1]:g}] s")
+                                f"the result covers [{t[0]:g}, {t[-1]:g}] s, "
+                                f"the reference [{t_ref[0]:g}, {t_ref[-1]:g}] s")
     yi = y if (len(t) == len(t_ref) and np.array_equal(t, t_ref)) else np.interp(t_ref, t, y)
     span = float(np.max(y_ref) - np.min(y_ref))
     width = max(tol.abs, tol.rel * span)

@@ -57,15 +57,15 @@ class DampingWork:
 
     QD_SLICE: slice = slice(0, 0)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         self.reset()
 
     def reset(self) -> None:
         self._w = 0.0
-        self._p_last = None
+        self._p_last: float | None = None
 
     def _power(self, y: np.ndarray) -> float:
-        return self.gains.c * sum(v * v for v in y[self.QD_SLICE].tolist())
+        return getattr(self, "gains").c * sum(v * v for v in y[self.QD_SLICE].tolist())
 
     def _start(self, y: np.ndarray) -> None:
         if self._p_last is None:

@@ -11,18 +11,23 @@ import difflib
 import logging
 import math
 import time as _time
+import typing
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
+import pandas as pd
 
 from . import compiled
 from .controller import Controller
 from .errors import BindingError, FMUError
 from .fmu import FMU, Instance
-
-log = logging.getLogger(__name__)
 from .units import same_dimension
 
+log = logging.getLogger(__name__)
+
+if typing.TYPE_CHECKING:
+    from .ctlfmu import FMUController
 
 __all__ = ["Binding", "bind", "RunResult", "bound_index", "sample_problem", "simulate"]
 
@@ -39,7 +44,7 @@ class Binding:
     track_vrs: tuple[int, ...] = ()
 
 
-def _closest(name: str, pool) -> str:
+def _closest(name: str, pool: Iterable[str]) -> str:
     close = difflib.get_close_matches(name, list(pool), n=5, cutoff=0.4)
     return f"; closest: {', '.join(close)}" if close else ""
 
@@ -139,11 +144,11 @@ class RunResult:
             return self.track_t, self.track[:, self.track_names.index(name)]
         return self.t, self[name]
 
-    def stack(self, names) -> np.ndarray:
+    def stack(self, names: Iterable[str]) -> np.ndarray:
         """The signals ``names`` as columns, shape (len(t), len(names))."""
         return np.column_stack([self[n] for n in names])
 
-    def to_dataframe(self):
+    def to_dataframe(self) -> pd.DataFrame:
         """All signals as a pandas DataFrame indexed by time."""
         import pandas as pd
 
@@ -242,7 +247,7 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
     fmu_name = instance.fmu.name
     me = instance.kind == "ME"
 
-    def measured_problem(y, t) -> str:
+    def measured_problem(y: np.ndarray, t: float) -> str:
         if not _finite(y):
             bad = [nm for nm, v in zip(controller.reads, y) if not np.isfinite(v)]
             return f"non-finite measurement {', '.join(bad)} at t = {t:.6g} s"
@@ -256,10 +261,10 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
         get_rec = instance.getter(binding.record_vrs)
         get_trk = instance.getter(binding.track_vrs) if binding.track_vrs else None
         if me:
-            me_stepper = _MEStepper(instance, tolerance, binding.write_vrs)
+            me_stepper = _MEStepper(instance, tolerance, list(binding.write_vrs))
             set_u, step = me_stepper.set_inputs, me_stepper.step
         else:
-            set_u, step = instance.setter(binding.write_vrs), instance.stepper()
+            set_u, step = instance.setter(binding.write_vrs), instance.stepper()  # type: ignore[assignment]
         fast = compiled.applies(instance, controller, master)
         log.debug("%s with %s: %d steps of %g s, %s master, %s loop", instance.fmu.name, type(controller).__name__, n,
                   h, master, "compiled" if fast else "Python")
@@ -277,7 +282,7 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
                 if reason:
                     status = "failed"
                     break
-                if not _finite(u):
+                if u is None or not _finite(u):
                     status, reason = "failed", f"controller returned a non-finite input at t = {t:.6g} s"
                     break
                 if not jacobi:
@@ -302,10 +307,11 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
                 step(t, h_step)
                 t_next = t_of(k + 1)
                 if jacobi and fmu_ctl:
-                    u = np.asarray(controller.jacobi_step(t, h_step), dtype=float)   # still with y_k
+                    fc = typing.cast("FMUController", controller)
+                    u = np.asarray(fc.jacobi_step(t, h_step), dtype=float)   # still with y_k
                     y = get_y()
                     reason = measured_problem(y, t_next)
-                    controller.set_measurements(y)
+                    fc.set_measurements(y)
                     continue
                 y = get_y()
                 controller.observe(t_next, y, h_step)
@@ -338,7 +344,7 @@ class _MEStepper:
     inputs are set in event mode, as the standard requires.
     """
 
-    def __init__(self, instance: Instance, tolerance: float | None, write_vrs):
+    def __init__(self, instance: Instance, tolerance: float | None, write_vrs: list[int]) -> None:
         from .simulation import MEIntegrator
 
         self.inst = instance
@@ -349,7 +355,7 @@ class _MEStepper:
         self.discrete = any(not by_vr[vr].continuous for vr in write_vrs)
         self._set = instance.setter(write_vrs)
 
-    def set_inputs(self, u) -> None:
+    def set_inputs(self, u: np.ndarray) -> None:
         if self.discrete:
             self.integ.handle_event(lambda: self._set(u))
         else:

@@ -179,7 +179,8 @@ def check_case(folder: Path, tol: Tolerance = Tolerance()) -> CrossCheckResult:
         inputs = read_input_csv(inp, f) if inp.exists() else None
         names = [n for n in ref if n != "time"]
         try:
-            res = simulate_fmu(f, interface, start_time=opt["StartTime"], stop_time=opt["StopTime"], step=opt["StepSize"],
+            res = simulate_fmu(f, interface, start_time=opt["StartTime"], stop_time=opt["StopTime"],
+                               step=opt["StepSize"],
                                inputs=inputs, outputs=names, tolerance=opt["RelTol"])
         except Exception as exc:       # a failing FMU is a failed check with its reason, not a crash
             return CrossCheckResult(folder, model, interface, False, (), f"simulation failed: {exc}")

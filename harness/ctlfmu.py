@@ -152,7 +152,8 @@ def explicit_model(spec: ControllerFMU):
     desc_hash = hashlib.sha256(repr((spec.name, spec.inputs, outs, spec.parameters, str(z), str(d_next))).encode())
     flat = FlatModel(
         name=spec.name, description=spec.description, source=Path(f"<controller {spec.name}>"),
-        source_hash=desc_hash.hexdigest(), t=t, x=ca.SX(0, 1), dx=ca.SX(0, 1), z=ca.vertcat(*[ca.SX.sym(s.name) for s in outs]),
+        source_hash=desc_hash.hexdigest(), t=t, x=ca.SX(0, 1), dx=ca.SX(0, 1),
+        z=ca.vertcat(*[ca.SX.sym(s.name) for s in outs]),
         u=ca.vertcat(*y.values()), p=ca.vertcat(*p.values()), residual=ca.SX(0, 1), calculated=ca.SX(0, 1),
         states=(),
         algebraics=tuple(Variable(s.name, "algebraic", unit=s.unit, description=s.description, is_output=True)
@@ -175,7 +176,8 @@ def build_controller(spec: ControllerFMU, out_dir: Path, fmi_versions: tuple[int
 
     from .build import __version__, package_fmus
 
-    tool = f"manifold-stability bench {__version__} (controller FMU generated with CasADi {ca.__version__})"
+    tool = (f"manifold-stability bench {__version__} (controller FMU generated with CasADi "
+            f"{getattr(ca, '__version__', '?')})")
     return package_fmus(explicit_model(spec), out_dir, tool,
                         f"Generated from the bench's Python law by {tool}.", fmi_versions=fmi_versions,
                         model_exchange=False)

@@ -5,7 +5,6 @@ bench error or the familiar built-in (FMPy and python-control follow the same ha
 """
 from __future__ import annotations
 
-
 __all__ = ["BenchError", "ModelicaSyntaxError", "UnsupportedConstructError", "CompilerNotFoundError",
            "BuildError", "FMUError", "BindingError", "ScenarioError", "UnsupportedFeatureError",
            "FMUModeError", "ThresholdError", "StorageError", "StudyLockedError", "StudyError"]

@@ -11,11 +11,14 @@ from __future__ import annotations
 
 import difflib
 import logging
+import os
 import shutil
 import tempfile
 import zipfile
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -130,7 +133,7 @@ class FMU:
         Sizes beyond which the archive is refused unopened (zip bombs).
     """
 
-    def __init__(self, path, limits: ArchiveLimits = DEFAULT_LIMITS):
+    def __init__(self, path: str | os.PathLike[str], limits: ArchiveLimits = DEFAULT_LIMITS) -> None:
         import fmpy
         from fmpy.model_description import ValidationError
 
@@ -159,7 +162,7 @@ class FMU:
                                                   unit, v.description or "", start, v.type,
                                                   tuple(int(d) for d in (getattr(v, "shape", None) or ())),
                                                   v.initial, v.start)
-        self._tmp = tempfile.mkdtemp(prefix="bench-fmu-")
+        self._tmp: str | None = tempfile.mkdtemp(prefix="bench-fmu-")
         _safe_extract(self.path, Path(self._tmp))
         self.unzip_dir = self._tmp
 
@@ -173,7 +176,7 @@ class FMU:
             hint = f"; closest: {', '.join(close)}" if close else ""
             raise BindingError(f"FMU {self.name!r} ({self.path.name}) has no variable {name!r}{hint}") from None
 
-    def vrs(self, names) -> list[int]:
+    def vrs(self, names: Iterable[str]) -> list[int]:
         return [self.variable(n).value_reference for n in names]
 
     @property
@@ -189,7 +192,7 @@ class FMU:
         return [n for n, v in self.variables.items() if v.causality == "parameter"]
 
     @property
-    def default_experiment(self):
+    def default_experiment(self) -> Any:
         return self.model_description.defaultExperiment
 
     def supports(self, kind: str) -> bool:
@@ -239,13 +242,13 @@ class FMU:
             shutil.rmtree(self._tmp, ignore_errors=True)
             self._tmp = None
 
-    def __enter__(self):
+    def __enter__(self) -> FMU:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def __del__(self):
+    def __del__(self) -> None:
         try:
             self.close()
         except Exception:
@@ -343,13 +346,13 @@ class Instance:
         self.time = 0.0
 
     # -- logging ------------------------------------------------------------------------
-    def _log2(self, env, name, status, category, message):
+    def _log2(self, env: Any, name: Any, status: int, category: Any, message: Any) -> None:
         self._message(status, category, message)
 
-    def _log3(self, env, status, category, message):
+    def _log3(self, env: Any, status: int, category: Any, message: Any) -> None:
         self._message(status, category, message)
 
-    def _message(self, status, category, message) -> None:
+    def _message(self, status: int, category: Any, message: Any) -> None:
         text = message.decode("utf-8", "replace") if message else ""
         self.messages.append(text)
         if log.isEnabledFor(logging.DEBUG):
@@ -359,7 +362,7 @@ class Instance:
     def _log_tail(self) -> str:
         return f": {' | '.join(self.messages[-3:])}" if self.messages else ""
 
-    def _call(self, what: str, fn, *args):
+    def _call(self, what: str, fn: Callable[..., Any], *args: Any) -> Any:
         try:
             return fn(*args)
         except Exception as exc:
@@ -470,13 +473,13 @@ class Instance:
             pass
 
     # -- values -------------------------------------------------------------------------
-    def get(self, vrs) -> np.ndarray:
+    def get(self, vrs: Sequence[int]) -> np.ndarray:
         f = self._f
         if self.fmu.fmi_version == 2:
             return np.asarray(self._call("fmi2GetReal", f.getReal, list(vrs)))
         return np.asarray(self._call("fmi3GetFloat64", f.getFloat64, list(vrs)))
 
-    def set(self, vrs, values) -> None:
+    def set(self, vrs: Sequence[int], values: Sequence[float] | np.ndarray) -> None:
         f = self._f
         values = [float(v) for v in values]
         if self.fmu.fmi_version == 2:
@@ -490,7 +493,7 @@ class Instance:
             return "Integer" if v.type == "Enumeration" else v.type
         return "Int64" if v.type == "Enumeration" else v.type
 
-    def get_values(self, names) -> dict:
+    def get_values(self, names: Iterable[str]) -> dict:
         """Values of ``names`` of any FMI type: float, int, bool, str, bytes, or a numpy array
         of the variable's shape for FMI 3 arrays."""
         out = {}
@@ -569,7 +572,7 @@ class Instance:
         raise FMUError(f"FMU {self.fmu.name!r}: doStep keeps returning early before t = {end:.9g} s")
 
     # -- fast paths for the master loop: raw FMI calls on preallocated buffers -----------
-    def _raw(self, name: str):
+    def _raw(self, name: str) -> Any:
         return self._f._functions[name]
 
     def call_pointers(self) -> tuple:
@@ -583,7 +586,7 @@ class Instance:
         if status > 1:
             raise FMUError(f"FMU {self.fmu.name!r}: {what} returned status {status}{self._log_tail()}")
 
-    def getter(self, vrs):
+    def getter(self, vrs: Sequence[int]) -> Callable[[], np.ndarray]:
         """A function that returns the values of ``vrs`` (one reused buffer; copy to keep)."""
         from ctypes import POINTER, c_double, c_uint
 
@@ -595,7 +598,7 @@ class Instance:
         if self.fmu.fmi_version == 2:
             fn = self._raw("fmi2GetReal")
 
-            def get():
+            def get() -> np.ndarray:
                 st = fn(comp, vr, n, ptr)
                 if st > 1:
                     self._check(st, "fmi2GetReal")
@@ -603,14 +606,14 @@ class Instance:
         else:
             fn = self._raw("fmi3GetFloat64")
 
-            def get():
+            def get() -> np.ndarray:
                 st = fn(comp, vr, n, ptr, n)
                 if st > 1:
                     self._check(st, "fmi3GetFloat64")
                 return buf
         return get
 
-    def setter(self, vrs):
+    def setter(self, vrs: Sequence[int]) -> Callable[[Sequence[float] | np.ndarray], None]:
         """A function ``set(values)`` for ``vrs``."""
         from ctypes import POINTER, c_double, c_uint
 
@@ -623,32 +626,33 @@ class Instance:
         fn = self._raw(name)
         v2 = self.fmu.fmi_version == 2
 
-        def set_(values):
+        def set_(values: Sequence[float] | np.ndarray) -> None:
             buf[:] = values
             st = fn(comp, vr, n, ptr) if v2 else fn(comp, vr, n, ptr, n)
             if st > 1:
                 self._check(st, name)
         return set_
 
-    def stepper(self):
+    def stepper(self) -> Callable[[float, float], None]:
         """A function ``step(t, h)`` calling doStep directly."""
         comp = self._f.component
         if self.fmu.fmi_version == 2:
             fn = self._raw("fmi2DoStep")
 
-            def step(t, h):
+            def step(t: float, h: float) -> None:
                 st = fn(comp, t, h, 1)
                 if st > 1:
                     self._check(st, f"fmi2DoStep at t = {t:.9g} s")
         else:
             from ctypes import byref
+
             from fmpy.fmi3 import fmi3Boolean, fmi3Float64
 
             fn = self._raw("fmi3DoStep")
             a, b, c, d = fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64()
             ra, rb, rc, rd = byref(a), byref(b), byref(c), byref(d)
 
-            def step(t, h):
+            def step(t: float, h: float) -> None:
                 st = fn(comp, t, h, 1, ra, rb, rc, rd)
                 if st > 1:
                     self._check(st, f"fmi3DoStep at t = {t:.9g} s")
@@ -670,7 +674,7 @@ class Instance:
     def set_time(self, t: float) -> None:
         self._call("setTime", self._f.setTime, t)
 
-    def set_states(self, x) -> None:
+    def set_states(self, x: Sequence[float] | np.ndarray) -> None:
         from ctypes import c_double
 
         x = np.ascontiguousarray(x, dtype=float)
@@ -688,16 +692,17 @@ class Instance:
             self._call("fmi2GetDerivatives", self._f.getDerivatives, arr, nx)
         else:
             self._call("fmi3GetContinuousStateDerivatives", self._f.getContinuousStateDerivatives, arr, nx)
-        return np.frombuffer(arr, dtype=float).copy()
+        return np.ctypeslib.as_array(arr).astype(np.float64, copy=True)
 
     def states(self, nx: int) -> np.ndarray:
         from ctypes import c_double
 
         arr = (c_double * nx)()
         self._call("getContinuousStates", self._f.getContinuousStates, arr, nx)
-        return np.frombuffer(arr, dtype=float).copy()
+        return np.ctypeslib.as_array(arr).astype(np.float64, copy=True)
 
-    def directional_derivative(self, unknowns, knowns, seed) -> np.ndarray:
+    def directional_derivative(self, unknowns: Sequence[int], knowns: Sequence[int],
+                               seed: Sequence[float] | np.ndarray) -> np.ndarray:
         f = self._f
         if self.fmu.fmi_version == 2:
             return np.asarray(self._call("fmi2GetDirectionalDerivative", f.getDirectionalDerivative,
@@ -706,7 +711,7 @@ class Instance:
                                      list(unknowns), list(knowns), list(seed)))
 
 
-def _fmi2_status(inst: "Instance", fn: str, kind: int, default=None):
+def _fmi2_status(inst: "Instance", fn: str, kind: int, default: Any = None) -> Any:
     """FMI 2 Co-Simulation status inquiry (``fmi2GetBooleanStatus`` / ``fmi2GetRealStatus``)."""
     from ctypes import byref, c_double, c_int
 
@@ -717,7 +722,7 @@ def _fmi2_status(inst: "Instance", fn: str, kind: int, default=None):
     return bool(val.value) if "Boolean" in fn else float(val.value)
 
 
-def _from_fmi(typ: str, x):
+def _from_fmi(typ: str, x: Any) -> Any:
     if typ in FLOAT_TYPES:
         return float(x)
     if typ == "Boolean":
@@ -729,7 +734,7 @@ def _from_fmi(typ: str, x):
     return int(x)
 
 
-def _to_fmi(typ: str, x):
+def _to_fmi(typ: str, x: Any) -> Any:
     """A Python value as the FMI type ``typ`` (strings from a CSV or the command line too)."""
     if typ in FLOAT_TYPES:
         return float(x)

@@ -13,7 +13,7 @@ import hashlib
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import casadi as ca
 
@@ -89,7 +89,7 @@ class ModelicaFrontend(abc.ABC):
 def _install_casadi_compat() -> None:
     # pymoca 0.12 calls MX.__div__, which CasADi 3.8 no longer defines.
     if not hasattr(ca.MX, "__div__"):
-        ca.MX.__div__ = ca.MX.__truediv__
+        setattr(ca.MX, "__div__", ca.MX.__truediv__)
 
 
 def _scalar_names(base: str, shape: tuple[int, int]) -> list[str]:
@@ -107,14 +107,14 @@ def _as_list(value: Any, n: int) -> list[float | None]:
         return [None] * n
     if isinstance(value, (ca.MX, ca.SX, ca.DM)):
         if isinstance(value, ca.DM) or value.is_constant():
-            arr = [float(v) for v in ca.DM(value).full().ravel(order="F")]
+            arr: list[float | None] = [float(v) for v in ca.DM(cast(Any, value)).full().ravel(order="F")]
             return arr if len(arr) == n else arr * n
         return [None] * n
     if isinstance(value, (list, tuple)):
         flat: list[Any] = []
         for v in value:
             flat.extend(v if isinstance(v, (list, tuple)) else [v])
-        out = []
+        out: list[float | None] = []
         for v in flat:
             try:
                 out.append(float(v))
@@ -171,7 +171,7 @@ class PymocaFrontend(ModelicaFrontend):
     def version(self) -> str:
         import pymoca
 
-        return f"pymoca {pymoca.__version__}, CasADi {ca.__version__}"
+        return f"pymoca {getattr(pymoca, '__version__', '?')}, CasADi {getattr(ca, '__version__', '?')}"
 
     def parse(self, path: Path):
         """Parse ``path`` and return pymoca's tree; syntax errors name file, line, column."""
@@ -231,7 +231,8 @@ class PymocaFrontend(ModelicaFrontend):
                     for n, s, nm in zip(names, starts, noms)]
 
         # split parameters into free ones (numeric value) and calculated ones (expressions)
-        free_p, calc_p = [], []
+        free_p: list[Any] = []
+        calc_p: list[Any] = []
         for var in m.parameters:
             (calc_p if isinstance(var.value, ca.MX) and not var.value.is_constant() else free_p).append(var)
         for var in list(m.constants):
@@ -270,7 +271,8 @@ class PymocaFrontend(ModelicaFrontend):
         inputs_mx = [m.time] + sum((mx_list(groups[k]) for k in ("x", "dx", "z", "u", "p", "cp")), [])
         inputs_sx = [t_sx] + sum((sx[k] for k in ("x", "dx", "z", "u", "p", "cp")), [])
         try:
-            f = ca.Function("F", inputs_mx, [residual_mx] + [ca.vertcat(*cp_values_mx) if cp_values_mx else ca.MX(0, 1)],
+            f_outputs = [residual_mx] + [ca.vertcat(*cp_values_mx) if cp_values_mx else ca.MX(0, 1)]
+            f = ca.Function("F", inputs_mx, f_outputs,
                             {"allow_free": True} if hasattr(ca.Function, "has_free") else {})
             if f.has_free():
                 free = ", ".join(str(s) for s in f.free_mx())

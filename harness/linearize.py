@@ -19,7 +19,6 @@ from .controller import Controller
 from .errors import BindingError
 from .fmu import FMU
 
-
 __all__ = ["Linearization", "linearize", "controller_gain", "spectral_radius", "critical_step",
            "needs_cs_probing", "linearize_cs"]
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import sys
+from typing import TextIO
 
 __all__ = ["configure", "verbosity_level"]
 
@@ -41,7 +42,7 @@ def verbosity_level(verbose: int = 0, quiet: int = 0) -> int:
     return _LEVELS[max(-2, min(1, verbose - quiet))]
 
 
-def configure(verbose: int = 0, quiet: int = 0, stream=None) -> int:
+def configure(verbose: int = 0, quiet: int = 0, stream: TextIO | None = None) -> int:
     """Send the ``harness`` loggers to ``stream`` (stderr) at the level of ``-v``/``-q``; returns it."""
     level = verbosity_level(verbose, quiet)
     logger = logging.getLogger("harness")

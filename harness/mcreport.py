@@ -14,7 +14,6 @@ from .junit import Case, Suite, write_junit
 from .montecarlo import ResultStore, checks_of
 from .pages import render, save_figure
 
-
 __all__ = ["clopper_pearson_upper", "write_mc_report"]
 
 
@@ -49,7 +48,8 @@ def _plots(sys_, res, smp, out: Path) -> list[tuple[str, Path]]:
             if logx:
                 v = v[v > 0]
             if v.size:
-                bins = np.logspace(np.log10(v.min()), np.log10(v.max()) + 1e-9, 30) if logx and v.min() < v.max() else 30
+                log_bins = logx and v.min() < v.max()
+                bins = np.logspace(np.log10(v.min()), np.log10(v.max()) + 1e-9, 30) if log_bins else 30
                 ax.hist(v, bins=bins, color="#4477aa")
                 if logx:
                     ax.set_xscale("log")

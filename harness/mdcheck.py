@@ -48,7 +48,8 @@ def archive_problems(zf: zipfile.ZipFile, limits: ArchiveLimits = DEFAULT_LIMITS
     infos = zf.infolist()
     if len(infos) > limits.max_members:
         out.append(f"{len(infos)} members (the limit is {limits.max_members})")
-    total, seen = 0, {}
+    total = 0
+    seen: dict = {}
     for info in infos:
         name = info.filename
         total += info.file_size
@@ -120,8 +121,9 @@ def _variables(root: ET.Element, fmi3: bool) -> list[_Var]:
     if mv is None:
         return out
     for el in mv:
+        attrs: dict[str, str | None]
         if fmi3:
-            typ, attrs = el.tag, el.attrib
+            typ, attrs = el.tag, dict(el.attrib)
             start = attrs.get("start")
             if start is None and el.find("Start") is not None:       # String / Binary starts
                 start = " ".join(s.get("value", "") for s in el.findall("Start"))
@@ -134,8 +136,8 @@ def _variables(root: ET.Element, fmi3: bool) -> list[_Var]:
             start = kids[0].get("start") if kids else None
             attrs["derivative"] = kids[0].get("derivative") if kids else None
         default_var = "continuous" if typ in _FLOATS else "discrete"
-        out.append(_Var(attrs.get("name", "?"), attrs.get("valueReference", "?"), typ,
-                        attrs.get("causality", "local"), attrs.get("variability", default_var),
+        out.append(_Var(attrs.get("name") or "?", attrs.get("valueReference") or "?", typ,
+                        attrs.get("causality") or "local", attrs.get("variability") or default_var,
                         attrs.get("initial"), start, attrs.get("derivative"), f"#{len(out) + 1}"))
     return out
 

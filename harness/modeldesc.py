@@ -7,7 +7,6 @@ from .codegen import Layout, dependencies, layout_of, variables
 from .symbolic import ExplicitModel
 from .units import BASE, base_units
 
-
 __all__ = ["model_description", "build_description"]
 
 

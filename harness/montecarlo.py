@@ -9,31 +9,53 @@ cluster (``scheduler="tcp://host:port"``).
 """
 from __future__ import annotations
 
+import typing
+from typing import TextIO
+
+import numpy as np
+import pandas as pd
+
+if typing.TYPE_CHECKING:
+    from .checks import CheckResult
+    from .cosim import RunResult
+    from .sandbox import Sandbox
+    from .study import Runner
+    from .system import System
+
 import json
 import logging
 import math
 import os
+import queue as _queue
 import sqlite3
 import threading
 import time
 import tomllib
-import queue as _queue
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Annotated, Any, Callable
 
 from pydantic import BaseModel, Field
 
-
 from .errors import ScenarioError, StudyError
 from .progress import Progress
 from .sandbox import Box
 from .scenario import ScenarioBase, load_scenario, parse_scenario
-from .schema import FORBID, Fraction, NonNeg, NonNegInt, PosInt, PosInterval, Positive, validate
+from .schema import (
+    FORBID,
+    Fraction,
+    NonNeg,
+    NonNegInt,
+    PosInt,
+    PosInterval,
+    Positive,
+    validate,
+)
 
 log = logging.getLogger(__name__)
 
-__all__ = ["checks_of", "MonteCarloSpec", "StudyFile", "export", "draw_step", "ray_boundary", "load_study", "sample", "scenario_of",
+__all__ = ["checks_of", "MonteCarloSpec", "StudyFile", "export", "draw_step", "ray_boundary", "load_study", "sample",
+           "scenario_of",
            "run_sample", "batchable", "run_ids", "run_chunk", "ResultStore", "BatchWriter",
            "NO_WORKER_TIMEOUT_S", "StudyOutcome", "run_study", "replay"]
 
@@ -73,7 +95,7 @@ class MonteCarloSpec:
     source: str = ""
 
 
-def draw_step(spec: "MonteCarloSpec", rng, base_step: float) -> float:
+def draw_step(spec: "MonteCarloSpec", rng: np.random.Generator, base_step: float) -> float:
     """The communication step of one sample: log-uniform in ``spec.step_range`` (one draw from
     ``rng``), or ``base_step`` when the study has no range (no draw)."""
     import numpy as np
@@ -144,7 +166,7 @@ class StudyFile(_Table):
     region: dict[str, Any] | None = None
 
 
-def load_study(path) -> MonteCarloSpec:
+def load_study(path: str | os.PathLike[str]) -> MonteCarloSpec:
     """Read a study file (TOML); the scenario path is relative to the study file."""
     path = Path(path)
     try:
@@ -182,7 +204,7 @@ def load_study(path) -> MonteCarloSpec:
 # --------------------------------------------------------------------------------------
 # sampling: the system's sampler
 # --------------------------------------------------------------------------------------
-def _system(spec: "MonteCarloSpec"):
+def _system(spec: "MonteCarloSpec") -> System:
     from . import system as systems
 
     sys_ = systems.of(spec.base)
@@ -193,18 +215,22 @@ def _system(spec: "MonteCarloSpec"):
 
 def sample(spec: "MonteCarloSpec", i: int) -> dict:
     """Sample ``i`` of the study (the system's sampler): the same (seed, i) always gives the same row."""
-    return _system(spec).sample(spec, i)
+    sampler = _system(spec).sample
+    assert sampler is not None
+    return sampler(spec, i)
 
 
-def scenario_of(spec: "MonteCarloSpec", row: dict):
+def scenario_of(spec: "MonteCarloSpec", row: dict) -> ScenarioBase:
     """The scenario of one sample row."""
-    return _system(spec).scenario_of(spec, row)
+    of = _system(spec).scenario_of
+    assert of is not None
+    return of(spec, row)
 
 
 # --------------------------------------------------------------------------------------
 # one run, executed inside a worker
 # --------------------------------------------------------------------------------------
-def run_sample(runner, spec: MonteCarloSpec, row: dict, overrides: dict | None = None) -> dict:
+def run_sample(runner: Runner, spec: MonteCarloSpec, row: dict, overrides: dict | None = None) -> dict:
     """Simulate and check one sample; returns a flat result row (no trajectories)."""
     s = scenario_of(spec, row)
     return _result_row(runner, s, row, runner.run(s), overrides)
@@ -224,7 +250,7 @@ def batchable(spec: MonteCarloSpec) -> bool:
     return spec.batch_size > 1 and sys_.batch is not None and bool(sys_.batchable(spec))
 
 
-def run_ids(runner, spec: MonteCarloSpec, ids: list[int], overrides: dict | None = None) -> list[tuple]:
+def run_ids(runner: Runner, spec: MonteCarloSpec, ids: list[int], overrides: dict | None = None) -> list[tuple]:
     """Sample, simulate and check the runs ``ids`` (in the worker: tasks carry ids, not rows).
 
     Returns ``(sample row or None, result row)`` per id, in order; a sample the system's
@@ -245,7 +271,7 @@ def run_ids(runner, spec: MonteCarloSpec, ids: list[int], overrides: dict | None
     return out
 
 
-def run_chunk(runner, spec: MonteCarloSpec, rows: list[dict], overrides: dict | None = None) -> list[dict]:
+def run_chunk(runner: Runner, spec: MonteCarloSpec, rows: list[dict], overrides: dict | None = None) -> list[dict]:
     """Several samples: in lockstep when the law allows it, else one after the other."""
     if len(rows) == 1 or not batchable(spec):
         return [run_sample(runner, spec, row, overrides) for row in rows]
@@ -254,7 +280,7 @@ def run_chunk(runner, spec: MonteCarloSpec, rows: list[dict], overrides: dict | 
     return [_result_row(runner, s, row, r, overrides) for s, row, r in zip(scen, rows, results)]
 
 
-def _result_row(runner, s: ScenarioBase, row: dict, r, overrides) -> dict:
+def _result_row(runner: Runner, s: ScenarioBase, row: dict, r: RunResult, overrides: dict | None) -> dict:
     from .checks import run_checks, thresholds_for
 
     th = thresholds_for(s, overrides)
@@ -325,7 +351,7 @@ def _store_error(path: Path, exc: Exception, what: str) -> Exception:
 _KINDS = {"bool": "INTEGER", "int": "INTEGER", "real": "REAL", "text": "TEXT", "json": "TEXT", "null": ""}
 
 
-def _kind(v) -> str:
+def _kind(v: object) -> str:
     if v is None:
         return "null"
     if isinstance(v, bool):
@@ -481,7 +507,7 @@ class ResultStore:
         """SQLite's own ``PRAGMA integrity_check`` (``"ok"`` when the file is sound)."""
         return "; ".join(r[0] for r in self.db.execute("PRAGMA integrity_check"))
 
-    def _frame(self, tbl: str):
+    def _frame(self, tbl: str) -> pd.DataFrame:
         import pandas as pd
 
         df = pd.read_sql_query(f"SELECT * FROM {tbl} ORDER BY run_id", self.db)
@@ -494,11 +520,11 @@ class ResultStore:
                 df[c] = df[c].map(lambda v: json.loads(v) if isinstance(v, str) else v)
         return df
 
-    def samples(self):
+    def samples(self) -> pd.DataFrame:
         """The samples table (a DataFrame, a row per run)."""
         return self._frame("samples")
 
-    def results(self):
+    def results(self) -> pd.DataFrame:
         """The results table (a DataFrame, a row per finished run)."""
         return self._frame("results")
 
@@ -506,7 +532,7 @@ class ResultStore:
         n, p = self.db.execute("SELECT COUNT(*), COALESCE(SUM(passed), 0) FROM results").fetchone()
         return int(n), int(n - p)
 
-    def close(self):
+    def close(self) -> None:
         self.db.close()
 
 
@@ -569,22 +595,23 @@ def _lost(spec: MonteCarloSpec, i: int, reason: str) -> tuple[dict | None, dict]
     return smp, _failed_row(spec, i, reason)
 
 
-def _call_chunk(box, spec, ids, overrides) -> list[tuple]:
+def _call_chunk(box: Sandbox, spec: MonteCarloSpec, ids: list[int], overrides: dict | None) -> list[tuple]:
     """A chunk in the sandbox; if it crashes or hangs, each run again alone, so that only
     the faulty runs fail (with their own reason)."""
     out = box.call(run_ids, (spec, ids, overrides), spec.timeout_s * len(ids))
     if out.ok:
-        return out.value
+        return typing.cast(list, out.value)
     if len(ids) == 1:
         return [_lost(spec, ids[0], out.reason)]
-    results = []
+    results: list[tuple] = []
     for i in ids:
         one = box.call(run_ids, (spec, [i], overrides), spec.timeout_s)
-        results.extend(one.value if one.ok else [_lost(spec, i, one.reason)])
+        results.extend(typing.cast(list, one.value) if one.ok else [_lost(spec, i, one.reason)])
     return results
 
 
-def _run_local(spec, ids, fmu_dir, workers, overrides, on_result):
+def _run_local(spec: MonteCarloSpec, ids: list[int], fmu_dir: Path, workers: int, overrides: dict | None,
+               on_result: Callable[[dict | None, dict], None]) -> None:
     from .sandbox import Sandbox
 
     todo: _queue.Queue = _queue.Queue()
@@ -593,7 +620,7 @@ def _run_local(spec, ids, fmu_dir, workers, overrides, on_result):
     results: _queue.Queue = _queue.Queue()
     stop = threading.Event()
 
-    def work():
+    def work() -> None:
         box = Sandbox(fmu_dir, box=spec.box)
         try:
             while not stop.is_set():
@@ -618,10 +645,10 @@ def _run_local(spec, ids, fmu_dir, workers, overrides, on_result):
             t.join(timeout=30)
 
 
-_WORKER_SANDBOX = {}
+_WORKER_SANDBOX: dict = {}
 
 
-def _dask_task(system_paths, payload):
+def _dask_task(system_paths: list[str], payload: bytes) -> list[tuple]:
     """Runs on a Dask worker: one sandbox per worker process, reused between tasks.
 
     The task arrives as a pickle of (spec, run ids, fmu_dir, overrides) beside the paths of
@@ -645,7 +672,8 @@ def _dask_task(system_paths, payload):
 NO_WORKER_TIMEOUT_S = 300.0
 
 
-def _run_dask(spec, ids, fmu_dir, scheduler, overrides, on_result, no_worker_timeout_s=NO_WORKER_TIMEOUT_S):
+def _run_dask(spec: MonteCarloSpec, ids: list[int], fmu_dir: Path, scheduler: str, overrides: dict | None,
+              on_result: Callable[[dict | None, dict], None], no_worker_timeout_s: float = NO_WORKER_TIMEOUT_S) -> None:
     """Runs on a Dask cluster, a task per chunk of run ids.
 
     Tasks carry the study and the ids; the workers sample, simulate and check. At most
@@ -662,15 +690,15 @@ def _run_dask(spec, ids, fmu_dir, scheduler, overrides, on_result, no_worker_tim
     The study never waits for ever: a cluster with no worker for ``no_worker_timeout_s``
     stops it with an error (the finished runs are kept).
     """
-    from distributed import Client, wait
-
     import pickle
+
+    from distributed import Client, wait
 
     from . import system as systems
 
     paths = systems.loaded_paths()
     with Client(scheduler, timeout="30s") as client:
-        def submit(chunk, attempt):
+        def submit(chunk: list[int], attempt: int) -> Any:
             key = f"{spec.name}-{spec.seed}-{chunk[0]}-{attempt}-{time.time_ns()}"
             return client.submit(_dask_task, paths, pickle.dumps((spec, chunk, str(fmu_dir), overrides)),
                                  pure=False, key=key)
@@ -746,7 +774,7 @@ class StudyOutcome:
 
 
 def run_study(spec: MonteCarloSpec, fmu_dir: Path, reports_dir: Path, *, workers: int | None = None,
-              scheduler: str | None = None, overrides: dict | None = None, stream=None,
+              scheduler: str | None = None, overrides: dict | None = None, stream: TextIO | None = None,
               write_html: bool = True) -> StudyOutcome:
     """Run (or resume) a study; results go to ``reports_dir/<name>/results.sqlite``.
 
@@ -773,7 +801,8 @@ def run_study(spec: MonteCarloSpec, fmu_dir: Path, reports_dir: Path, *, workers
     return outcome
 
 
-def _run_locked(spec, folder, fmu_dir, workers, scheduler, overrides, stream) -> StudyOutcome:
+def _run_locked(spec: MonteCarloSpec, folder: Path, fmu_dir: Path, workers: int | None, scheduler: str | None,
+                overrides: dict | None, stream: TextIO | None) -> StudyOutcome:
     store = ResultStore(folder / "results.sqlite")
     t0 = time.monotonic()
     try:
@@ -790,7 +819,7 @@ def _run_locked(spec, folder, fmu_dir, workers, scheduler, overrides, stream) ->
         progress = Progress(spec.runs, len(done), stream, label=spec.name)
         writer = BatchWriter(store)
 
-        def on_result(smp: dict | None, res: dict):
+        def on_result(smp: dict | None, res: dict) -> None:
             writer.add(smp, res)
             progress.update(bool(res.get("passed")))
 
@@ -808,7 +837,8 @@ def _run_locked(spec, folder, fmu_dir, workers, scheduler, overrides, stream) ->
     return StudyOutcome(spec, folder, n, nf, time.monotonic() - t0)
 
 
-def replay(folder: Path, run_id: int, fmu_dir: Path, spec: MonteCarloSpec):
+def replay(folder: Path, run_id: int, fmu_dir: Path, spec: MonteCarloSpec
+           ) -> tuple[ScenarioBase, RunResult, list[CheckResult]]:
     """Re-run one sample of a finished study in this process, with its full trajectory."""
     from .checks import run_checks, thresholds_for
     from .study import Runner

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import base64
 import functools
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +26,7 @@ def data_uri(path: str | Path) -> str:
         p.read_bytes()).decode()
 
 
-def _fmt(spec: str):
+def _fmt(spec: str) -> Callable[[Any], str]:
     def f(v: Any) -> str:
         if v is None:
             return ""
@@ -53,7 +54,7 @@ def render(template: str, **context: Any) -> str:
     return _env().get_template(template).render(**context)
 
 
-def save_figure(fig, path: Path) -> Path:
+def save_figure(fig: Any, path: Path) -> Path:
     """Save a matplotlib figure as SVG (text as text, reproducible ids) at ``path`` (suffix .svg)."""
     import matplotlib
 

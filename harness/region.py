@@ -19,13 +19,15 @@ run fails the level when it fails any of them or does not complete; default: all
 from __future__ import annotations
 
 import json
+import os
 import sys
 import tomllib
+import typing
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import Annotated, Any, Literal, TextIO
 
-from typing import Annotated, Literal
-
+import pandas as pd
 from pydantic import AfterValidator, BaseModel, Field
 
 from .errors import ScenarioError
@@ -102,7 +104,7 @@ class RegionResult:
     folder: Path
     searches: tuple[Search, ...]
 
-    def to_dataframe(self):
+    def to_dataframe(self) -> pd.DataFrame:
         import pandas as pd
 
         return pd.DataFrame([{"param": lv.param, "value": lv.value, "n": lv.n, "failures": lv.failures,
@@ -138,7 +140,7 @@ class RegionTable(BaseModel):
     checks: list[str] = []
 
 
-def load_region(path) -> RegionSpec:
+def load_region(path: str | os.PathLike[str]) -> RegionSpec:
     """Read a study file with a ``[region]`` table."""
     path = Path(path)
     study = load_study(path)
@@ -187,11 +189,12 @@ def _count(rspec: RegionSpec, folder: Path) -> tuple[int, int, dict]:
     return len(res), int(any_failed.sum()), {c: int(f.sum()) for c, f in failed.items()}
 
 
-def _test(rspec: RegionSpec, param: str, value: float, fixed: dict, folder: Path, fmu_dir, workers, scheduler,
-          stream, overrides=None) -> Level:
-    spec = replace(rspec.study, name=_level_name(param, value), runs=rspec.runs_per_level,
-                   **{param: value}, **fixed)
-    run_study(spec, fmu_dir, folder, workers=workers, scheduler=scheduler, overrides=overrides, stream=_Quiet(stream),
+def _test(rspec: RegionSpec, param: str, value: float, fixed: dict, folder: Path, fmu_dir: Path,
+          workers: int | None, scheduler: str | None, stream: TextIO, overrides: dict | None = None) -> Level:
+    changes: dict[str, Any] = {param: value, **fixed}
+    spec = replace(rspec.study, name=_level_name(param, value), runs=rspec.runs_per_level, **changes)
+    run_study(spec, fmu_dir, folder, workers=workers, scheduler=scheduler, overrides=overrides,
+              stream=typing.cast(TextIO, _Quiet(stream)),
               write_html=False)
     n, f, per = _count(rspec, folder / spec.name)
     up = clopper_pearson_upper(f, n, rspec.confidence)
@@ -205,7 +208,7 @@ def _test(rspec: RegionSpec, param: str, value: float, fixed: dict, folder: Path
 class _Quiet:
     """A stream that passes on only the lines a level's study writes that are not progress."""
 
-    def __init__(self, stream):
+    def __init__(self, stream: TextIO) -> None:
         self.stream = stream
 
     def write(self, text: str) -> None:
@@ -217,7 +220,8 @@ class _Quiet:
 
 
 def run_region(rspec: RegionSpec, fmu_dir: Path, reports_dir: Path, *, workers: int | None = None,
-               scheduler: str | None = None, overrides: dict | None = None, stream=sys.stderr) -> RegionResult:
+               scheduler: str | None = None, overrides: dict | None = None,
+               stream: TextIO = sys.stderr) -> RegionResult:
     """Run (or resume) the region search; each level is a study under ``reports_dir/<name>/``.
 
     For each searched parameter: the top of its bracket first (when it holds, the estimate is
@@ -290,7 +294,7 @@ def write_region_report(result: RegionResult) -> Path:
     out = result.folder
     spec = result.spec
     sys_ = systems.of(spec.study.base)
-    sets_text = sys_.mc_text(spec.study) if sys_.mc_text else ""
+    sets_text = sys_.mc_text(spec.study)
     gated = ", ".join(spec.checks) if spec.checks else "every check"
     summary = {"study": spec.name, "description": spec.study.description, "set": spec.study.set,
                "sets": sets_text, "gated_checks": list(spec.checks) or "all", "runs_per_level": spec.runs_per_level,

@@ -60,8 +60,10 @@ def regression_check(rec: RunRecord, folder: Path, th: dict) -> CheckResult:
     bad = [c for c in cmp if not c.passed]
     worst = max(cmp, key=lambda c: (c.max_violation, c.nrmse)) if cmp else None
     metric = max((c.nrmse for c in cmp), default=0.0)
-    msg = (f"{len(bad)} of {len(cmp)} signals leave the baseline: " + "; ".join(f"{c.name}: {c.message}" for c in bad[:4])
-           if bad else f"{len(cmp)} signals within the baseline tube (worst NRMSE {metric:.3g}, signal {worst.name})")
+    msg = (f"{len(bad)} of {len(cmp)} signals leave the baseline: "
+           + "; ".join(f"{c.name}: {c.message}" for c in bad[:4])
+           if bad else f"{len(cmp)} signals within the baseline tube (worst NRMSE {metric:.3g}, signal "
+              f"{worst.name if worst else '-'})")
     return CheckResult("regression", not bad, metric, tol.nrmse if tol.nrmse is not None else thr,
                        where=min((c.first_outside for c in bad if c.first_outside is not None), default=None),
                        message=msg, details={"signals": [c.to_dict() for c in cmp], "baseline": str(path)})

@@ -9,15 +9,18 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
+
+import pandas as pd
 
 from .checks import CheckResult, _num
 from .cosim import RunResult
 from .junit import Case, Suite, write_junit
 from .pages import render, save_figure
 from .scenario import ScenarioBase
-
 
 __all__ = ["RunRecord", "StudyReport", "safe_name", "study_plots", "by_system", "pyplot", "finish_grid",
            "write_report", "junit_suites"]
@@ -53,7 +56,7 @@ class StudyReport:
     def passed(self) -> bool:
         return all(r.passed for r in self.runs)
 
-    def to_dataframe(self):
+    def to_dataframe(self) -> pd.DataFrame:
         import pandas as pd
 
         rows = []
@@ -76,7 +79,7 @@ def study_plots(rep: StudyReport, out: Path, max_runs: int = 12) -> list[tuple[s
     return figs
 
 
-def by_system(records) -> list[tuple]:
+def by_system(records: Iterable[RunRecord]) -> list[tuple]:
     """``records`` grouped by their scenario's system, in order of appearance: [(System, records)]."""
     from . import system as systems
 
@@ -86,7 +89,7 @@ def by_system(records) -> list[tuple]:
     return [(systems.get(name), recs) for name, recs in groups.items()]
 
 
-def pyplot():
+def pyplot() -> Any:
     """matplotlib's pyplot on the Agg backend (reports are written without a display)."""
     import matplotlib
 
@@ -96,7 +99,7 @@ def pyplot():
     return plt
 
 
-def finish_grid(plt, fig, axes, titles, path: Path) -> Path:
+def finish_grid(plt: Any, fig: Any, axes: Any, titles: Iterable[str], path: Path) -> Path:
     """Titles, time axes and grids of a 2×2 signal figure (zero line on the force plot), saved as
     SVG (``path`` with the suffix .svg, returned)."""
     for ax, t in zip(axes.ravel(), titles):
@@ -165,7 +168,7 @@ def _write_report_files(rep: StudyReport, out: Path) -> None:
     (out / "index.html").write_text(page, encoding="utf-8")
 
 
-def _float(v) -> str:
+def _float(v: float | None) -> str:
     return "" if v is None else repr(float(v))
 
 

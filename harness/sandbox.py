@@ -45,6 +45,7 @@ import tempfile
 import time
 import traceback
 from dataclasses import asdict, dataclass, fields
+from pathlib import Path
 
 _HEADER = struct.Struct("<Q")
 
@@ -231,7 +232,9 @@ class Sandbox:
         self.proc = None
 
     def _died(self) -> Outcome:
-        code = self.proc.wait(5) if self.proc.poll() is None else self.proc.returncode
+        proc = self.proc
+        assert proc is not None
+        code = proc.wait(5) if proc.poll() is None else proc.returncode
         self._kill()
         if self.box is not None and code == -signal.SIGXCPU:
             return Outcome(False, reason=f"worker process died (killed by signal SIGXCPU: the box's CPU time limit "
@@ -251,12 +254,14 @@ class Sandbox:
                 if self.tmp:
                     shutil.rmtree(self.tmp, ignore_errors=True)
                 return Outcome(False, reason=f"could not start the worker process: {exc}")
+        proc = self.proc
+        assert proc is not None and proc.stdin is not None and proc.stdout is not None
         try:
-            _write(self.proc.stdin, (fn, args))
+            _write(proc.stdin, (fn, args))
         except (BrokenPipeError, OSError):
             return self._died()
         deadline = time.monotonic() + timeout
-        out = self.proc.stdout
+        out = proc.stdout
         while True:
             left = deadline - time.monotonic()
             if left <= 0:
@@ -269,7 +274,7 @@ class Sandbox:
                 except (EOFError, OSError, pickle.UnpicklingError):
                     return self._died()
                 return Outcome(True, value) if kind == "ok" else Outcome(False, reason=value)
-            if self.proc.poll() is not None:
+            if proc.poll() is not None:
                 return self._died()
 
     def close(self):
@@ -295,7 +300,7 @@ def _main(fmu_dir: str, box_json: str | None = None) -> None:
     if box_json is not None:
         import json
 
-        from . import confine                        # standard library only: still one thread here
+        from . import confine  # standard library only: still one thread here
 
         box = json.loads(box_json)
         report = confine.apply(box)
@@ -311,7 +316,7 @@ def _main(fmu_dir: str, box_json: str | None = None) -> None:
 
     systems.preload()          # systems the parent loaded by path, before any task is unpickled
 
-    runner = Runner(fmu_dir)
+    runner = Runner(Path(fmu_dir))
     try:
         while True:
             try:

@@ -10,6 +10,7 @@ and the key.
 from __future__ import annotations
 
 import itertools
+import os
 import tomllib
 import typing
 from dataclasses import dataclass, field, fields, replace
@@ -18,8 +19,20 @@ from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import Field, with_config
 
+if typing.TYPE_CHECKING:
+    from .controller import Controller
+
 from .errors import ScenarioError
-from .schema import FORBID, Finite, Interval, PosInt, Positive, check, check_value, validate
+from .schema import (
+    FORBID,
+    Finite,
+    Interval,
+    PosInt,
+    Positive,
+    check,
+    check_value,
+    validate,
+)
 
 __all__ = ["ScenarioBase", "MASTERS", "parse_scenario", "load_scenario"]
 
@@ -80,13 +93,28 @@ class ScenarioBase:
     def validate(self) -> None:
         """Raise :class:`ScenarioError` when the run cannot be meaningful (nothing by default)."""
 
+    # -- what each system's scenario defines ------------------------------------------------
+    def make_controller(self) -> Controller:
+        """The Python law of this run."""
+        raise NotImplementedError(f"{type(self).__name__} does not define make_controller()")
+
+    def start_values(self) -> dict[str, float]:
+        """Start values and parameters of the plant FMU for this run."""
+        raise NotImplementedError(f"{type(self).__name__} does not define start_values()")
+
+    def state_names(self) -> tuple[str, ...]:
+        """The plant's state variables, in the order the linearisation uses."""
+        raise NotImplementedError(f"{type(self).__name__} does not define state_names()")
+
     def joint_start_values(self) -> dict[str, float]:
-        """``q[i]``, ``qd[i]`` start values from ``q0`` and ``qd0``."""
-        vals = {f"q[{i + 1}]": float(v) for i, v in enumerate(self.q0)}
-        vals.update({f"qd[{i + 1}]": float(v) for i, v in enumerate(self.qd0)})
+        """``q[i]``, ``qd[i]`` start values from the system's ``q0`` and ``qd0`` fields."""
+        q0: tuple[float, ...] = getattr(self, "q0")
+        qd0: tuple[float, ...] = getattr(self, "qd0")
+        vals = {f"q[{i + 1}]": float(v) for i, v in enumerate(q0)}
+        vals.update({f"qd[{i + 1}]": float(v) for i, v in enumerate(qd0)})
         return vals
 
-    def expand(self) -> list:
+    def expand(self) -> list[ScenarioBase]:
         """The runs of a sweep (the scenario itself when there is none)."""
         if not self.sweep:
             return [self]
@@ -181,7 +209,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> ScenarioBase:
     return s
 
 
-def load_scenario(path) -> ScenarioBase:
+def load_scenario(path: str | os.PathLike[str]) -> ScenarioBase:
     """Read and check a TOML scenario file."""
     path = Path(path)
     try:

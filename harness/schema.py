@@ -15,12 +15,20 @@ import functools
 import typing
 from typing import Annotated, Any
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    TypeAdapter,
+    ValidationError,
+)
 
 from .errors import ScenarioError
 
 __all__ = ["Finite", "Positive", "NonNeg", "Fraction", "Int", "PosInt", "NonNegInt", "Vec2", "Vec3", "Vec4",
-           "PosVec3", "PosVec4", "Interval", "PosInterval", "NonNegInterval", "FORBID", "validate", "check", "check_value", "schema_error"]
+           "PosVec3", "PosVec4", "Interval", "PosInterval", "NonNegInterval", "FORBID", "validate", "check",
+           "check_value", "schema_error"]
 
 #: the configuration of every schema: no key the schema does not declare
 FORBID = ConfigDict(extra="forbid")

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -208,7 +209,7 @@ def read_input_csv(path, fmu: FMU) -> np.ndarray:
     if not rows or not rows[0] or rows[0][0].strip() != "time":
         raise BindingError(f"{path}: an input table starts with a 'time' column")
     header = [h.strip() for h in rows[0]]
-    dtype = [("time", np.float64)]
+    dtype: list[tuple[str, Any]] = [("time", np.float64)]
     inputs = {n for n, v in fmu.variables.items() if v.causality == "input" or v.variability == "tunable"}
     for name in header[1:]:
         if name not in inputs:
@@ -331,7 +332,7 @@ def _run(fmu, inst, interface, t0, t1, h, inputs, start_values, infos, rtol, Inp
             target = float(grid[k])
             while not inst.terminated:
                 t_in = inp.nextEvent(inst.time) if inp is not None else float("inf")
-                if t_in < target and not _isclose(t_in, target):
+                if inp is not None and t_in < target and not _isclose(t_in, target):
                     integ.advance(t_in)
                     integ.handle_event(lambda: inp.apply(inst.time, after_event=True))
                     continue

@@ -129,7 +129,8 @@ def _schema_dir(version: str) -> Path:
     try:
         import pyssp_standard
     except ImportError:
-        raise SSPError("validating an SSD needs the SSP schemas of pyssp-standard (pip install pyssp-standard)") from None
+        raise SSPError("validating an SSD needs the SSP schemas of pyssp-standard "
+                       "(pip install pyssp-standard)") from None
     base = Path(pyssp_standard.__file__).parent / "resources"
     return base if version == "1.0" else base / "ssp2"
 
@@ -187,7 +188,7 @@ def export_ssp(scenario, fmu_dir: Path, out: Path, version: str = "1.0") -> SSPE
         # causality" and skips the rest): say so where that loses a value of this scenario
         skipped = [n for n, v in scenario.start_values().items()
                    if pf.variables[n].causality not in ("input", "parameter")
-                   and pf.variables[n].start is not None and float(pf.variables[n].start) != float(v)]
+                   and pf.variables[n].start is not None and float(pf.variables[n].start or 0.0) != float(v)]
     warnings = (f"libcosim ignores SSP values of non-parameters: it will start {', '.join(skipped)} from the "
                 "plant FMU's start values, not this scenario's (set them with its initial-value API, or use "
                 "another SSP importer)",) if skipped else ()

@@ -1,12 +1,20 @@
 """Running scenarios: FMU instances are created once and reset between runs."""
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
+from .controller import Controller
 from .cosim import Binding, RunResult, bind, simulate
 from .fmu import FMU, Instance
 from .scenario import ScenarioBase
+
+if TYPE_CHECKING:
+    from .ctlfmu import FMUController
 
 
 __all__ = ["Run", "Runner"]
@@ -23,13 +31,13 @@ class Run:
 class Runner:
     """Keeps one FMU instance per (model, FMI version, interface) and reuses it."""
 
-    def __init__(self, fmu_dir: Path, on_run=None):
+    def __init__(self, fmu_dir: Path, on_run: Callable[[ScenarioBase, RunResult], None] | None = None) -> None:
         """``on_run(scenario, result)``, if given, is called after every run (progress)."""
         self.fmu_dir = Path(fmu_dir)
         self.on_run = on_run
         self._fmus: dict[tuple, FMU] = {}
         self._instances: dict[tuple, Instance] = {}
-        self._controllers: dict[tuple, object] = {}
+        self._controllers: dict[tuple, FMUController] = {}
         self.instantiations = 0     #: FMU instances created so far (reused across runs)
 
     def fmu(self, model: str, version: int) -> FMU:
@@ -48,7 +56,7 @@ class Runner:
         return self._fmus[key]
 
     @staticmethod
-    def _key(s: ScenarioBase, *rest) -> tuple:
+    def _key(s: ScenarioBase, *rest: object) -> tuple:
         return (s.fmu or s.model, s.fmi_version, *rest)
 
     def instance(self, s: ScenarioBase) -> Instance:
@@ -58,7 +66,7 @@ class Runner:
             self.instantiations += 1
         return self._instances[key]
 
-    def controller(self, s: ScenarioBase):
+    def controller(self, s: ScenarioBase) -> Controller:
         """The scenario's Python law, or its controller FMU (one instance per FMU, parameters per run)."""
         if not s.controller_fmu:
             return s.make_controller()
@@ -87,7 +95,7 @@ class Runner:
             self.on_run(s, r)
         return r
 
-    def linearize(self, s: ScenarioBase, controller, x):
+    def linearize(self, s: ScenarioBase, controller: Controller, x: np.ndarray) -> Any:
         """Linearise the closed loop of ``s`` at state ``x`` on a cached ME instance (an FMU
         without ME and directional derivatives is probed through Co-Simulation instead)."""
         from .linearize import linearize, linearize_cs, needs_cs_probing
@@ -145,8 +153,8 @@ class Runner:
         self._instances.clear()
         self._fmus.clear()
 
-    def __enter__(self):
+    def __enter__(self) -> Runner:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()

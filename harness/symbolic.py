@@ -18,7 +18,6 @@ import casadi as ca
 from .errors import UnsupportedConstructError
 from .frontend import FlatModel
 
-
 __all__ = ["ExplicitModel", "causalize"]
 
 

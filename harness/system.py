@@ -23,6 +23,7 @@ import importlib
 import importlib.util
 import os
 import sys
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Callable
@@ -41,7 +42,7 @@ ENTRY_POINT_GROUP = "manifold_bench.systems"
 PATHS_ENV = "MANIFOLD_BENCH_SYSTEM_PATHS"
 
 
-def _none(*_a, **_k):
+def _none(*_a: object, **_k: object) -> list:
     return []
 
 
@@ -216,7 +217,7 @@ def by_model(model: str, source: str = "<scenario>") -> System:
                         + "; a scenario may name a system folder with system = \"PATH\"")
 
 
-def of(scenario) -> System:
+def of(scenario: ScenarioBase) -> System:
     """The system of a scenario (or of a scenario class)."""
     name = getattr(scenario, "system", None)
     if not isinstance(name, str):
@@ -224,7 +225,7 @@ def of(scenario) -> System:
     return get(name)
 
 
-def load_path(path, source: str = "<scenario>") -> System:
+def load_path(path: str | os.PathLike[str], source: str = "<scenario>") -> System:
     """Import the system defined at ``path`` (a folder with ``system.py`` or ``__init__.py``,
     or a ``.py`` file) and register it."""
     p = Path(path).resolve()
@@ -246,6 +247,8 @@ def load_path(path, source: str = "<scenario>") -> System:
     spec = importlib.util.spec_from_file_location(modname, file,
                                                   submodule_search_locations=[str(file.parent)]
                                                   if file.name == "__init__.py" else None)
+    if spec is None or spec.loader is None:
+        raise ScenarioError(f"{file}: cannot import the system (not a Python module)")
     module = importlib.util.module_from_spec(spec)
     sys.modules[modname] = module
     folder = str(file.parent)
@@ -262,9 +265,9 @@ def load_path(path, source: str = "<scenario>") -> System:
         raise ScenarioError(f"{file}: defines no SYSTEM (a harness.system.System)")
     from dataclasses import replace
 
-    sys_ = _check(module.SYSTEM, str(file))
+    sys_ = _check(getattr(module, "SYSTEM"), str(file))
     sys_ = replace(sys_, source=key)
-    module.SYSTEM = sys_
+    setattr(module, "SYSTEM", sys_)
     _register(sys_)
     _PATHS[key] = sys_.name
     paths = [x for x in os.environ.get(PATHS_ENV, "").split(os.pathsep) if x]
@@ -278,7 +281,7 @@ def loaded_paths() -> list[str]:
     return list(_PATHS)
 
 
-def preload(paths=None) -> None:
+def preload(paths: Iterable[str] | None = None) -> None:
     """Import the systems at ``paths`` (default: those named in the environment by the parent)."""
     if paths is None:
         paths = [x for x in os.environ.get(PATHS_ENV, "").split(os.pathsep) if x]

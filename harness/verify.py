@@ -1,6 +1,15 @@
 """Verification studies: run scenarios, check every run, write the report."""
 from __future__ import annotations
 
+import os
+import typing
+from collections.abc import Iterable
+from typing import TextIO
+
+if typing.TYPE_CHECKING:
+    from .sandbox import Box
+
+import typing
 from pathlib import Path
 
 from .checks import run_checks, thresholds_for
@@ -8,7 +17,6 @@ from .progress import Progress
 from .report import RunRecord, StudyReport, write_report
 from .scenario import ScenarioBase, load_scenario
 from .study import Run, Runner
-
 
 __all__ = ["check_runs", "verify", "load_all"]
 
@@ -28,7 +36,7 @@ def _isolated(runner: Runner, s: ScenarioBase, overrides: dict | None) -> RunRec
     return check_runs([Run(s, runner.run(s))], runner, overrides)[0]
 
 
-def _crashed(s: ScenarioBase, reason: str, overrides) -> RunRecord:
+def _crashed(s: ScenarioBase, reason: str, overrides: dict | None) -> RunRecord:
     import numpy as np
 
     from .cosim import RunResult
@@ -40,9 +48,9 @@ def _crashed(s: ScenarioBase, reason: str, overrides) -> RunRecord:
 
 
 def verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, out_dir: Path,
-           overrides: dict | None = None, description: str = "", isolate=False,
+           overrides: dict | None = None, description: str = "", isolate: bool | Box = False,
            timeout_s: float = 3600.0, baseline: Path | None = None, accept: bool = False,
-           stream=None) -> StudyReport:
+           stream: TextIO | None = None) -> StudyReport:
     """Run every scenario (sweeps expanded), check each run and write ``out_dir/name``.
 
     With ``baseline`` each run is also compared with the stored trajectories there (a
@@ -59,7 +67,7 @@ def verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, out_dir: Pat
     """
     expanded = [r for sc in scenarios for r in sc.expand()]
     progress = Progress(len(expanded), stream=stream, label=name)
-    records = []
+    records: list[RunRecord] = []
     if isolate:
         from .sandbox import Box, Sandbox
 
@@ -67,7 +75,7 @@ def verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, out_dir: Pat
         try:
             for s in expanded:
                 out = box.call(_isolated, (s, overrides), timeout_s)
-                records.append(out.value if out.ok else _crashed(s, out.reason, overrides))
+                records.append(typing.cast(RunRecord, out.value) if out.ok else _crashed(s, out.reason, overrides))
                 progress.update(records[-1].passed)
         finally:
             box.close()
@@ -84,10 +92,11 @@ def verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, out_dir: Pat
         else:
             records = regression.compare_records(records, baseline, lambda s: thresholds_for(s, overrides))
     rep = StudyReport(name=name, description=description or "; ".join(s.description or s.name for s in scenarios),
-                      runs=records, thresholds={k: v for s in scenarios for k, v in thresholds_for(s, overrides).items()})
+                      runs=records,
+                      thresholds={k: v for s in scenarios for k, v in thresholds_for(s, overrides).items()})
     write_report(rep, Path(out_dir) / name)
     return rep
 
 
-def load_all(paths) -> list[ScenarioBase]:
+def load_all(paths: Iterable[str | os.PathLike[str]]) -> list[ScenarioBase]:
     return [load_scenario(p) for p in paths]

@@ -7,7 +7,6 @@ import xml.etree.ElementTree as ET
 import zipfile
 
 import pytest
-
 from conftest import MODELS
 
 VERSIONS = (2, 3)

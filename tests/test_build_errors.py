@@ -1,14 +1,13 @@
 """Bad input to the build: clear errors naming file, line and column; nothing partial left."""
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from harness.build import build_all, build_model
+from harness.build import build_model
 from harness.errors import CompilerNotFoundError, ModelicaSyntaxError, UnsupportedConstructError
 
 GOOD = """model Decay "first-order decay"

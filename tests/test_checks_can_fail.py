@@ -8,16 +8,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from plant_helpers import plant_variant
 
 from harness import checks as C
-from harness.fmu import FMU
 from harness.checks import thresholds_for
 from harness.cosim import bind, simulate
+from harness.fmu import FMU
 from harness.scenario import load_scenario
 from harness.study import Runner
 from harness.systems.handwriting import checks as hw
 from harness.systems.handwriting.controllers import Eq5Controller
-from plant_helpers import plant_variant
 
 ROOT = Path(__file__).resolve().parents[1]
 EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"

@@ -109,7 +109,8 @@ def test_converges_reports_the_worst_final_value():
     assert c.details["worst"] == "y_err" and c.details["x_err"] == 0.5e-4
     assert c.details["settle_2pct_s"] == C.settle_time(T, err, 0.02)
     above = np.nonzero(err > 0.02)[0]
-    assert c.details["settle_2pct_s"] == T[above[-1] + 1] and c.details["settle_5pct_s"] == T[np.nonzero(err > 0.05)[0][-1] + 1]
+    assert c.details["settle_2pct_s"] == T[above[-1] + 1]
+    assert c.details["settle_5pct_s"] == T[np.nonzero(err > 0.05)[0][-1] + 1]
     assert C.converges(T, {"x_err": 1e-4}, "m1", TH).passed                 # at the threshold
     c = C.converges(T, {"x_err": 1.01e-4, "y_err": 1e-5}, "m1", TH)
     assert not c.passed and "x_err" in c.message and "y_err" not in c.message
@@ -153,10 +154,12 @@ def test_nullspace_reports_the_exact_share_and_ranges():
     nq, ndq = (q ** 2).sum(1), q[:, 0] ** 2
     assert c.name == "nullspace" and c.metric == pytest.approx(share, rel=1e-12) and c.threshold == 0.25
     assert c.details["range_ratio"] == pytest.approx(np.ptp(ndq) / np.ptp(nq), rel=1e-12)
-    assert c.details["norm_q2_range"] == pytest.approx(np.ptp(nq)) and c.details["norm_dq2_range"] == pytest.approx(np.ptp(ndq))
+    assert c.details["norm_q2_range"] == pytest.approx(np.ptp(nq))
+    assert c.details["norm_dq2_range"] == pytest.approx(np.ptp(ndq))
     assert c.details["range_ratio_threshold"] == 0.1
     assert c.passed == (share <= 0.25 and c.details["range_ratio"] <= 0.1)
-    at = C.nullspace(T, q, qd, proj, {**TH, "nullspace.share_max": c.metric, "nullspace.range_ratio_max": c.details["range_ratio"]})
+    at = C.nullspace(T, q, qd, proj, {**TH, "nullspace.share_max": c.metric,
+                                      "nullspace.range_ratio_max": c.details["range_ratio"]})
     assert at.passed
     rest = C.nullspace(T, np.zeros((len(T), 2)), np.zeros((len(T), 2)), proj, TH)
     assert rest.passed and rest.metric == 0.0 and rest.details["range_ratio"] == 0.0

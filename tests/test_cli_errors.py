@@ -94,8 +94,8 @@ def test_help_names_one_program_and_version_has_one_source():
 
 
 def test_verbosity_flags_set_what_is_logged(fmu_dir, tmp_path):
-    """-q leaves the verdict line only (a verdict is a result, not a log message); the default adds progress; -v adds debug lines naming
-    their module (here the co-simulation's choice of loop)."""
+    """-q leaves the verdict line only (a verdict is a result, not a log message); the default
+    adds progress; -v adds debug lines naming their module (here the co-simulation's choice of loop)."""
     sc = tmp_path / "s.toml"
     sc.write_text((ROOT / "scenarios" / "handwriting_eq5.toml").read_text().replace("horizon = 5.0", "horizon = 0.05"))
     out = {}

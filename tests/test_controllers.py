@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from harness.reference import handwriting as hw
 from harness.systems.handwriting.controllers import AdaptiveController, Eq5Controller, HandwritingGains
 from harness.systems.handwriting.kinematics import ArmModel
-from harness.reference import handwriting as hw
 
 RNG = np.random.default_rng(7)
 STATES = [hw.Q0] + [hw.Q0 + RNG.normal(0, 0.2, 4) for _ in range(3)]

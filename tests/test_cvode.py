@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from plant_helpers import run_in_each
 
 from harness.build import BuildError, build_model, find_sundials
 from harness.scenario import load_scenario
-from plant_helpers import run_in_each
 
 ROOT = Path(__file__).resolve().parents[1]
 

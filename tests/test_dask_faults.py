@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-
 from dask_helpers import dask_cluster
+
 from harness.build import build_model
 from harness.errors import StudyError
 from harness.montecarlo import MonteCarloSpec, ResultStore, _run_dask, run_study, sample

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from plant_helpers import plant_variant
 from scipy.integrate import cumulative_trapezoid
 
 from harness.checks import thresholds_for
@@ -24,7 +25,6 @@ from harness.scenario import load_scenario
 from harness.study import Runner
 from harness.systems.finger import checks as fc
 from harness.systems.handwriting import checks as hc
-from plant_helpers import plant_variant
 
 ROOT = Path(__file__).resolve().parents[1]
 EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"

@@ -16,14 +16,14 @@ import numpy as np
 import pytest
 
 from harness.checks import run_checks, thresholds_for
-from harness.systems.finger.checks import finger_V, slip_velocities
 from harness.errors import ScenarioError
-from harness.systems.finger.controllers import FingerModel, STATES
 from harness.fmu import FMU
 from harness.reference import finger as fr
 from harness.scenario import load_scenario, parse_scenario
-from harness.systems.finger.scenario import FingerScenario
 from harness.study import Runner
+from harness.systems.finger.checks import finger_V, slip_velocities
+from harness.systems.finger.controllers import STATES, FingerModel
+from harness.systems.finger.scenario import FingerScenario
 
 ROOT = Path(__file__).resolve().parents[1]
 EQ24 = ROOT / "scenarios" / "finger_eq24.toml"
@@ -310,9 +310,11 @@ def test_finger_scenarios_are_checked():
         parse_scenario({"name": "x", "model": "FingerObject", "initial": {"theta": 0.1}}, "f.toml")
     with pytest.raises(ScenarioError, match="^f.toml: controller.law: must be 'eq24' or 'eq29', got 'eq5'$"):
         parse_scenario({"name": "x", "model": "FingerObject", "controller": {"law": "eq5"}}, "f.toml")
-    with pytest.raises(ScenarioError, match="^f.toml: controller.k: unknown key; allowed: beta, c, f_d, fault, l, law, r, theta_d$"):
+    with pytest.raises(ScenarioError,
+                       match="^f.toml: controller.k: unknown key; allowed: beta, c, f_d, fault, l, law, r, theta_d$"):
         parse_scenario({"name": "x", "model": "FingerObject", "controller": {"k": 15.0}}, "f.toml")
-    with pytest.raises(ScenarioError, match=r"^f.toml: initial.q: must have at most 3 items, not 4, got \[0, 0, 0, 0\]$"):
+    with pytest.raises(ScenarioError,
+                       match=r"^f.toml: initial.q: must have at most 3 items, not 4, got \[0, 0, 0, 0\]$"):
         parse_scenario({"name": "x", "model": "FingerObject", "initial": {"q": [0, 0, 0, 0]}}, "f.toml")
     # c0 of eq (18) follows the initial state
     sv = s.expand()[0].start_values()

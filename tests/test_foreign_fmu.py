@@ -40,7 +40,8 @@ def test_a_copied_plant_gives_the_same_run(fmu_dir, tmp_path):
 @pytest.fixture(scope="module")
 def lag_fmu(tmp_path_factory):
     out = tmp_path_factory.mktemp("lag")
-    p = subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(ROOT / "tests" / "fmu_sources" / "Lag.py"),
+    p = subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
+                        str(ROOT / "tests" / "fmu_sources" / "Lag.py"),
                         "-d", str(out)], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     return out / "Lag.fmu"

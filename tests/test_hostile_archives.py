@@ -9,7 +9,8 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, assume, given, settings, strategies as st
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
 
 from harness.errors import FMUError
 from harness.fmu import FMU
@@ -81,7 +82,8 @@ def test_too_many_members_is_refused(handwriting_fmus, tmp_path):
         FMU(_write(tmp_path / "many.fmu", members))
 
 
-@pytest.mark.parametrize("mode, words", [(stat.S_IFLNK | 0o777, "symbolic link"), (stat.S_IFIFO | 0o644, "not a regular")])
+@pytest.mark.parametrize("mode, words", [(stat.S_IFLNK | 0o777, "symbolic link"),
+                                         (stat.S_IFIFO | 0o644, "not a regular")])
 def test_link_and_special_members_are_refused(handwriting_fmus, tmp_path, mode, words):
     path = _write(tmp_path / "link.fmu", _members(handwriting_fmus[2]))
     with zipfile.ZipFile(path, "a") as zf:
@@ -140,8 +142,8 @@ class _MD:
 
 
 _FORBIDDEN = [("parameter", "continuous"), ("parameter", "discrete"), ("input", "fixed"), ("input", "constant"),
-              ("output", "fixed"), ("output", "tunable"), ("independent", "discrete"), ("calculatedParameter", "constant"),
-              ("independent", "fixed"), ("calculatedParameter", "continuous")]
+              ("output", "fixed"), ("output", "tunable"), ("independent", "discrete"),
+              ("calculatedParameter", "constant"), ("independent", "fixed"), ("calculatedParameter", "continuous")]
 _NOT_NUMBERS = st.sampled_from(["abc", "1.0.0", "1e", "0x1G", "--1", "1,5", "true!", "one"]) | \
     st.text(alphabet="abcdefghijklmopqrsuvwxyz_", min_size=1, max_size=6).filter(lambda s: s not in ("inf", "nan"))
 _KINDS = ("duplicate_vr", "combination", "initial", "derivative", "start")

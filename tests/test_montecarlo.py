@@ -131,7 +131,8 @@ def _count(db: Path) -> int:
 
 
 def test_kill_9_and_restart_loses_and_duplicates_nothing(fmu_dir, tmp_path):
-    n = 60         # margin: results reach the store in batches (BatchWriter, <= 0.25 s apart); many runs left at the kill
+    # margin: results reach the store in batches (BatchWriter, <= 0.25 s apart); many runs left at the kill
+    n = 60
     study = write_study(tmp_path / "k.toml", runs=n, horizon=0.3, name="killme")
     cmd = [sys.executable, "-m", "harness", "mc", str(study), "--no-build", "--out", str(fmu_dir),
            "--reports", str(tmp_path / "r"), "--workers", "2"]

@@ -32,7 +32,8 @@ EXAMPLE = ROOT / "examples" / "planar_reach"
 
 def test_the_core_names_no_planar_system():
     hits = [str(p.relative_to(ROOT)) for p in (ROOT / "harness").rglob("*")
-            if p.is_file() and p.suffix in (".py", ".toml", ".c", ".h") and "planar" in p.read_text(errors="replace").lower()]
+            if p.is_file() and p.suffix in (".py", ".toml", ".c", ".h")
+            and "planar" in p.read_text(errors="replace").lower()]
     assert hits == []
 
 

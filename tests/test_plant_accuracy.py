@@ -5,9 +5,9 @@ from functools import lru_cache
 
 import numpy as np
 import pytest
+from plant_helpers import QD, Q, U, rel_err, run_cs
 
 from harness.reference import handwriting as hw
-from plant_helpers import QD, Q, U, rel_err, run_cs
 
 T_END = 0.3
 G0 = hw.gravity(hw.Q0)

@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from plant_helpers import QD, Q, U, run_cs
 from scipy.integrate import solve_ivp
 
 from harness.fmu import FMU
 from harness.reference import handwriting as hw
-from plant_helpers import QD, Q, U, run_cs
 
 
 @pytest.mark.parametrize("version", (2, 3))
@@ -51,7 +51,8 @@ def test_gravity_compensated_motion_conserves_kinetic_energy(handwriting_fmus, v
             for t, x in zip(sol.t, sol.y.T):
                 f(t, x)
                 e, z = inst.get(vy)
-                ek.append(e); zs.append(z)
+                ek.append(e)
+                zs.append(z)
         finally:
             inst.free()
     ek = np.asarray(ek)

@@ -67,7 +67,8 @@ def test_co_simulation_matches_the_shipped_result(rel):
     t_ref = np.array([float(r[0]) for r in rows])
     with FMU(REF / rel) as fmu:
         step = float(t_ref[1] - t_ref[0])
-        res = simulate_fmu(fmu, "CS", start_time=float(t_ref[0]), stop_time=float(t_ref[-1]) if model != "Stair" else 10.0,
+        res = simulate_fmu(fmu, "CS", start_time=float(t_ref[0]),
+                           stop_time=float(t_ref[-1]) if model != "Stair" else 10.0,
                            step=step)
     # the same grid (Stair: the FMU asks to terminate at t = 9 s, where the shipped result ends too)
     assert len(res.t) == len(t_ref), (len(res.t), len(t_ref))
@@ -184,7 +185,8 @@ def test_every_type_is_read_and_written_feedthrough(version, kind):
 
 def test_input_table_with_64_bit_extremes():
     res = simulate_fmu(REF / "fmi3" / "Feedthrough.fmu", "CS", step=0.5,
-                       inputs=read_input_csv(REF / "results" / "Feedthrough_in.csv", FMU(REF / "fmi3" / "Feedthrough.fmu")))
+                       inputs=read_input_csv(REF / "results" / "Feedthrough_in.csv",
+                                             FMU(REF / "fmi3" / "Feedthrough.fmu")))
     assert res["UInt64_output"][-1] == 18446744073709551615
     assert res["Int64_output"][0] == -9223372036854775808
 

@@ -120,17 +120,20 @@ def test_mo_file_that_is_not_modelica(tmp_path, content):
 
 
 # ---- property-based tests -------------------------------------------------------------
-from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
 
 from harness.errors import BindingError, ScenarioError  # noqa: E402
 from harness.scenario import parse_scenario  # noqa: E402
 
 _values = st.recursive(st.none() | st.booleans() | st.integers(-10, 10) | st.floats(allow_nan=True) |
-                       st.text(max_size=5), lambda ch: st.lists(ch, max_size=4) | st.dictionaries(st.text(max_size=6), ch, max_size=3),
+                       st.text(max_size=5),
+                       lambda ch: st.lists(ch, max_size=4) | st.dictionaries(st.text(max_size=6), ch, max_size=3),
                        max_leaves=8)
 _keys = st.sampled_from(["name", "model", "horizon", "step", "fmi_version", "interface", "record_every", "controller",
                          "initial", "plant", "bounds", "sweep", "thresholds", "tolerance", "bogus"])
-_ctl_keys = st.sampled_from(["law", "k", "c", "lambda_d", "x_d", "target_offset", "theta_hat0", "m", "l", "fault", "zz"])
+_ctl_keys = st.sampled_from(["law", "k", "c", "lambda_d", "x_d", "target_offset", "theta_hat0", "m", "l", "fault",
+                             "zz"])
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -154,7 +157,8 @@ def fmu_for_binding(handwriting_fmus):
 
 
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(st.lists(st.text(min_size=1, max_size=12), min_size=1, max_size=3), st.lists(st.text(min_size=1, max_size=8), max_size=2))
+@given(st.lists(st.text(min_size=1, max_size=12), min_size=1, max_size=3),
+       st.lists(st.text(min_size=1, max_size=8), max_size=2))
 def test_binding_accepts_or_names_the_variable(fmu_for_binding, reads, writes):
     from harness.controller import Controller
     from harness.cosim import bind

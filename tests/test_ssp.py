@@ -8,8 +8,8 @@ sample-and-hold.
 """
 from __future__ import annotations
 
-import zipfile
 import xml.etree.ElementTree as ET
+import zipfile
 from dataclasses import replace
 from pathlib import Path
 
@@ -33,7 +33,8 @@ def default_scenario():
 def test_ssd_holds_the_closed_loop_and_validates(version, default_scenario, fmu_dir, tmp_path):
     exp = export_ssp(default_scenario, fmu_dir, tmp_path / "x.ssp", version=version)
     with zipfile.ZipFile(exp.path) as z:
-        assert {"SystemStructure.ssd", "resources/HandwritingRobot.fmu", "resources/HandwritingEq5.fmu"} <= set(z.namelist())
+        assert {"SystemStructure.ssd", "resources/HandwritingRobot.fmu",
+                "resources/HandwritingEq5.fmu"} <= set(z.namelist())
         doc = z.read("SystemStructure.ssd")
     validate_ssd(doc, version)
     root = ET.fromstring(doc)
@@ -44,7 +45,8 @@ def test_ssd_holds_the_closed_loop_and_validates(version, default_scenario, fmu_
     conns = {(c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
              for c in root.iterfind(".//ssd:Connection", ns)}
     ctl = default_scenario.make_controller()
-    assert conns == {("plant", n, "controller", n) for n in ctl.reads} | {("controller", n, "plant", n) for n in ctl.writes}
+    assert conns == ({("plant", n, "controller", n) for n in ctl.reads}
+                     | {("controller", n, "plant", n) for n in ctl.writes})
 
     def values(comp):
         out = {}
@@ -103,7 +105,8 @@ def test_default_scenario_in_libcosim_equals_the_bench(default_scenario, fmu_dir
     d_default = np.abs(default.stack(SIGNALS)[1:] - cosim).max(axis=0)
     with capsys.disabled():
         print(f"\nlibcosim vs bench jacobi: |dx| {d_same[0]:.2e} m, |dy| {d_same[1]:.2e} m, |dλ| {d_same[2]:.2e} N;"
-              f" vs bench sample-and-hold: |dx| {d_default[0]:.2e} m, |dy| {d_default[1]:.2e} m, |dλ| {d_default[2]:.2e} N")
+              f" vs bench sample-and-hold: |dx| {d_default[0]:.2e} m, |dy| {d_default[1]:.2e} m, "
+              f"|dλ| {d_default[2]:.2e} N")
     assert d_same[0] <= 1e-8 and d_same[1] <= 1e-8 and d_same[2] <= 1e-8
     # the two masters differ by the one-step delay of the feedthrough law: O(h) in position
     assert 1e-7 < max(d_default[:2]) < 1e-4

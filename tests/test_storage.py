@@ -31,7 +31,8 @@ def _study(tmp: Path, runs: int, horizon: float = 0.05, name: str = "st") -> Pat
     scen = tmp / "scen.toml"
     scen.write_text(EQ5.read_text().replace("horizon = 5.0", f"horizon = {horizon}"))
     study = tmp / f"{name}.toml"
-    study.write_text(f'name = "{name}"\nscenario = "{scen}"\nruns = {runs}\nseed = 3\n[gate]\nmax_fail_fraction = 1.0\n')
+    study.write_text(f'name = "{name}"\nscenario = "{scen}"\nruns = {runs}\nseed = 3\n'
+                     '[gate]\nmax_fail_fraction = 1.0\n')
     return study
 
 

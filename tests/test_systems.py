@@ -4,8 +4,8 @@ from __future__ import annotations
 import subprocess
 import sys
 import textwrap
-from importlib.metadata import entry_points
 from dataclasses import replace
+from importlib.metadata import entry_points
 from pathlib import Path
 
 import pytest

@@ -32,7 +32,8 @@ def _outputs(inst, values: dict, names) -> np.ndarray:
 @pytest.fixture(scope="module")
 def instances(fmu_dir):
     """One Co-Simulation instance of each plant, reset for every state they are asked about."""
-    made = {m: FMU(fmu_dir / "fmi2" / f"{m}.fmu").instantiate("CS", "sets") for m in ("HandwritingRobot", "FingerObject")}
+    made = {m: FMU(fmu_dir / "fmi2" / f"{m}.fmu").instantiate("CS", "sets")
+            for m in ("HandwritingRobot", "FingerObject")}
     yield made
     for inst in made.values():
         inst.free()

@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from harness.checks import thresholds_for
-from harness.systems.handwriting.checks import run_checks as handwriting_checks
 from harness.reference import handwriting as hw
 from harness.scenario import load_scenario
 from harness.study import Runner
+from harness.systems.handwriting.checks import run_checks as handwriting_checks
 
 ROOT = Path(__file__).resolve().parents[1]
 EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"

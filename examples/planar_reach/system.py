@@ -20,11 +20,10 @@ from pathlib import Path
 from typing import ClassVar, Literal
 
 import numpy as np
+from pydantic import with_config
 
 from harness import checks as C
 from harness.controller import Controller, DampingWork
-from pydantic import with_config
-
 from harness.ctlfmu import ControllerFMU, Parameter, Signal
 from harness.report import finish_grid, pyplot
 from harness.scenario import ScenarioBase
@@ -151,7 +150,8 @@ def reach_law(model: Arm3, y, k, c, x_d, mt=math) -> list:
 def _reach_fmu_law(y, p, I, mt):
     model = Arm3(l=(p["l[1]"], p["l[2]"], p["l[3]"]), m=(p["m[1]"], p["m[2]"], p["m[3]"]), g0=p["g0"])
     v = [y[n] for n in Q + QD + ("x", "y")]
-    return reach_law(model, v, p["k"], p["c"], (p["x_d[1]"], p["x_d[2]"]), mt), [p["c"] * sum(x * x for x in v[3:6])], [0.0]
+    u = reach_law(model, v, p["k"], p["c"], (p["x_d[1]"], p["x_d[2]"]), mt)
+    return u, [p["c"] * sum(x * x for x in v[3:6])], [0.0]
 
 
 def _reach_python(p) -> "ReachController":
@@ -170,11 +170,13 @@ _A, _RG = Arm3(), ReachGains()
 REACH_FMU = ControllerFMU(
     name="PlanarReachLaw",
     description="u = g(q) - c qd - Jx^T k (x - x_d) for the planar 3-joint arm",
-    inputs=tuple(Signal(n, "rad", f"joint angle {n}") for n in Q) + tuple(Signal(n, "rad/s", f"joint rate {n}") for n in QD)
+    inputs=tuple(Signal(n, "rad", f"joint angle {n}") for n in Q)
+    + tuple(Signal(n, "rad/s", f"joint rate {n}") for n in QD)
     + (Signal("x", "m", "tip x"), Signal("y", "m", "tip y")),
     outputs=tuple(Signal(n, "N.m", f"joint torque {n}") for n in U),
     integrals=(Signal("W_c", "J", "∫ c q̇ᵀq̇ dt (trapezoid per step)"),),
-    parameters=(Parameter("k", _RG.k, "N/m", "task-space stiffness"), Parameter("c", _RG.c, "N.m.s/rad", "joint damping"),
+    parameters=(Parameter("k", _RG.k, "N/m", "task-space stiffness"),
+                Parameter("c", _RG.c, "N.m.s/rad", "joint damping"),
                 Parameter("x_d[1]", 0.5, "m", "target x"), Parameter("x_d[2]", 0.1, "m", "target y"),
                 *(Parameter(f"l[{i + 1}]", v, "m", f"nominal length of link {i + 1}") for i, v in enumerate(_A.l)),
                 *(Parameter(f"m[{i + 1}]", v, "kg", f"nominal mass of link {i + 1}") for i, v in enumerate(_A.m)),
@@ -351,6 +353,7 @@ SYSTEM = System(
                 ("q0_2", "q0_3", "q2(0) [rad]", "q3(0) [rad]", "initial joint angles", 1.0)),
     mc_energy="E0",
     mc_state=("q0_1", "q0_2", "q0_3", "qd0_1", "qd0_2", "qd0_3"),
-    mc_text=lambda spec: f"q(0) uniform within r = {spec.r:g} rad of q⁰, q̇(0) random with E(0) ≤ δ² = {spec.delta ** 2:g} J",
+    mc_text=lambda spec: (f"q(0) uniform within r = {spec.r:g} rad of q⁰, q̇(0) random with E(0) ≤ δ² = "
+                          f"{spec.delta ** 2:g} J"),
     controller_fmus=(REACH_FMU,),
 )

@@ -163,7 +163,7 @@ class FingerTrajectory:
 
     def signals(self, P: FingerParameters = FingerParameters(), u_of=None) -> dict[str, np.ndarray]:
         """Q, R, Y, f, λ, Ekin along the trajectory (u_of(t, z, zd) as in :func:`simulate`)."""
-        out = {k: [] for k in ("Q", "R", "Y", "f", "lambda", "Ekin")}
+        out: dict[str, list] = {k: [] for k in ("Q", "R", "Y", "f", "lambda", "Ekin")}
         for t, z, zd in zip(self.t, self.z, self.zd):
             u = np.zeros(3) if u_of is None else u_of(t, z, zd)
             (Qv, Rv), Y = constraints(z, P)

@@ -223,12 +223,13 @@ class ReferenceTrajectory:
 
     def signals(self, P: ArmParameters = ArmParameters(), u_of=None) -> dict[str, np.ndarray]:
         """x, y, z, lambda, Ekin, Epot at the samples."""
-        out = {k: [] for k in ("x", "y", "z", "lambda", "Ekin", "Epot")}
+        out: dict[str, list] = {k: [] for k in ("x", "y", "z", "lambda", "Ekin", "Epot")}
         for ti, q, qd in zip(self.t, self.q, self.qd):
             x, y, z = tip(q, P)
             u = u_of(ti, q, qd) if u_of else np.zeros(4)
             _, lam = accelerations(q, qd, u, P)
-            out["x"].append(x); out["y"].append(y); out["z"].append(z); out["lambda"].append(lam)
+            for key, v in (("x", x), ("y", y), ("z", z), ("lambda", lam)):
+                out[key].append(v)
             out["Ekin"].append(0.5 * qd @ inertia(q, P) @ qd)
             out["Epot"].append(potential(q, P))
         return {k: np.asarray(v) for k, v in out.items()}

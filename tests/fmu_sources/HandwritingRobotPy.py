@@ -7,9 +7,8 @@ integrates with classical Runge-Kutta (RK4), ``substeps`` per communication step
 variable names are the Modelica model's, so the bench's controllers bind to it. Like the
 Modelica model it integrates its power flows (W_in, W_damp, W_lambda, ∫q̇ᵢ²dt) as states.
 """
-from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
-
 import numpy as np
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 
 from harness.reference import handwriting as hw
 

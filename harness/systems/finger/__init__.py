@@ -12,7 +12,6 @@ from . import checks, plots, sampling
 from .fmus import CONTROLLER_FMUS, crosscheck_case
 from .scenario import FingerScenario
 
-
 SETS = {
     "theorem": "N_V(δ) ∩ N^M(r), Theorem 1's sets carried over to V of eq (27), around the reference state z⁰ "
                "(θ = θ_d, Y = 0, Q = R = 0, at rest): Q = R = 0, Q̇ = Ṙ = 0, "
@@ -44,7 +43,8 @@ SYSTEM = System(
     mc_histograms=(
         ("posture settle time (2 %)", "posture.settle_2pct_s", "settle time of θ (2 %) [s]", False),
         ("final angle error", "posture.theta_err", "final |θ − θ_d| [rad]", True),
-        ("sampling work / dissipation", "lyapunov.S_over_D_max", "max S(t)/D(t): held input's work / dissipation", True),
+        ("sampling work / dissipation", "lyapunov.S_over_D_max", "max S(t)/D(t): held input's work / dissipation",
+         True),
         ("energy balance residual", "energy_balance.metric", "|ΔE_m − W_in + W_d − W_con| / largest term", True),
         ("friction needed", "friction.metric", "max |λ| / f", False)),
     mc_scatter=(("dz_norm", "V0", "‖(q, θ)(0) − (q⁰, θ⁰)‖ [rad]", "V(0) of eq (27) [J]",

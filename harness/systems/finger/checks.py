@@ -24,7 +24,8 @@ from ...cosim import RunResult
 from .controllers import QD3
 from .scenario import FingerScenario
 
-NAMES = ("run", "energy_balance", "lyapunov", "posture", "rest", "constraint", "rolling", "contact", "friction", "stability")
+NAMES = ("run", "energy_balance", "lyapunov", "posture", "rest", "constraint", "rolling", "contact", "friction",
+         "stability")
 
 
 __all__ = ["NAMES", "finger_V", "WORK", "energy_balance", "lyapunov", "posture", "rest", "constraint",

@@ -27,7 +27,7 @@ __all__ = ["Q3", "QD3", "U3", "STATES", "FingerModel", "FingerGains", "Eq24Contr
 class FingerModel:
     """Geometry the controller (and the checks) assume: Table 1 links 2-4, CONVENTIONS.md."""
 
-    l: tuple[float, float, float] = (0.080, 0.050, 0.030)   #: link lengths [m]
+    l: tuple[float, ...] = (0.080, 0.050, 0.030)   #: link lengths [m]
     r: float = 0.010                                         #: tip hemisphere radius [m]
     l_obj: float = 0.020                                     #: pivot to contact surface [m]
     O_m: tuple[float, float] = (0.070, 0.110)                #: pivot [m]

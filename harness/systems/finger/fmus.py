@@ -6,7 +6,15 @@ CasADi symbols (see :mod:`harness.ctlfmu`).
 from __future__ import annotations
 
 from ...ctlfmu import ControllerFMU, Parameter, Signal
-from .controllers import Q3, QD3, U3, Eq24Controller, FingerGains, FingerModel, eq24_scalar
+from .controllers import (
+    Q3,
+    QD3,
+    U3,
+    Eq24Controller,
+    FingerGains,
+    FingerModel,
+    eq24_scalar,
+)
 
 _D = FingerModel()
 _G = FingerGains()

@@ -24,7 +24,6 @@ import numpy as np
 from ...montecarlo import draw_step, ray_boundary
 from .scenario import FingerScenario
 
-
 __all__ = ["project_to_contact", "reference_state", "SETS", "sample", "scenario_of"]
 
 

@@ -15,7 +15,6 @@ from .batch import BatchEq5
 from .fmus import CONTROLLER_FMUS, crosscheck_case
 from .scenario import Scenario
 
-
 SETS = {
     "theorem": "N_6(δ) ∩ N^8(r) of Theorem 1 as eqs (11) and (13) write them, around the reference state "
                "(q⁰, 0) ∈ M1 nearest the base posture in the H-metric: φ(q) = 0, J_φ(q)q̇ = 0, "
@@ -47,9 +46,11 @@ SYSTEM = System(
     notes=plots.notes,
     mc_histograms=(
         ("m1.settle_2pct_s", "m1.settle_2pct_s", "settle time (2 %) [s]", False),
-        ("final position error", lambda res: np.hypot(np.asarray(res["m1.x_err"], float), np.asarray(res["m1.y_err"], float))
+        ("final position error",
+         lambda res: np.hypot(np.asarray(res["m1.x_err"], float), np.asarray(res["m1.y_err"], float))
          if "m1.x_err" in res else np.full(len(res), np.nan), "final |x − x_d| [m]", True),
-        ("sampling work / dissipation", "lyapunov.S_over_D_max", "max S(t)/D(t): held input's work / dissipation", True),
+        ("sampling work / dissipation", "lyapunov.S_over_D_max", "max S(t)/D(t): held input's work / dissipation",
+         True),
         ("energy balance residual", "energy_balance.metric", "|ΔE_m − W_in + W_d − W_con| / largest term", True),
         ("null-space share", "nullspace.metric", "∫‖(I − J⁺J)q̇‖ / ∫‖q̇‖", False)),
     mc_scatter=(("dq_norm", "E0", "‖q(0) − q⁰‖ [rad]", "E(0) [J]", "initial states in N_6(δ) ∩ N^8(r)", 1.0),

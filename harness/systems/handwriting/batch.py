@@ -5,7 +5,6 @@ import numpy as np
 
 from .controllers import Eq5Controller
 
-
 __all__ = ["BatchEq5"]
 
 

@@ -53,7 +53,7 @@ def _pitch_cosines(q: np.ndarray) -> np.ndarray:
     return np.cos(np.cumsum(q[:, 1:], axis=1))
 
 
-def continuous_law_work(r: RunResult, s: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def continuous_law_work(r: RunResult, s: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray | float]:
     """W_u(t) = ∫q̇ᵀu_c dt of eq (5)/(36) along the recorded motion, its gravity part ∫q̇ᵀĝ dt
     and its damping part c Σ∫q̇ᵢ²dt (the law's dissipation).
 
@@ -148,11 +148,12 @@ def run_checks(r: RunResult, s: Scenario, th: dict, linearizer=None) -> list[C.C
     rising E shows up in ``lyapunov``), and fails ``run`` and ``m1`` with its reason.
     """
     out = [C.run_completed(r, s.horizon)]
-    names = ["energy_balance", "lyapunov", "m1", "constraint", "contact", "nullspace"] + (["stability"] if linearizer is not None else [])
+    names = ["energy_balance", "lyapunov", "m1", "constraint", "contact",
+             "nullspace"] + (["stability"] if linearizer is not None else [])
     if len(r.t) < 2:
         return out + [C.failed(n, r) for n in names]
-    out += [energy_balance(r, s, th), lyapunov(r, s, th), m1(r, s, th) if r.ok else C.failed("m1", r), constraint(r, s, th),
-            contact(r, s, th), nullspace(r, s, th)]
+    out += [energy_balance(r, s, th), lyapunov(r, s, th), m1(r, s, th) if r.ok else C.failed("m1", r),
+            constraint(r, s, th), contact(r, s, th), nullspace(r, s, th)]
     if linearizer is not None:
         out.append(stability(r, s, th, linearizer))
     return out

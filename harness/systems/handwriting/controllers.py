@@ -27,10 +27,10 @@ class HandwritingGains:
     k: float = 15.0                 #: K = k I2 [N/m]
     c: float = 0.02                 #: C1 = c I4 [N m s/rad]
     lambda_d: float = 0.5           #: desired pressing force [N]
-    x_d: tuple[float, float] = (0.03, 0.1212)   #: target pen position [m] (Table 4)
+    x_d: tuple[float, ...] = (0.03, 0.1212)   #: target pen position [m] (Table 4)
     gamma: float = 500.0            #: Γ = γ I3 (eq 37)
     alpha: float = 50.0             #: α = 1/c (Table 2)
-    theta_hat0: tuple[float, float, float] | None = None   #: Θ̂(0); None: the nominal Θ
+    theta_hat0: tuple[float, ...] | None = None   #: Θ̂(0); None: the nominal Θ
 
 
 _UNITS = {**{n: "rad" for n in Q}, **{n: "rad/s" for n in QD}, **{n: "N.m" for n in U}, "x": "m", "y": "m"}
@@ -84,8 +84,8 @@ class AdaptiveController(Eq5Controller):
         super().reset()
         th0 = self.gains.theta_hat0
         self.theta_hat = np.array(self.model.theta if th0 is None else th0, dtype=float)
-        self._rate = None
-        self._rate_y = None
+        self._rate: np.ndarray | None = None
+        self._rate_y: np.ndarray | None = None
 
     def _rate_of(self, y: np.ndarray) -> np.ndarray:
         g = self.gains
@@ -104,7 +104,8 @@ class AdaptiveController(Eq5Controller):
     def observe(self, t: float, y: np.ndarray, h: float) -> None:
         super().observe(t, y, h)
         new = self._rate_of(y)
-        self.theta_hat = self.theta_hat + 0.5 * h * (self._rate + new)
+        rate = new if self._rate is None else self._rate
+        self.theta_hat = self.theta_hat + 0.5 * h * (rate + new)
         self._rate = new
         self._rate_y = np.array(y)
 

@@ -7,7 +7,7 @@ CasADi symbols (see :mod:`harness.ctlfmu`).
 from __future__ import annotations
 
 from ...ctlfmu import ControllerFMU, Parameter, Signal
-from .controllers import QD, U, AdaptiveController, Eq5Controller, HandwritingGains, Q
+from .controllers import QD, AdaptiveController, Eq5Controller, HandwritingGains, Q, U
 from .kinematics import ArmModel, adaptive_rate_scalar, eq5_scalar
 
 _D = ArmModel()

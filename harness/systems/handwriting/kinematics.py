@@ -11,7 +11,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
 __all__ = ["ArmModel", "eq5_scalar", "adaptive_rate_scalar"]
 
 
@@ -19,8 +18,8 @@ __all__ = ["ArmModel", "eq5_scalar", "adaptive_rate_scalar"]
 class ArmModel:
     """Nominal lengths (m), masses (kg) and gravity (m/s²) of the 4-joint arm (Table 1)."""
 
-    l: tuple[float, float, float, float] = (0.050, 0.080, 0.050, 0.030)
-    m: tuple[float, float, float, float] = (40.15e-3, 64.24e-3, 40.15e-3, 24.09e-3)
+    l: tuple[float, ...] = (0.050, 0.080, 0.050, 0.030)
+    m: tuple[float, ...] = (40.15e-3, 64.24e-3, 40.15e-3, 24.09e-3)
     g0: float = 9.81
 
     @property

@@ -8,14 +8,15 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from ...checks import thresholds_for
 from ...linearize import critical_step, linearize, spectral_radius
 from ...pages import save_figure
-from ...scenario import load_scenario
+from ...scenario import ScenarioBase, load_scenario
 from ...study import Run, Runner
-from ...checks import thresholds_for
 from .checks import joints, lyapunov
 from .kinematics import ArmModel
 from .scenario import Scenario
@@ -47,18 +48,28 @@ def _save_csv(run: Run, path: Path) -> None:
     run.result.to_dataframe().to_csv(path, index=False)
 
 
+def _hw(s: ScenarioBase) -> Scenario:
+    """A run's scenario, which here is always the handwriting robot's."""
+    assert isinstance(s, Scenario), type(s)
+    return s
+
+
+def _load(path: Path) -> Scenario:
+    return _hw(load_scenario(path))
+
+
 def _label(s: Scenario) -> str:
     return s.name[s.name.find("[") + 1:-1] if "[" in s.name else s.name
 
 
-def k_sweep(runner: Runner, scenario: Scenario, out: Path) -> dict:
+def k_sweep(runner: Runner, scenario: Scenario, out: Path) -> tuple[dict, list[Run]]:
     """Figs 5-7 (x, y, λ for each k), Fig 8 (norms) and the pen's path."""
     plt = _plt()
     runs = runner.run_all(scenario)
     rows = []
     fig, axes = plt.subplots(3, 1, figsize=(7, 9), sharex=True)
     for run in runs:
-        r, s = run.result, run.scenario
+        r, s = run.result, _hw(run.scenario)
         _save_csv(run, out / "data" / f"{s.name}.csv")
         xd, yd = s.target()
         for ax, key in zip(axes, ("x", "y", "lambda")):
@@ -72,9 +83,9 @@ def k_sweep(runner: Runner, scenario: Scenario, out: Path) -> dict:
     for ax, key, title in zip(axes, ("x", "y", "lambda"), ("Fig 5: x [m]", "Fig 6: y [m]", "Fig 7: λ [N]")):
         ax.set_ylabel(title)
         ax.grid(True, alpha=0.3)
-    axes[0].axhline(runs[0].scenario.target()[0], color="k", lw=0.5, ls="--")
-    axes[1].axhline(runs[0].scenario.target()[1], color="k", lw=0.5, ls="--")
-    axes[2].axhline(runs[0].scenario.controller.lambda_d, color="k", lw=0.5, ls="--")
+    axes[0].axhline(_hw(runs[0].scenario).target()[0], color="k", lw=0.5, ls="--")
+    axes[1].axhline(_hw(runs[0].scenario).target()[1], color="k", lw=0.5, ls="--")
+    axes[2].axhline(_hw(runs[0].scenario).controller.lambda_d, color="k", lw=0.5, ls="--")
     axes[2].set_ylim(-0.5, 1.5)
     axes[0].legend(fontsize=8)
     axes[-1].set_xlabel("t [s]")
@@ -86,17 +97,17 @@ def k_sweep(runner: Runner, scenario: Scenario, out: Path) -> dict:
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
     for run, row in zip(runs, rows):
         q, _ = joints(run.result)
-        nq, ndq = nullspace_norms(q, run.scenario.arm_model())
-        a1.plot(run.result.t, nq, label=f"‖q‖² {_label(run.scenario)}")
-        a1.plot(run.result.t, ndq, ls="--", label=f"‖Δq‖² {_label(run.scenario)}")
+        nq, ndq = nullspace_norms(q, _hw(run.scenario).arm_model())
+        a1.plot(run.result.t, nq, label=f"‖q‖² {_label(_hw(run.scenario))}")
+        a1.plot(run.result.t, ndq, ls="--", label=f"‖Δq‖² {_label(_hw(run.scenario))}")
         row["norm_q2_range"] = float(np.ptp(nq))
         row["norm_dq2_range"] = float(np.ptp(ndq))
-        a2.plot(run.result["x"], run.result["y"], label=_label(run.scenario))
+        a2.plot(run.result["x"], run.result["y"], label=_label(_hw(run.scenario)))
     a1.set_xlabel("t [s]")
     a1.set_title("Fig 8: ‖q‖² and ‖Δq‖², Δq = (I − J⁺J) q")
     a1.legend(fontsize=6, ncol=2)
     a1.grid(True, alpha=0.3)
-    xd, yd = runs[0].scenario.target()
+    xd, yd = _hw(runs[0].scenario).target()
     a2.plot([runs[0].result["x"][0]], [runs[0].result["y"][0]], "ko", label="start")
     a2.plot([xd], [yd], "k*", ms=10, label="x_d")
     a2.set_xlabel("x [m]")
@@ -111,15 +122,15 @@ def k_sweep(runner: Runner, scenario: Scenario, out: Path) -> dict:
     return {"runs": rows}, runs
 
 
-def adaptive(runner: Runner, scenario: Scenario, out: Path) -> dict:
+def adaptive(runner: Runner, scenario: Scenario, out: Path) -> tuple[dict, list[Run]]:
     """Section 5 from Θ̂(0) = 0 and 0.8 Θ: x, y, λ and Θ̂(t)."""
     plt = _plt()
     runs = runner.run_all(scenario)
     rows = []
     fig, axes = plt.subplots(2, 2, figsize=(11, 7))
-    theta = runs[0].scenario.arm_model().theta
+    theta = _hw(runs[0].scenario).arm_model().theta
     for run in runs:
-        r, s = run.result, run.scenario
+        r, s = run.result, _hw(run.scenario)
         _save_csv(run, out / "data" / f"{s.name}.csv")
         xd, yd = s.target()
         lab = _label(s)
@@ -137,7 +148,7 @@ def adaptive(runner: Runner, scenario: Scenario, out: Path) -> dict:
     axes[0, 0].set_title("position error [m]")
     axes[0, 1].set_title("λ [N]")
     axes[0, 1].set_ylim(-0.5, 1.5)
-    axes[0, 1].axhline(runs[0].scenario.controller.lambda_d, color="k", lw=0.5, ls="--")
+    axes[0, 1].axhline(_hw(runs[0].scenario).controller.lambda_d, color="k", lw=0.5, ls="--")
     axes[1, 0].set_title("Θ̂1/Θ1, Θ̂2/Θ2 (eq 37)")
     axes[1, 1].set_title("Θ̂3/Θ3 (eq 37)")
     for ax in axes.ravel():
@@ -162,7 +173,7 @@ def step_study(runner: Runner, base: Scenario, out: Path, horizon: float = 1.0) 
     tr = ref.simulate_eq5(t_ref, k=gains.k, c=gains.c, lambda_d=gains.lambda_d, x_d=gains.x_d,
                           q0=np.asarray(s0.q0), qd0=np.asarray(s0.qd0))
     sig = tr.signals(u_of=lambda t, q, qd: ref.eq5_torque(q, qd, gains.k, gains.c, gains.lambda_d, gains.x_d))
-    rows = []
+    rows: list[dict[str, Any]] = []
     for h_ms in STEPS_MS:
         h = h_ms * 1e-3
         every = max(1, int(round(1e-3 / h)))
@@ -173,7 +184,8 @@ def step_study(runner: Runner, base: Scenario, out: Path, horizon: float = 1.0) 
             lyap = lyapunov(r, s, thresholds_for(s))
             row.update({"E_rise_rel": lyap.metric, "sampling_work_J": lyap.details.get("sampling_work_end"),
                         "dissipation_J": lyap.details.get("dissipation_end"),
-                        "S_over_D_end": lyap.details.get("S_over_D_end"), "S_over_D_max": lyap.details.get("S_over_D_max")})
+                        "S_over_D_end": lyap.details.get("S_over_D_end"),
+                        "S_over_D_max": lyap.details.get("S_over_D_max")})
         on_grid = np.allclose(np.round(r.t, 9) * 1e3, np.round(np.round(r.t, 9) * 1e3))   # samples on the 1 ms grid
         if r.ok and on_grid:
             idx = np.searchsorted(t_ref, np.round(r.t, 9))
@@ -194,7 +206,8 @@ def step_study(runner: Runner, base: Scenario, out: Path, horizon: float = 1.0) 
     rho = {f"{h_ms:g}": spectral_radius(lin.sampled(h_ms * 1e-3)) for h_ms in STEPS_MS}
 
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
-    split = [r for r in rows if isinstance(r.get("S_over_D_max"), float) and np.isfinite(r["S_over_D_max"])]   # "inf" is text
+    split = [r for r in rows                                             # "inf" is text
+             if isinstance(r.get("S_over_D_max"), float) and np.isfinite(r["S_over_D_max"])]
     ax2.loglog([r["h_ms"] for r in split], [r["S_over_D_max"] for r in split], "o-",
                label="max S(t)/D(t): sampling work / dissipation")
     ax2.axhline(1.0, color="k", lw=0.8, ls=":", label="S = D: E no longer falls")
@@ -217,7 +230,8 @@ def step_study(runner: Runner, base: Scenario, out: Path, horizon: float = 1.0) 
     save_figure(fig, out / "communication_step_study.svg")
     plt.close(fig)
     return {"horizon_s": horizon, "rows": rows, "critical_step_ms": h_crit * 1e3,
-            "spectral_radius": rho, "poles": [[float(p.real), float(p.imag)] for p in sorted(poles, key=lambda p: p.real)]}
+            "spectral_radius": rho,
+            "poles": [[float(p.real), float(p.imag)] for p in sorted(poles, key=lambda p: p.real)]}
 
 
 #: the tables ``reproduce`` writes beside its figures
@@ -227,7 +241,8 @@ FIGURES = (
     ("fig5-7_x_y_lambda.svg", "Figs 5-7: x(t), y(t) and λ(t) under eq (5) for k = 5, 10, 15, 20, 30 N/m, c = 0.02"),
     ("fig8_norms_and_pen_path.svg", "Fig 8: ‖q‖² and ‖Δq‖² with Δq = (I − J⁺J) q, and the pen's path on the paper"),
     ("section5_adaptive.svg", "Section 5: adaptive gravity compensation (eqs 36-37) from Θ̂(0) = 0 and 0.8 Θ"),
-    ("communication_step_study.svg", "Error of the co-simulation against the continuous-time reference vs the communication step"),
+    ("communication_step_study.svg",
+     "Error of the co-simulation against the continuous-time reference vs the communication step"),
 )
 
 
@@ -246,14 +261,14 @@ def reproduce(fmu_dir: Path, out_dir: Path, scenarios_dir: Path = Path("scenario
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = {}
-    ks = load_scenario(scenarios_dir / "handwriting_k_sweep.toml")
-    ad = load_scenario(scenarios_dir / "handwriting_adaptive.toml")
+    ks = _load(scenarios_dir / "handwriting_k_sweep.toml")
+    ad = _load(scenarios_dir / "handwriting_adaptive.toml")
     total = len(ks.expand()) + len(ad.expand()) + len(STEPS_MS) + 1          # + the step study's final run
     progress = Progress(total, stream=stream, label="paper", verdicts=False)
     with Runner(fmu_dir, on_run=lambda s, r: progress.update(r.ok)) as runner:
         summary["k_sweep"], sweep_runs = k_sweep(runner, ks, out_dir)
         summary["adaptive"], adaptive_runs = adaptive(runner, ad, out_dir)
-        summary["step_study"] = step_study(runner, load_scenario(scenarios_dir / "handwriting_eq5.toml"), out_dir)
+        summary["step_study"] = step_study(runner, _load(scenarios_dir / "handwriting_eq5.toml"), out_dir)
     pd.DataFrame(summary["k_sweep"]["runs"]).to_csv(out_dir / "k_sweep_summary.csv", index=False)
     pd.DataFrame(summary["adaptive"]["runs"]).to_csv(out_dir / "adaptive_summary.csv", index=False)
     pd.DataFrame(summary["step_study"]["rows"]).to_csv(out_dir / "communication_step_study.csv", index=False)

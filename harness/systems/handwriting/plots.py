@@ -8,7 +8,6 @@ import numpy as np
 from ...report import finish_grid, pyplot
 from .checks import energy
 
-
 __all__ = ["plots", "notes"]
 
 

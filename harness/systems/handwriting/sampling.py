@@ -31,7 +31,6 @@ import numpy as np
 from ...montecarlo import draw_step, ray_boundary
 from .scenario import Scenario
 
-
 __all__ = ["project_to_constraint", "reference_state", "set_energies", "set_measures", "SETS", "sample",
            "scenario_of", "batchable"]
 
@@ -40,7 +39,9 @@ def _plant(spec, rng):
     from ...reference.handwriting import ArmParameters
 
     P = ArmParameters()
-    m = np.array(P.m) * (1 + rng.uniform(-spec.plant_mass_rel, spec.plant_mass_rel, 4)) if spec.plant_mass_rel else np.array(P.m)
+    m = np.array(P.m)
+    if spec.plant_mass_rel:
+        m = m * (1 + rng.uniform(-spec.plant_mass_rel, spec.plant_mass_rel, 4))
     l = np.array(P.l)
     if spec.plant_length_rel:
         l[1:] *= 1 + rng.uniform(-spec.plant_length_rel, spec.plant_length_rel, 3)

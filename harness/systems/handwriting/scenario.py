@@ -74,7 +74,7 @@ class Scenario(ScenarioBase):
     qd0: Vec4 = (0.0, 0.0, 0.0, 0.0)
 
     # -- derived ------------------------------------------------------------------------
-    def target(self) -> tuple[float, float]:
+    def target(self) -> tuple[float, ...]:
         cs = self.controller
         if cs.x_d is not None:
             return tuple(cs.x_d)
