@@ -140,6 +140,10 @@ def main(argv: list[str]) -> int:
     found = interpreters()
     for (major, minor), python in found.items():     # tox.ini names them by these variables
         env[f"BENCH_PY{major}{minor}"] = python
+    # tox's packaging environments look interpreters up by version (cpython313) on PATH, where
+    # pyenv's shims answer only with PYENV_VERSION set: their own folders, after everything else
+    extra = [str(Path(p).parent) for p in found.values() if "/shims/" not in p]
+    env["PATH"] = os.pathsep.join([env.get("PATH", ""), *dict.fromkeys(extra)])
     envs = os.environ.get("BENCH_TOX_ENVS", TOX_ENVS)
     missing = [f"{a}.{b}" for a, b in SUPPORTED if f"py{a}{b}" in envs and (a, b) not in found]
     if missing:
