@@ -66,8 +66,9 @@ def newest() -> tuple[tuple[int, int], str]:
     found = interpreters()
     if not found:
         names = " or ".join(f"python{a}.{b}" for a, b in SUPPORTED)
-        sys.exit(f"error: no supported Python found: the bench needs {names} "
-                 f"(looked at {sys.executable}, PATH and pyenv's versions)")
+        print(f"error: no supported Python found: the bench needs {names} "
+              f"(looked at {sys.executable}, PATH and pyenv's versions)", file=sys.stderr)
+        sys.exit(2)
     v = max(found)
     return v, found[v]
 
