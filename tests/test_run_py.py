@@ -22,7 +22,8 @@ def _fake(folder: Path, version: str, works: bool = True) -> Path:
     major, minor = version.split(".")[:2]
     exe = folder / "versions" / version / "bin" / f"python{major}.{minor}"
     exe.parent.mkdir(parents=True)
-    exe.write_text(f"#!/bin/sh\necho {major} {minor}\n" if works else "#!/bin/sh\necho 'pyenv: no version' >&2\nexit 127\n")
+    body = f"echo {major} {minor}\n" if works else "echo 'pyenv: no version' >&2\nexit 127\n"
+    exe.write_text("#!/bin/sh\n" + body)
     exe.chmod(0o755)
     return exe
 
