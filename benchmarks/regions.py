@@ -21,7 +21,7 @@ sys.path.insert(0, str(ROOT))
 
 from harness.region import load_region, run_region  # noqa: E402
 
-KEEP = ("region.json", "region.csv", "region_delta.png", "region_r.png")   # the HTML page stays in build/region
+KEEP = ("region.json", "region.csv", "region_delta.svg", "region_r.svg")   # the HTML page stays in build/region
 
 
 def _row(s: dict, param: str, e: dict) -> str:
