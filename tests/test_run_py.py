@@ -32,9 +32,10 @@ def test_the_newest_supported_interpreter_is_chosen(tmp_path, monkeypatch):
     run = _run_py()
     _fake(tmp_path, "3.12.1")
     newest = _fake(tmp_path, "3.13.0")
-    _fake(tmp_path, "3.14.0")                   # not supported: ignored
+    unsupported = _fake(tmp_path, "3.14.0")     # not supported: ignored
     monkeypatch.setenv("PYENV_ROOT", str(tmp_path))
     monkeypatch.setenv("PATH", "/nonexistent")
+    monkeypatch.setattr(run.sys, "executable", str(unsupported))    # not the Python running the tests
     found = run.interpreters()
     assert found[(3, 13)] == str(newest.resolve()) and (3, 14) not in found
     assert run.newest() == ((3, 13), str(newest.resolve()))
