@@ -20,6 +20,7 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    PydanticUserError,
     TypeAdapter,
     ValidationError,
 )
@@ -170,6 +171,13 @@ def validate(tp: Any, data: Any, source: str, rename: dict[str, str] | None = No
         return _adapter(tp).validate_python(data)
     except ValidationError as exc:
         raise schema_error(exc, source, tp, rename, prefix, hidden, extra) from None
+    except PydanticUserError as exc:        # an annotation pydantic cannot resolve or check
+        why = str(exc).splitlines()[0]
+        try:
+            _hints(tp)                          # names the annotation that does not resolve
+        except Exception as hint:               # NameError, TypeError ... raised by the user's annotations
+            why = f"{type(hint).__name__}: {hint}"
+        raise ScenarioError(f"{source}: the schema {getattr(tp, '__name__', tp)} cannot be built: {why}") from None
 
 
 def check(tp: Any, value: Any, source: str, key: str) -> Any:

@@ -63,6 +63,37 @@ def test_system_paths_and_their_errors(tmp_path):
         parse_scenario({"name": "x", "system": str(EXAMPLE), "model": "HandwritingRobot"}, str(tmp_path / "s.toml"))
 
 
+def test_a_system_record_and_its_scenario_schema_are_checked_on_load(tmp_path):
+    """The System record is validated (a threshold that is not a number, named by its key) and the
+    scenario class's schema is built when the system loads (an annotation that names nothing)."""
+    head = textwrap.dedent("""
+        from __future__ import annotations
+        from dataclasses import dataclass
+        from typing import ClassVar
+        from harness.scenario import ScenarioBase
+        from harness.system import System
+
+        @dataclass(frozen=True)
+        class S(ScenarioBase):
+            system: ClassVar[str] = "tiny"
+            model: str = "Tiny"
+        """)
+    (tmp_path / "bad_threshold.py").write_text(head + textwrap.dedent("""
+        SYSTEM = System(name="tiny", model="Tiny", scenario=S, checks=lambda *a: [], check_names=lambda s: (),
+                        thresholds={"m1.x_err": "tiny"})
+        """))
+    with pytest.raises(ScenarioError, match=r"bad_threshold.py: thresholds.m1.x_err: must be a valid number, "
+                                            r"got 'tiny'$"):
+        systems.load_path(tmp_path / "bad_threshold.py")
+    (tmp_path / "bad_schema.py").write_text(
+        head.replace('"tiny"', '"tiny2"')
+        .replace('model: str = "Tiny"', 'model: str = "Tiny"\n    gain: NoSuchType = 1.0')
+        + 'SYSTEM = System(name="tiny2", model="Tiny2", scenario=S, checks=lambda *a: [], check_names=lambda s: ())\n')
+    with pytest.raises(ScenarioError, match=r"bad_schema.py: the scenario class S: the schema S cannot be built: "
+                                            r"NameError: name 'NoSuchType' is not defined$"):
+        systems.load_path(tmp_path / "bad_schema.py")
+
+
 def test_unknown_model_names_the_known_ones():
     with pytest.raises(ScenarioError, match="unknown model 'FingerObjekt'.*closest: FingerObject"):
         parse_scenario({"name": "x", "model": "FingerObjekt"}, "s.toml")
