@@ -34,3 +34,30 @@ def dask_cluster(tmp_path_factory):
 
     with cluster(tmp_path_factory.mktemp("dask")) as (addr, _):
         yield addr
+
+
+# ---- a pythonfmu FMU loaded into the test process ------------------------------------------
+# Its binary embeds this Python interpreter; its C++ statics are destroyed after the
+# interpreter at exit and can corrupt the heap ("corrupted double-linked list", SIGABRT after
+# every test passed: seen once in a fresh-clone CI run). The command line ends such a process
+# with os._exit after flushing (harness.__main__.cli); the test session does the same, last.
+_EXIT_STATUS: list[int] = []
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _EXIT_STATUS.append(int(exitstatus))
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    from harness.fmu import shares_interpreter
+
+    if shares_interpreter() and _EXIT_STATUS:
+        import logging
+        import os
+        import sys
+
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(_EXIT_STATUS[-1])
