@@ -6,9 +6,9 @@
 
 Both create ``.venv/`` on first use, with the newest supported Python found (3.11 to 3.13:
 this interpreter, ``python3.13`` ... on PATH, pyenv's versions) and the exact versions of
-``constraints.txt``, and reuse it. ``test`` runs tox: the full suite on the oldest and the
-newest supported Python, a build-and-verify smoke test on the one in between, and the lint
-(ruff, mypy). ``BENCH_TOX_ENVS=py311,lint python3 run.py test`` runs only some of them.
+``constraints.txt``, and reuse it. ``test`` runs tox: the lint (ruff, mypy), the full suite
+on the newest supported Python and a build-and-verify smoke test (the main job) on the others.
+``BENCH_TOX_ENVS=py313,lint python3 run.py test`` runs only some of them.
 """
 from __future__ import annotations
 
@@ -23,8 +23,8 @@ PY = VENV / "bin" / "python"
 STAMP = VENV / ".installed"
 #: the Python versions the bench supports (pyproject.toml: requires-python >= 3.11)
 SUPPORTED = ((3, 11), (3, 12), (3, 13))
-#: tox environments of `run.py test`: full suite on the oldest and the newest, smoke in between
-TOX_ENVS = "lint,py311,py313,py312"
+#: tox environments of `run.py test`: the lint, the full suite on the newest, smoke on the others
+TOX_ENVS = "lint,py313,py311,py312"
 
 
 def sh(*cmd: str | os.PathLike) -> None:

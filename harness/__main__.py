@@ -124,9 +124,8 @@ def _cmd_simulate(args) -> int:
 
 def _verdict(rep, reports: str, informational: str = "") -> int:
     """The study's verdict line; ``informational``: why its verdict does not gate the exit status."""
-    fails = sum(not r.passed for r in rep.runs)
     why = f"; informational, does not gate the exit status: {informational}" if informational else ""
-    print(f"{rep.name}: {'PASS' if rep.passed else 'FAIL'} ({len(rep.runs) - fails}/{len(rep.runs)} runs pass{why}); "
+    print(f"{rep.name}: {'PASS' if rep.passed else 'FAIL'} ({rep.verdict_text()}{why}); "
           f"report: {Path(reports) / rep.name / 'index.html'}", file=sys.stderr)
     return 0 if rep.passed else 1
 
@@ -273,9 +272,19 @@ def _cmd_mc(args) -> int:
             log.info("wrote %s", p)
     where = (f"results: {out.folder / 'results.sqlite'} (no report written)" if args.no_report
              else f"report: {out.folder / 'index.html'}")
-    print(f"{spec.name}: {'PASS' if out.passed else 'FAIL'} ({out.n_runs - out.n_failed}/{out.n_runs} runs pass every "
-          f"check; the gate allows a failure fraction of {spec.max_fail_fraction:g}; {out.wall_s:.1f} s); "
-          f"{where}", file=sys.stderr)
+    from .mcreport import verdict_line
+    from .montecarlo import ResultStore, checks_of
+
+    store = ResultStore(out.folder / "results.sqlite")
+    try:
+        text = verdict_line(store.results(), checks_of(spec))
+    finally:
+        store.close()
+    gate = f"the gate allows a failure fraction of {spec.max_fail_fraction:g}" + (
+        f" and an inconclusive fraction of {spec.max_inconclusive_fraction:g}" if spec.max_inconclusive_fraction < 1
+        else "")
+    print(f"{spec.name}: {'PASS' if out.passed else 'FAIL'} ({text}; {gate}; {out.wall_s:.1f} s); {where}",
+          file=sys.stderr)
     return 0 if out.passed else 1
 
 

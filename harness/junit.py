@@ -27,6 +27,7 @@ class Case:
     properties: dict[str, str] = field(default_factory=dict)
     failure: str | None = None           #: the failure message; None: the case passed
     failure_type: str = "VerificationFailure"
+    skipped: str | None = None           #: why the case could not decide (an inconclusive check)
 
 
 @dataclass(frozen=True)
@@ -42,14 +43,19 @@ class Suite:
     def failures(self) -> int:
         return sum(c.failure is not None for c in self.cases)
 
+    @property
+    def skipped(self) -> int:
+        return sum(c.skipped is not None and c.failure is None for c in self.cases)
+
 
 def write_junit(path: Path, name: str, suites: list[Suite]) -> None:
     """Write ``suites`` as one ``<testsuites>`` document at ``path``."""
     root = ET.Element("testsuites", name=_text(name), tests=str(sum(len(s.cases) for s in suites)),
-                      failures=str(sum(s.failures for s in suites)), errors="0")
+                      failures=str(sum(s.failures for s in suites)), errors="0",
+                      skipped=str(sum(s.skipped for s in suites)))
     for s in suites:
         el = ET.SubElement(root, "testsuite", name=_text(s.name), tests=str(len(s.cases)), failures=str(s.failures),
-                           errors="0", skipped="0", time=f"{s.time:.3f}")
+                           errors="0", skipped=str(s.skipped), time=f"{s.time:.3f}")
         if s.properties:
             props = ET.SubElement(el, "properties")
             for k, v in s.properties.items():
@@ -63,5 +69,7 @@ def write_junit(path: Path, name: str, suites: list[Suite]) -> None:
             if c.failure is not None:
                 f = ET.SubElement(tc, "failure", message=_text(c.failure)[:500], type=c.failure_type)
                 f.text = _text(c.failure)
+            elif c.skipped is not None:
+                ET.SubElement(tc, "skipped", message=_text(c.skipped)[:500]).text = _text(c.skipped)
     ET.indent(root)
     Path(path).write_bytes(ET.tostring(root, encoding="UTF-8", xml_declaration=True))

@@ -34,6 +34,7 @@ class Linearization:
     x: np.ndarray         #: operating point (states)
     u: np.ndarray         #: operating point (inputs)
     state_names: tuple[str, ...]
+    f: np.ndarray | None = None   #: the states' derivatives at (x, u): zero at an equilibrium
 
     @property
     def A_cl(self) -> np.ndarray:
@@ -93,6 +94,7 @@ def linearize(fmu: FMU, controller: Controller, x: np.ndarray, start_values: dic
         controller.reset()
         u = np.asarray(controller(0.0, y), dtype=float)
         inst.set(u_vr, u)
+        f = inst.derivatives(len(all_names))[pick]
         n, m = len(x_vr), len(u_vr)
         A = np.column_stack([inst.directional_derivative(der_vr, [x_vr[j]], [1.0]) for j in range(n)])
         B = np.column_stack([inst.directional_derivative(der_vr, [u_vr[j]], [1.0]) for j in range(m)])
@@ -101,7 +103,7 @@ def linearize(fmu: FMU, controller: Controller, x: np.ndarray, start_values: dic
         if own:
             inst.free()
     return Linearization(A=A, B=B, C=C, K=controller_gain(controller, y, eps), x=np.asarray(x, float), u=u,
-                         state_names=names)
+                         state_names=names, f=np.asarray(f, dtype=float))
 
 
 def controller_gain(controller: Controller, y: np.ndarray, eps: float = 1e-7) -> np.ndarray:
@@ -198,6 +200,7 @@ def _probe_all(probe, controller, x, eps, state_names) -> Linearization:
     controller.reset()
     u0 = np.asarray(controller(0.0, y0), dtype=float)
     n, m = len(x), len(u0)
+    f0 = probe(x, u0)[0]
     A, C, B = np.empty((n, n)), np.empty((len(y0), n)), np.empty((n, m))
     for j in range(n):
         d = np.zeros(n)
@@ -210,4 +213,4 @@ def _probe_all(probe, controller, x, eps, state_names) -> Linearization:
         d[j] = eps
         B[:, j] = (probe(x, u0 + d)[0] - probe(x, u0 - d)[0]) / (2 * eps)
     return Linearization(A=A, B=B, C=C, K=controller_gain(controller, y0), x=x, u=u0,
-                         state_names=tuple(state_names))
+                         state_names=tuple(state_names), f=f0)

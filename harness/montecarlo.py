@@ -31,7 +31,7 @@ import sqlite3
 import threading
 import time
 import tomllib
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Annotated, Any, Callable
 
@@ -90,6 +90,7 @@ class MonteCarloSpec:
     timeout_s: float = 300.0         #: wall-clock limit of one run
     batch_size: int = 1              #: runs simulated in lockstep per task, where the system allows (harness.batch)
     max_fail_fraction: float = 0.0   #: the study fails when more runs than this fail
+    max_inconclusive_fraction: float = 1.0   #: ... or when more runs than this are inconclusive
     box: "Box | None" = None         #: run the FMUs in a boxed sandbox (harness.sandbox.Box), [execution] isolate
     description: str = ""
     source: str = ""
@@ -147,6 +148,7 @@ class _Execution(_Table):
 
 class _Gate(_Table):
     max_fail_fraction: Annotated[float, Field(strict=True, ge=0, le=1)] | None = None
+    max_inconclusive_fraction: Annotated[float, Field(strict=True, ge=0, le=1)] | None = None
 
 
 class StudyFile(_Table):
@@ -157,6 +159,8 @@ class StudyFile(_Table):
     scenario: str | dict[str, Any]
     runs: NonNegInt | None = None
     seed: NonNegInt | None = None
+    #: the base scenario's max_horizon [s]: how long a run that has not settled is continued
+    max_horizon: Positive | None = None
     description: str = ""
     sampling: _Sampling = _Sampling()
     perturb: _Perturb = _Perturb()
@@ -179,6 +183,11 @@ def load_study(path: str | os.PathLike[str]) -> MonteCarloSpec:
     if base.sweep:
         raise ScenarioError(f"{path}: the base scenario {base.source or base.name} has a [sweep]; "
                             "a Monte-Carlo study needs a single run to perturb")
+    if f.max_horizon is not None:
+        if f.max_horizon < base.horizon:
+            raise ScenarioError(f"{path}: max_horizon {f.max_horizon} is shorter than the scenario's horizon "
+                                f"{base.horizon}")
+        base = replace(base, max_horizon=f.max_horizon)
     kw: dict = {"name": f.name, "base": base, "source": str(path), "description": f.description,
                 **f.model_dump(include={"runs", "seed"}, exclude_none=True)}
     for table in (f.sampling, f.perturb, f.execution, f.gate):
@@ -281,22 +290,23 @@ def run_chunk(runner: Runner, spec: MonteCarloSpec, rows: list[dict], overrides:
 
 
 def _result_row(runner: Runner, s: ScenarioBase, row: dict, r: RunResult, overrides: dict | None) -> dict:
-    from .checks import run_checks, thresholds_for
+    from .checks import outcome, thresholds_for
 
-    th = thresholds_for(s, overrides)
-    checks = run_checks(r, s, th, runner.linearize)
+    r, checks = runner.run_checked(s, thresholds_for(s, overrides), r)
     out = {"run_id": row["run_id"], "status": r.status, "reason": r.reason, "wall_s": r.wall_time,
            "t_end": float(r.t[-1]) if len(r.t) else 0.0, "pid": os.getpid(), "rss_kb": _rss_kb(),
            "open_fds": _open_fds(), "instantiations": runner.instantiations}
     for c in checks:
         out[f"{c.name}.pass"] = bool(c.passed)
+        out[f"{c.name}.outcome"] = c.verdict
         out[f"{c.name}.metric"] = float(c.metric) if math.isfinite(c.metric) else None
         out[f"{c.name}.message"] = c.message
     for c in checks:          # every scalar detail (m1.x_err, posture.theta_err, ...) as its own column
         for key, v in c.details.items():
             if isinstance(v, (int, float)) and not isinstance(v, bool):
                 out[f"{c.name}.{key}"] = float(v) if math.isfinite(v) else None
-    out["passed"] = all(c.passed for c in checks)
+    out["outcome"] = outcome(checks)
+    out["passed"] = out["outcome"] == "pass"
     return out
 
 
@@ -323,9 +333,10 @@ def _open_fds() -> int | None:
 def _failed_row(spec: MonteCarloSpec, run_id: int, reason: str) -> dict:
     """The result row of a run that has no result: every check of the study failed with ``reason``."""
     out = {"run_id": run_id, "status": "failed", "reason": reason, "wall_s": None, "t_end": None,
-           "passed": False}
+           "outcome": "fail", "passed": False}
     for c in checks_of(spec):
         out[f"{c}.pass"] = False
+        out[f"{c}.outcome"] = "fail"
         out[f"{c}.message"] = reason
     return out
 
@@ -528,9 +539,25 @@ class ResultStore:
         """The results table (a DataFrame, a row per finished run)."""
         return self._frame("results")
 
+    def _has_outcome(self) -> bool:
+        return any(r[1] == "outcome" for r in self.db.execute("PRAGMA table_info(results)"))
+
     def counts(self) -> tuple[int, int]:
+        """(runs stored, runs that fail); a store written before runs had three outcomes counts
+        every run that did not pass as failed."""
+        if self._has_outcome():
+            n, f = self.db.execute("SELECT COUNT(*), COALESCE(SUM(COALESCE(outcome, "
+                                   "CASE WHEN passed THEN 'pass' ELSE 'fail' END) = 'fail'), 0) FROM results"
+                                   ).fetchone()
+            return int(n), int(f)
         n, p = self.db.execute("SELECT COUNT(*), COALESCE(SUM(passed), 0) FROM results").fetchone()
         return int(n), int(n - p)
+
+    def n_inconclusive(self) -> int:
+        """Runs stored whose outcome is inconclusive (no check failed, one could not decide)."""
+        if not self._has_outcome():
+            return 0
+        return int(self.db.execute("SELECT COUNT(*) FROM results WHERE outcome = 'inconclusive'").fetchone()[0])
 
     def close(self) -> None:
         self.db.close()
@@ -761,16 +788,28 @@ class StudyOutcome:
     spec: MonteCarloSpec
     folder: Path
     n_runs: int
-    n_failed: int
+    n_failed: int                 #: runs with a failing check
     wall_s: float
+    n_inconclusive: int = 0       #: runs with no failing check and one that could not decide
+
+    @property
+    def n_passed(self) -> int:
+        return self.n_runs - self.n_failed - self.n_inconclusive
 
     @property
     def fail_fraction(self) -> float:
         return self.n_failed / self.n_runs if self.n_runs else 0.0
 
     @property
+    def inconclusive_fraction(self) -> float:
+        return self.n_inconclusive / self.n_runs if self.n_runs else 0.0
+
+    @property
     def passed(self) -> bool:
-        return self.fail_fraction <= self.spec.max_fail_fraction
+        """The gate: decided by fails (``max_fail_fraction``), and by inconclusive runs only
+        as far as the study says (``max_inconclusive_fraction``, default 1: not at all)."""
+        return (self.fail_fraction <= self.spec.max_fail_fraction
+                and self.inconclusive_fraction <= self.spec.max_inconclusive_fraction)
 
 
 def run_study(spec: MonteCarloSpec, fmu_dir: Path, reports_dir: Path, *, workers: int | None = None,
@@ -832,15 +871,16 @@ def _run_locked(spec: MonteCarloSpec, folder: Path, fmu_dir: Path, workers: int 
         finally:
             writer.flush()
         n, nf = store.counts()
+        ni = store.n_inconclusive()
     finally:
         store.close()
-    return StudyOutcome(spec, folder, n, nf, time.monotonic() - t0)
+    return StudyOutcome(spec, folder, n, nf, time.monotonic() - t0, ni)
 
 
 def replay(folder: Path, run_id: int, fmu_dir: Path, spec: MonteCarloSpec
            ) -> tuple[ScenarioBase, RunResult, list[CheckResult]]:
     """Re-run one sample of a finished study in this process, with its full trajectory."""
-    from .checks import run_checks, thresholds_for
+    from .checks import thresholds_for
     from .study import Runner
 
     store = ResultStore(Path(folder) / "results.sqlite")
@@ -852,6 +892,5 @@ def replay(folder: Path, run_id: int, fmu_dir: Path, spec: MonteCarloSpec
     row = sel.iloc[0].to_dict() if len(sel) else sample(spec, run_id)
     s = scenario_of(spec, row)
     with Runner(fmu_dir) as runner:
-        r = runner.run(s)
-        checks = run_checks(r, s, thresholds_for(s), runner.linearize)
+        r, checks = runner.run_checked(s, thresholds_for(s))
     return s, r, checks

@@ -31,7 +31,7 @@ import pandas as pd
 from pydantic import AfterValidator, BaseModel, Field
 
 from .errors import ScenarioError
-from .mcreport import clopper_pearson_upper
+from .mcreport import clopper_pearson_upper, outcomes
 from .montecarlo import MonteCarloSpec, ResultStore, load_study, run_study
 from .pages import render, save_figure
 from .schema import FORBID, NonNegInterval, PosInt, validate
@@ -183,7 +183,7 @@ def _count(rspec: RegionSpec, folder: Path) -> tuple[int, int, dict]:
     if res.empty:
         return 0, 0, {}
     gated = rspec.checks or tuple(c[:-5] for c in res.columns if c.endswith(".pass"))
-    failed = {c: ~res[f"{c}.pass"].fillna(False).astype(bool)
+    failed = {c: outcomes(res, f"{c}.") == "fail"          # decided by fails: inconclusive runs do not count
               for c in dict.fromkeys(("run",) + tuple(gated)) if f"{c}.pass" in res}
     any_failed = pd.concat(list(failed.values()), axis=1).any(axis=1) if failed else pd.Series(False, index=res.index)
     return len(res), int(any_failed.sum()), {c: int(f.sum()) for c, f in failed.items()}

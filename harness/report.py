@@ -16,7 +16,7 @@ from typing import Any
 
 import pandas as pd
 
-from .checks import CheckResult, _num
+from .checks import OUTCOMES, CheckResult, _num, outcome
 from .cosim import RunResult
 from .junit import Case, Suite, write_junit
 from .pages import render, save_figure
@@ -33,8 +33,18 @@ class RunRecord:
     checks: tuple[CheckResult, ...]
 
     @property
+    def outcome(self) -> str:
+        """``"pass"``, ``"fail"`` (a check fails) or ``"inconclusive"`` (none fails, one cannot decide)."""
+        return outcome(self.checks)
+
+    @property
     def passed(self) -> bool:
-        return all(c.passed for c in self.checks)
+        """Every check passed."""
+        return self.outcome == "pass"
+
+    @property
+    def fails(self) -> bool:
+        return self.outcome == "fail"
 
 
 @dataclass
@@ -54,7 +64,22 @@ class StudyReport:
 
     @property
     def passed(self) -> bool:
-        return all(r.passed for r in self.runs)
+        """The study's verdict, decided by fails: no run has a failing check (inconclusive runs
+        are counted and reported, not failed)."""
+        return not any(r.fails for r in self.runs)
+
+    def counts(self) -> dict[str, int]:
+        """Runs by outcome: ``{"pass": …, "fail": …, "inconclusive": …}``."""
+        out = dict.fromkeys(OUTCOMES, 0)
+        for r in self.runs:
+            out[r.outcome] += 1
+        return out
+
+    def verdict_text(self) -> str:
+        """e.g. ``"38 pass, 2 fail: contact 2; 0 inconclusive"``: counts, and the failing
+        (and inconclusive) checks with how many runs each."""
+        return verdict_counts(self.counts(), [[c.name for c in r.checks if c.fails] for r in self.runs],
+                              [[c.name for c in r.checks if c.inconclusive] for r in self.runs])
 
     def to_dataframe(self) -> pd.DataFrame:
         import pandas as pd
@@ -62,9 +87,25 @@ class StudyReport:
         rows = []
         for r in self.runs:
             for c in r.checks:
-                rows.append({"run": r.scenario.name, "check": c.name, "verdict": c.verdict, "metric": c.metric,
-                             "threshold": c.threshold, "where": c.where, "message": c.message})
+                rows.append({"run": r.scenario.name, "check": c.name, "verdict": c.verdict, "criterion": c.criterion,
+                             "metric": c.metric, "threshold": c.threshold, "where": c.where, "message": c.message})
         return pd.DataFrame(rows)
+
+
+def verdict_counts(counts: dict[str, int], failing: Iterable[Iterable[str]],
+                   inconclusive: Iterable[Iterable[str]] = ()) -> str:
+    """``"38 pass, 2 fail: contact 2; 1 inconclusive: m1 1"`` from the outcome counts and, per
+    run, the names of its failing and its inconclusive checks."""
+    def causes(runs: Iterable[Iterable[str]]) -> str:
+        tally: dict[str, int] = {}
+        for names in runs:
+            for n in names:
+                tally[n] = tally.get(n, 0) + 1
+        return ", ".join(f"{n} {k}" for n, k in sorted(tally.items(), key=lambda kv: (-kv[1], kv[0])))
+
+    fail, inc = causes(failing), causes(inconclusive)
+    return (f"{counts['pass']} pass, {counts['fail']} fail" + (f": {fail}" if fail and counts["fail"] else "")
+            + f"; {counts['inconclusive']} inconclusive" + (f": {inc}" if inc and counts["inconclusive"] else ""))
 
 
 def safe_name(name: str) -> str:
@@ -145,10 +186,12 @@ def _write_report_files(rep: StudyReport, out: Path) -> None:
     # summary.json
     summary = {
         "study": rep.name, "description": rep.description, "passed": rep.passed,
-        "n_runs": len(rep.runs), "n_failed_runs": sum(not r.passed for r in rep.runs),
+        "n_runs": len(rep.runs), "n_failed_runs": rep.counts()["fail"],
+        "n_inconclusive_runs": rep.counts()["inconclusive"], "verdict": rep.verdict_text(),
         "thresholds": {k: _num(v) for k, v in rep.thresholds.items()},
         "runs": [{"name": r.scenario.name, "status": r.result.status, "reason": r.result.reason,
-                  "passed": r.passed, "wall_time_s": r.result.wall_time, "data": links[r.scenario.name],
+                  "passed": r.passed, "outcome": r.outcome, "wall_time_s": r.result.wall_time,
+                  "data": links[r.scenario.name],
                   "checks": [c.to_dict() for c in r.checks]} for r in rep.runs],
         "notes": rep.notes,
     }
@@ -160,11 +203,12 @@ def _write_report_files(rep: StudyReport, out: Path) -> None:
     for r in rep.runs:
         check_names += [c.name for c in r.checks if c.name not in check_names]
     page = render("study.html", rep=rep, check_names=check_names, links=links, figures=figures,
-                  n_pass=sum(r.passed for r in rep.runs),
+                  n_pass=sum(r.passed for r in rep.runs), verdict=rep.verdict_text(),
                   system_notes=[n for sys_, recs in by_system(rep.runs) for n in sys_.notes(recs)],
                   regression=[(r, c) for r in rep.runs for c in r.checks
                               if c.name == "regression" and c.details.get("signals")],
-                  failing=[r for r in rep.runs if not r.passed])
+                  failing=[r for r in rep.runs if r.fails],
+                  inconclusive=[r for r in rep.runs if r.outcome == "inconclusive"])
     (out / "index.html").write_text(page, encoding="utf-8")
 
 
@@ -186,7 +230,8 @@ def junit_suites(rep: StudyReport) -> list[Suite]:
                                                                            "n_outside")},
                                   failure=None if sig["passed"] else sig["message"], failure_type="RegressionFailure"))
             cases.append(Case(cls, c.name, properties={"metric": _float(c.metric), "threshold": _float(c.threshold),
-                                                      "where": _float(c.where)},
-                              failure=None if c.passed else c.message))
+                                                      "where": _float(c.where), "criterion": c.criterion},
+                              failure=c.message if c.fails else None,
+                              skipped=c.message if c.inconclusive else None))
         suites.append(Suite(cls, tuple(cases), time=r.result.wall_time, properties={"status": r.result.status}))
     return suites

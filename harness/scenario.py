@@ -79,6 +79,9 @@ class ScenarioBase:
     #: exchanged, so a direct-feedthrough controller acts one step later)
     master: Master = "sample-and-hold"
     horizon: Positive = 1.0
+    #: a run that has not settled at ``horizon`` is continued up to this time [s] (default
+    #: 10 × horizon; equal to horizon: never continued), see :meth:`harness.study.Runner.run_checked`
+    max_horizon: Positive | None = None
     step: Positive = 1e-3
     tolerance: Positive | None = None
     record_every: PosInt = 10
@@ -204,6 +207,8 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> ScenarioBase:
     n = s.horizon / s.step
     if abs(n - round(n)) > 1e-6 * n:
         raise ScenarioError(f"{source}: horizon {s.horizon} is not a multiple of step {s.step}")
+    if s.max_horizon is not None and s.max_horizon < s.horizon:
+        raise ScenarioError(f"{source}: max_horizon {s.max_horizon} is shorter than the horizon {s.horizon}")
     for run in s.expand():          # every swept value is checked too
         run.validate()
     return s

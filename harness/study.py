@@ -1,6 +1,7 @@
 """Running scenarios: FMU instances are created once and reset between runs."""
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,7 +15,13 @@ from .fmu import FMU, Instance
 from .scenario import ScenarioBase
 
 if TYPE_CHECKING:
+    from .checks import CheckResult
     from .ctlfmu import FMUController
+
+
+def _unsettled(checks: list[CheckResult]) -> bool:
+    """Whether a convergence check of the run says it has not settled yet."""
+    return any(c.details.get("settled") is False for c in checks)
 
 
 __all__ = ["Run", "Runner"]
@@ -94,6 +101,43 @@ class Runner:
         if self.on_run is not None:
             self.on_run(s, r)
         return r
+
+    def run_checked(self, s: ScenarioBase, th: dict, result: RunResult | None = None,
+                    stability: bool = True) -> tuple[RunResult, list[CheckResult]]:
+        """Run ``s`` (or take its ``result``), check it, and continue a run that has not settled.
+
+        A run whose convergence check says it has not settled (``details["settled"]`` False:
+        :func:`harness.checks.converges`) is run again over a longer horizon, up to the
+        scenario's ``max_horizon`` (default 10 × horizon): to 1.2 × the projected settle
+        time of its tail, or twice as long when there is no projection, at least 1.25 × as
+        long, on whole recording intervals. The run is deterministic in its step grid, so
+        the samples it had are reproduced exactly and the checks see one run that simply
+        extends. Returns the final run and its checks (stability on the final run only).
+        """
+        from dataclasses import replace
+
+        from .checks import run_checks
+
+        lin = self.linearize if stability else None
+        r = result if result is not None else self.run(s)
+        checks = run_checks(r, s, th, lin)
+        H, H_max = s.horizon, s.max_horizon or 10.0 * s.horizon
+        grid = s.step * s.record_every
+        s_run = s
+        extended = False
+        while r.ok and H < H_max * (1 - 1e-12) and _unsettled(checks):
+            proj = max((c.details.get("projected_settle_s", math.inf) for c in checks), default=math.inf)
+            target = 1.2 * proj if math.isfinite(proj) else 2.0 * H
+            target = max(target, 1.25 * H)
+            H = min(H_max, math.ceil(target / grid - 1e-9) * grid)
+            H = round(H / s.step) * s.step            # a whole number of steps
+            s_run = replace(s, horizon=H)
+            r = self.run(s_run)
+            checks = run_checks(r, s_run, th, None)
+            extended = True
+        if extended:
+            checks = run_checks(r, s_run, th, lin)
+        return r, checks
 
     def linearize(self, s: ScenarioBase, controller: Controller, x: np.ndarray) -> Any:
         """Linearise the closed loop of ``s`` at state ``x`` on a cached ME instance (an FMU

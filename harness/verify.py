@@ -23,12 +23,13 @@ __all__ = ["check_runs", "verify", "load_all"]
 
 def check_runs(runs: list[Run], runner: Runner, overrides: dict | None = None,
                stability: bool = True) -> list[RunRecord]:
+    """Check each run; one that has not settled is continued up to its ``max_horizon``
+    (:meth:`~harness.study.Runner.run_checked`), and its record holds the continued run."""
     out = []
     for run in runs:
         s = run.scenario
-        th = thresholds_for(s, overrides)
-        lin = runner.linearize if stability else None
-        out.append(RunRecord(s, run.result, tuple(run_checks(run.result, s, th, lin))))
+        r, checks = runner.run_checked(s, thresholds_for(s, overrides), run.result, stability=stability)
+        out.append(RunRecord(s, r, tuple(checks)))
     return out
 
 

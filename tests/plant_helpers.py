@@ -72,3 +72,19 @@ def run_in_each(fmu_dirs, s):
             assert r.ok, r.reason
             out.append(r)
     return out
+
+
+def pole_matching(a, b):
+    """The two pole sets ``a`` and ``b`` (complex arrays of one length) matched one to one so
+    that the total distance is smallest (order does not matter): pairs (a_i, b_j)."""
+    from scipy.optimize import linear_sum_assignment
+
+    a, b = np.asarray(a, dtype=complex), np.asarray(b, dtype=complex)
+    assert len(a) == len(b), (a, b)
+    i, j = linear_sum_assignment(np.abs(a[:, None] - b[None, :]))
+    return list(zip(a[i], b[j]))
+
+
+def poles_of(details):
+    """The complex poles of a stability check's details."""
+    return np.array([complex(*p) for p in details["poles"]])

@@ -96,8 +96,8 @@ def test_lyapunov_fails_on_an_open_balance_alone(runner, silent_damping):
         inst.free()
     assert r.ok, r.reason
     c = hw.lyapunov(r, s, thresholds_for(s))
-    assert not c.passed
-    assert c.metric <= c.threshold                                       # E never rises
+    assert c.fails and c.criterion == "balance"
+    assert c.details["rise_rel"] <= thresholds_for(s)["lyapunov.max_rise_rel"]   # E never rises
     assert c.details["balance_rel"] > 1e3 * c.details["balance_threshold"]
 
 
@@ -136,9 +136,10 @@ def test_nullspace_fails_on_null_space_motion(runner):
 
 # ---- the generic checks, one criterion at a time, on signals ------------------------------------
 T = np.linspace(0.0, 1.0, 1001)
-TH = {"lyapunov.max_rise_rel": 1e-3, "lyapunov.identity_residual_rel": 1e-2, "lyapunov.balance_rel": 1e-7,
-      "energy.balance_rel": 1e-7, "nullspace.share_max": 0.25,
-      "nullspace.range_ratio_max": 0.1, "constraint.max_phi": 1e-6, "m1.x_err": 1e-4, "m1.y_err": 1e-4}
+TH = {"lyapunov.max_rise_rel": 1e-3, "lyapunov.identity_residual_rel": 1e-2, "lyapunov.balance_tol_factor": 10,
+      "energy.balance_tol_factor": 10, "nullspace.share_max": 0.25,
+      "nullspace.drift_max": 0.1, "nullspace.min_path": 1e-8, "constraint.max_phi": 1e-6, "m1.x_err": 1e-4,
+      "m1.y_err": 1e-4}
 
 
 def test_generic_lyapunov_criteria_each_fail_alone():
@@ -147,7 +148,7 @@ def test_generic_lyapunov_criteria_each_fail_alone():
     assert not c.passed and c.metric > TH["lyapunov.max_rise_rel"] and c.details["identity_residual_rel"] < 1e-12
     V = np.exp(-T)                                      # falls; nothing declared dissipated
     c = C.lyapunov(T, V, np.zeros_like(T), TH)
-    assert not c.passed and c.metric == 0.0 and c.details["identity_residual_rel"] > 0.5
+    assert c.fails and c.criterion == "identity" and c.metric == c.details["identity_residual_rel"] > 0.5
     c = C.lyapunov(T, V, 1.0 - V, TH)                   # falls and balances: passes
     assert c.passed
 
@@ -159,11 +160,11 @@ def test_generic_lyapunov_split_criteria_each_fail_alone():
     assert not c.passed and c.metric > TH["lyapunov.max_rise_rel"] and c.details["balance_rel"] < 1e-12
     V = np.exp(-T)                                     # falls; the dissipation reported is 1 % short
     c = C.lyapunov_split(T, V, 0.99 * (1.0 - V), z, z, TH)
-    assert not c.passed and c.metric == 0.0 and c.details["balance_rel"] > 1e-3
+    assert c.fails and c.criterion == "balance" and c.metric == c.details["balance_rel"] > 1e-3
     c = C.lyapunov_split(T, V, 1.2 * (1.0 - V), 0.2 * (1.0 - V), z, TH)   # closes with S/D = 1/6
     assert c.passed and abs(c.details["S_over_D_end"] - 1 / 6) < 1e-12
     c = C.lyapunov_split(T, V, 1.0 - V, z, z, TH, model_work=1e-3 * T)    # an unaccounted model-error work
-    assert not c.passed and c.metric == 0.0
+    assert c.fails and c.criterion == "balance" and c.details["V_min"] > 0
 
 
 def test_generic_energy_balance_fails_on_a_missing_term():
@@ -181,12 +182,14 @@ def test_generic_nullspace_criteria_each_fail_alone():
     q = np.column_stack([0.05 * np.sin(400 * T), 10 * T])
     qd = np.column_stack([20 * np.cos(400 * T), 10 * np.ones_like(T)])
     c = C.nullspace(T, q, qd, proj, TH)
-    assert not c.passed and c.metric > TH["nullspace.share_max"] and c.details["range_ratio"] <= 0.1
-    # range ratio alone: a slow null-space offset, a fast task-space motion
+    assert c.fails and c.criterion == "share" and c.metric > TH["nullspace.share_max"] and c.details["drift"] <= 0.1
+    assert c.message.startswith("share fails")
+    # drift alone: a slow null-space offset, a fast task-space motion
     q = np.column_stack([1.0 + 0.5 * T, 0.1 * np.sin(50 * T)])
     qd = np.column_stack([0.5 * np.ones_like(T), 5 * np.cos(50 * T)])
     c = C.nullspace(T, q, qd, proj, TH)
-    assert not c.passed and c.metric <= TH["nullspace.share_max"] and c.details["range_ratio"] > 0.1
+    assert c.fails and c.criterion == "drift" and c.details["share"] <= TH["nullspace.share_max"]
+    assert c.metric == c.details["drift"] > 0.1 and c.threshold == 0.1 and c.message.startswith("drift fails")
     c = C.nullspace(T, np.column_stack([np.zeros_like(T), T]), np.column_stack([np.zeros_like(T), np.ones_like(T)]),
                     proj, TH)
     assert c.passed and c.metric == 0.0
@@ -251,13 +254,15 @@ def test_finger_lyapunov_fails_on_an_open_balance_alone(finger_silent_damping):
     assert r.ok, r.reason
     th = thresholds_for(s)
     c = fc.lyapunov(r, s, th)
-    assert not c.passed and c.metric <= c.threshold                   # V never rises
+    assert c.fails and c.criterion == "balance"
+    assert c.details["rise_rel"] <= th["lyapunov.max_rise_rel"]       # V never rises
     assert c.details["balance_rel"] > 1e3 * c.details["balance_threshold"]
     assert not fc.energy_balance(r, s, th).passed                     # the plant's own balance is open too
 
 
-def test_finger_posture_fails_alone_when_the_horizon_is_too_short(fmu_dir):
-    """β = 0.5 has an 8 s time constant: after 3 s θ has not reached θ_d; nothing else fails."""
+def test_finger_posture_is_inconclusive_alone_when_the_horizon_is_too_short(fmu_dir):
+    """β = 0.5 has an 8 s time constant: after 3 s θ has not reached θ_d but is converging, so
+    the posture check cannot decide (its projection is given); nothing else fails."""
     from harness.systems.finger import checks as fc
 
     s = replace(load_scenario(EQ24).expand()[0], horizon=3.0)
@@ -265,5 +270,8 @@ def test_finger_posture_fails_alone_when_the_horizon_is_too_short(fmu_dir):
         r = _finger(fmu, s)
     th = thresholds_for(s)
     c = {ch.name: ch for ch in fc.run_checks(r, s, th)}
-    assert not c["posture"].passed and "theta_err" in c["posture"].message
+    p = c["posture"]
+    assert p.verdict == "inconclusive" and "theta_err" in p.message and "converging, projected" in p.message
+    assert p.details["settled"] is False and 3.0 < p.details["projected_settle_s"] < 60.0
+    assert p.details["tail_rate_upper"] < 0
     assert all(c[n].passed for n in ("run", "energy_balance", "lyapunov", "constraint", "rolling", "contact"))

@@ -14,8 +14,9 @@ from scipy.integrate import cumulative_trapezoid
 from harness import checks as C
 
 T = np.linspace(0.0, 2.0, 401) ** 1.5 / 2.0 ** 0.5      # non-uniform samples from 0 to 2
-TH = {"lyapunov.max_rise_rel": 1e-3, "lyapunov.identity_residual_rel": 1e-2, "lyapunov.balance_rel": 1e-7,
-      "energy.balance_rel": 1e-7, "nullspace.share_max": 0.25, "nullspace.range_ratio_max": 0.1,
+TH = {"lyapunov.max_rise_rel": 1e-3, "lyapunov.identity_residual_rel": 1e-2, "lyapunov.balance_tol_factor": 10,
+      "energy.balance_tol_factor": 10, "nullspace.share_max": 0.25, "nullspace.drift_max": 0.1,
+      "nullspace.min_path": 1e-8,
       "constraint.max_phi": 1e-6, "m1.x_err": 1e-4, "m1.y_err": 2e-4}
 
 
@@ -30,17 +31,19 @@ def test_energy_balance_reports_the_exact_residual():
     Wcon = 0.05 * np.sin(T)                            # constraint work that matters
     Win = (Em - Em[0]) + Wd - Wcon
     c = C.energy_balance(T, Em, Win, Wd, Wcon, TH)
-    assert c.name == "energy_balance" and c.passed and c.metric < 1e-14 and c.threshold == TH["energy.balance_rel"]
+    assert c.name == "energy_balance" and c.passed and c.metric < 1e-14 and c.threshold == 10 * C.DEFAULT_TOLERANCE
+    assert C.energy_balance(T, Em, Win, Wd, Wcon, TH, tolerance=1e-6).threshold == 10 * 1e-6   # follows the tolerance
     bump = 3e-6 * np.exp(-((T - 1.2) / 0.05) ** 2)      # a known imbalance at t = 1.2 s
     c = C.energy_balance(T, Em, Win + bump, Wd, Wcon, TH)
-    scale = max(np.abs(Em - Em[0]).max(), np.abs(Win + bump).max(), np.abs(Wd).max(), np.abs(Wcon).max())
+    terms = (Em - Em[0], Win + bump, Wd, Wcon)          # the larger of the largest term and Σ total variations
+    scale = max(max(np.abs(x).max() for x in terms), sum(np.abs(np.diff(x)).sum() for x in terms))
     j = int(np.argmax(np.abs(bump)))
     assert not c.passed and c.metric == pytest.approx(np.abs(bump).max() / scale, rel=1e-12)
     assert c.where == T[j] and c.details["residual_J"] == pytest.approx(-bump[j], rel=1e-12)
     assert c.details["scale_J"] == pytest.approx(scale, rel=1e-15)
     assert (c.details["W_in_end"], c.details["W_d_end"], c.details["W_con_end"]) == (
         float((Win + bump)[-1]), float(Wd[-1]), float(Wcon[-1]))
-    at = C.energy_balance(T, Em, Win + bump, Wd, Wcon, {**TH, "energy.balance_rel": c.metric})
+    at = C.energy_balance(T, Em, Win + bump, Wd, Wcon, {**TH, "energy.balance_tol_factor": 1.0}, tolerance=c.metric)
     assert at.passed                                   # the threshold itself passes
     z = np.zeros_like(T)
     still = C.energy_balance(T, z, z, z, z, TH)        # nothing moves: a closed balance, not 0/0
@@ -55,7 +58,8 @@ def test_lyapunov_split_reports_the_exact_terms():
     G = (V - V[0]) + D - S - W                         # the model-error work that closes it
     c = C.lyapunov_split(T, V, D, S, W, TH, model_work=G, label="E", sym="E")
     assert c.name == "lyapunov" and c.passed and c.details["balance_rel"] < 1e-14 and c.metric == 0.0
-    assert c.threshold == TH["lyapunov.max_rise_rel"] and c.details["balance_threshold"] == TH["lyapunov.balance_rel"]
+    assert c.threshold == TH["lyapunov.max_rise_rel"] and c.details["balance_threshold"] == 10 * C.DEFAULT_TOLERANCE
+    assert c.criterion == "rise"
     assert c.details["E0"] == 2.0 and c.details["E_end"] == float(V[-1])
     assert c.details["dissipation_end"] == float(D[-1]) and c.details["sampling_work_end"] == float(S[-1])
     assert c.details["constraint_work_end"] == float(W[-1]) and c.details["model_work_end"] == float(G[-1])
@@ -63,7 +67,8 @@ def test_lyapunov_split_reports_the_exact_terms():
     assert c.details["S_over_D_max"] == pytest.approx(0.125, rel=1e-9)
     # the model-error work left out: the balance opens by exactly G
     c = C.lyapunov_split(T, V, D, S, W, TH)
-    scale = max(2.0, np.abs(D).max(), np.abs(S).max(), np.abs(W).max())
+    scale = max(2.0, np.abs(D).max(), np.abs(S).max(), np.abs(W).max(),
+                sum(np.abs(np.diff(x)).sum() for x in (V, D, S, W)))
     assert not c.passed and c.details["balance_rel"] == pytest.approx(np.abs(G).max() / scale, rel=1e-12)
     assert c.details["balance_where"] == T[int(np.argmax(np.abs(G)))]
     # a rise: metric and where are the largest V(t) − min V(s ≤ t), relative to V(0)
@@ -94,7 +99,8 @@ def test_identity_lyapunov_reports_the_exact_residual():
     assert c.details["identity_residual_rel"] == pytest.approx(bump.max() / 2.0, rel=1e-12)
     assert c.details["identity_residual_where"] == T[int(np.argmax(bump))] and c.details["E0"] == 2.0
     c = C.lyapunov(T, V, (V[0] - V) + 10 * bump, TH)
-    assert not c.passed and c.metric == 0.0
+    assert c.fails and c.criterion == "identity" and c.metric == c.details["identity_residual_rel"]
+    assert c.details["rise_rel"] == 0.0 and c.threshold == TH["lyapunov.identity_residual_rel"]
     at = C.lyapunov(T, V, (V[0] - V) + bump, {**TH, "lyapunov.identity_residual_rel": first})
     assert at.passed
     V0 = np.sin(np.pi * T / 2) ** 2 * 0.5              # V(0) = 0
@@ -144,25 +150,26 @@ def test_bounded_and_stays_above_report_exact_numbers():
     assert not touch.passed
 
 
-def test_nullspace_reports_the_exact_share_and_ranges():
+def test_nullspace_reports_the_exact_share_drift_and_ranges():
     P = np.diag([1.0, 0.0])
     proj = lambda q: np.repeat(P[None], len(q), axis=0)
     q = np.column_stack([0.2 * np.sin(2 * T), 1.0 + T])
     qd = np.column_stack([0.4 * np.cos(2 * T), np.ones_like(T)])
     c = C.nullspace(T, q, qd, proj, TH)
-    share = cumulative_trapezoid(np.abs(qd[:, 0]), T)[-1] / cumulative_trapezoid(np.linalg.norm(qd, axis=1), T)[-1]
+    path = cumulative_trapezoid(np.linalg.norm(qd, axis=1), T)[-1]
+    share = cumulative_trapezoid(np.abs(qd[:, 0]), T)[-1] / path
+    drift = abs(cumulative_trapezoid(qd[:, 0], T)[-1]) / path
     nq, ndq = (q ** 2).sum(1), q[:, 0] ** 2
     assert c.name == "nullspace" and c.metric == pytest.approx(share, rel=1e-12) and c.threshold == 0.25
-    assert c.details["range_ratio"] == pytest.approx(np.ptp(ndq) / np.ptp(nq), rel=1e-12)
-    assert c.details["norm_q2_range"] == pytest.approx(np.ptp(nq))
+    assert c.details["drift"] == pytest.approx(drift, rel=1e-12) and c.details["path_rad"] == pytest.approx(path)
+    assert c.details["norm_q2_range"] == pytest.approx(np.ptp(nq))          # Fig 8's quantities, reported
     assert c.details["norm_dq2_range"] == pytest.approx(np.ptp(ndq))
-    assert c.details["range_ratio_threshold"] == 0.1
-    assert c.passed == (share <= 0.25 and c.details["range_ratio"] <= 0.1)
-    at = C.nullspace(T, q, qd, proj, {**TH, "nullspace.share_max": c.metric,
-                                      "nullspace.range_ratio_max": c.details["range_ratio"]})
+    assert c.details["drift_threshold"] == 0.1
+    assert c.passed == (share <= 0.25 and drift <= 0.1)
+    at = C.nullspace(T, q, qd, proj, {**TH, "nullspace.share_max": c.metric, "nullspace.drift_max": c.details["drift"]})
     assert at.passed
     rest = C.nullspace(T, np.zeros((len(T), 2)), np.zeros((len(T), 2)), proj, TH)
-    assert rest.passed and rest.metric == 0.0 and rest.details["range_ratio"] == 0.0
+    assert rest.verdict == "inconclusive" and rest.criterion == "path" and "no motion" in rest.message
 
 
 def test_each_term_of_a_balance_can_set_its_scale():
@@ -177,7 +184,8 @@ def test_each_term_of_a_balance_can_set_its_scale():
         Em = Em - Em[0]
         Win = Em + Wd - Wc + bump                        # closes but for the bump
         c = C.energy_balance(T, Em, Win, Wd, Wc, TH)
-        scale = max(np.abs(x).max() for x in (Em, Win, Wd, Wc))
+        scale = max(max(np.abs(x).max() for x in (Em, Win, Wd, Wc)),
+                    sum(np.abs(np.diff(x)).sum() for x in (Em, Win, Wd, Wc)))
         assert c.details["scale_J"] == pytest.approx(scale, rel=1e-15)
         assert c.metric == pytest.approx(np.abs(bump).max() / scale, rel=1e-6)
     V = 1e-3 * np.exp(-T)                                # V(0) smaller than every other term
@@ -187,13 +195,16 @@ def test_each_term_of_a_balance_can_set_its_scale():
         D, S, W, G = terms
         G = (V - V[0]) + D - S - W + bump
         c = C.lyapunov_split(T, V, D, S, W, TH, model_work=G)
-        scale = max(1e-3, *(np.abs(x).max() for x in (D, S, W, G)))
+        scale = max(1e-3, *(np.abs(x).max() for x in (D, S, W, G)),
+                    sum(np.abs(np.diff(x)).sum() for x in (V, D, S, W, G)))
         assert c.details["balance_rel"] == pytest.approx(np.abs(bump).max() / scale, rel=1e-6)
     small = 1e-2 * bump
     c = C.lyapunov_split(T, V, z, z, z, TH, model_work=V - V[0] + small)
-    assert c.passed and c.details["balance_rel"] == pytest.approx(1e-11 / 1e-3, rel=1e-4)   # V(0) the scale
+    scale = max(1e-3, np.abs(V - V[0] + small).max(), 2 * np.abs(np.diff(V)).sum() + np.abs(np.diff(small)).sum())
+    assert c.passed and c.details["balance_rel"] == pytest.approx(1e-11 / scale, rel=1e-4)
     first = c.details["balance_rel"]
-    assert C.lyapunov_split(T, V, z, z, z, {**TH, "lyapunov.balance_rel": first}, model_work=V - V[0] + small).passed
+    assert C.lyapunov_split(T, V, z, z, z, {**TH, "lyapunov.balance_tol_factor": 1.0}, tolerance=first,
+                            model_work=V - V[0] + small).passed
 
 
 def test_lyapunov_split_ratio_with_no_dissipation():
@@ -201,9 +212,11 @@ def test_lyapunov_split_ratio_with_no_dissipation():
     V = 1.0 + 0.5 * T
     D = -0.5 * T
     c = C.lyapunov_split(T, V, D, np.zeros_like(T), np.zeros_like(T), TH)
-    assert c.details["S_over_D_end"] == 0.0 and c.details["S_over_D_max"] == 0.0 and not c.passed
+    assert np.isnan(c.details["S_over_D_end"]) and np.isnan(c.details["S_over_D_max"]) and not c.passed
+    assert "S/D undefined: D ≤ 0" in c.message and "−-" not in c.message and "D = -" in c.message
+    assert c.to_dict()["details"]["S_over_D_end"] == "nan"
     c = C.lyapunov_split(T, V, np.zeros_like(T), 0.5 * T, np.zeros_like(T), TH)
-    assert c.details["S_over_D_end"] == "inf" and c.details["S_over_D_max"] == "inf"
+    assert np.isnan(c.details["S_over_D_end"]) and "S/D = 0" not in c.message
 
 
 def test_the_identity_lyapunov_rise_at_its_threshold_passes():
@@ -238,7 +251,7 @@ def test_nullspace_of_a_small_motion():
     qd = np.column_stack([1e-3 * np.ones_like(T), 1e-4 * np.ones_like(T)])
     c = C.nullspace(T, q, qd, proj, TH)
     assert not c.passed and c.metric == pytest.approx(1e-3 / np.hypot(1e-3, 1e-4), rel=1e-9)
-    assert c.details["range_ratio"] > 0.1
+    assert c.details["drift"] == pytest.approx(1e-3 / np.hypot(1e-3, 1e-4), rel=1e-9)
 
 
 def test_a_rise_is_relative_to_v0_also_below_one_joule():

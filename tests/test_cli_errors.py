@@ -97,13 +97,15 @@ def test_verbosity_flags_set_what_is_logged(fmu_dir, tmp_path):
     """-q leaves the verdict line only (a verdict is a result, not a log message); the default
     adds progress; -v adds debug lines naming their module (here the co-simulation's choice of loop)."""
     sc = tmp_path / "s.toml"
-    sc.write_text((ROOT / "scenarios" / "handwriting_eq5.toml").read_text().replace("horizon = 5.0", "horizon = 0.05"))
+    sc.write_text((ROOT / "scenarios" / "handwriting_eq5.toml").read_text().replace(
+        "horizon = 5.0", "horizon = 0.05\nmax_horizon = 0.05"))
     out = {}
     for flag in ("-q", None, "-v"):
-        p = run("verify", "--no-build", "--out", fmu_dir, "--reports", tmp_path / "r", sc, *([flag] if flag else []))
-        assert p.returncode == 1, p.stderr            # 0.05 s: not yet on M1, the verdict is FAIL
+        p = run("verify", "--no-build", "--out", fmu_dir, "--reports", tmp_path / "r", sc, "--threshold",
+                "contact.min_lambda=10", *([flag] if flag else []))
+        assert p.returncode == 1, p.stderr            # lambda ≈ 0.5 N < 10 N: the verdict is FAIL
         out[flag] = [ln for ln in p.stderr.splitlines() if ln.strip()]
-    assert len(out["-q"]) == 1 and out["-q"][0].startswith("default: FAIL (0/1 runs pass)")
+    assert len(out["-q"]) == 1 and out["-q"][0].startswith("default: FAIL (0 pass, 1 fail: contact 1")
     assert any(ln.startswith("progress: default: 1/1 runs") for ln in out[None]) and len(out[None]) == 2
     debug = [ln for ln in out["-v"] if ln.startswith("harness.cosim: debug: HandwritingRobot with Eq5Controller")]
     assert debug and "Python loop" in debug[0] and set(out[None]) - {out[None][0]} <= set(out["-v"])

@@ -112,9 +112,9 @@ def test_a_plant_with_a_wrong_inertia_term_fails_the_energy_balance(runner, wron
     assert r.ok, r.reason
     th = thresholds_for(s)
     c = hc.energy_balance(r, s, th)
-    assert not c.passed and c.metric > 1e3 * th["energy.balance_rel"], c.message
+    assert c.fails and c.metric > 1e3 * c.threshold, c.message
     ly = hc.lyapunov(r, s, th)
-    assert not ly.passed and ly.details["balance_rel"] > 100 * th["lyapunov.balance_rel"]   # nor can the split
+    assert ly.fails and ly.details["balance_rel"] > 100 * ly.details["balance_threshold"]   # nor can the split
 
 
 def _hw_quadrature_error(runner, s):

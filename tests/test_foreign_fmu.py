@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from plant_helpers import pole_matching, poles_of
 
 from harness.scenario import load_scenario, parse_scenario
 from harness.study import Runner
@@ -99,7 +100,8 @@ def test_pythonfmu_plant_gets_our_verdicts(python_arm, fmu_dir, tmp_path):
     a, b = runs["ours"][1], runs["theirs"][1]
     assert np.array_equal(a["time"], b["time"])
     assert np.abs(a["x"] - b["x"]).max() < 1e-5 and np.abs(a["y"] - b["y"]).max() < 1e-5
-    pa = np.array(runs["ours"][2]["stability"]["details"]["poles"])
-    pb = np.array(runs["theirs"][2]["stability"]["details"]["poles"])
-    slow = np.abs(pa[:, 0]) < 100                      # the slow poles, far from the Baumgarte pair
-    assert np.allclose(pa[slow], pb[slow], rtol=1e-3, atol=1e-3)
+    pa = poles_of(runs["ours"][2]["stability"]["details"])
+    pb = poles_of(runs["theirs"][2]["stability"]["details"])
+    slow = lambda p: p[np.abs(p.real) < 100]           # the slow poles, far from the Baumgarte pair
+    pairs = pole_matching(slow(pa), slow(pb))          # compared as sets: a conjugate pair has no order
+    assert pairs and all(abs(x - y) <= 1e-3 + 1e-3 * abs(y) for x, y in pairs), pairs

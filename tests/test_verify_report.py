@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from plant_helpers import pole_matching, poles_of
 
 from harness.checks import thresholds_for
 from harness.reference import handwriting as hw
@@ -77,21 +78,25 @@ def test_junit_reads_back_with_one_testcase_per_check(default_report):
 
 
 def test_stability_poles_agree_with_the_reference_linearisation(default_report):
-    """The FMU-based poles against a central-difference Jacobian of the numpy closed loop."""
+    """The FMU-based poles against a central-difference Jacobian of the numpy closed loop, at
+    the equilibrium the check reports; the numpy model confirms it is one (f = 0 there) and that
+    it lies near the run's final state."""
     _, out = default_report
     summary = json.loads((out / "summary.json").read_text())
     st = next(c for c in summary["runs"][0]["checks"] if c["name"] == "stability")
-    poles = np.array([complex(*p) for p in st["details"]["poles"]])
+    poles = poles_of(st["details"])
     import pandas as pd
 
     df = pd.read_csv(out / summary["runs"][0]["data"])
-    x = df[[f"q[{i}]" for i in range(1, 5)] + [f"qd[{i}]" for i in range(1, 5)]].iloc[-1].to_numpy()
+    x_end = df[[f"q[{i}]" for i in range(1, 5)] + [f"qd[{i}]" for i in range(1, 5)]].iloc[-1].to_numpy()
+    x = np.array(st["details"]["equilibrium"])
     f = lambda s: hw.rhs(0.0, s, lambda t, q, qd: hw.eq5_torque(q, qd))
+    assert np.linalg.norm(f(x)) < 1e-6 < np.linalg.norm(f(x_end))       # an equilibrium; the final state is not
+    assert np.isclose(np.linalg.norm(x - x_end), st["details"]["equilibrium_distance"]) and \
+        st["details"]["equilibrium_distance"] < 1e-3
     eps = 1e-7
     A = np.column_stack([(f(x + eps * e) - f(x - eps * e)) / (2 * eps) for e in np.eye(8)])
-    ref = np.linalg.eigvals(A)
-    key = lambda p: (round(p.real, 3), p.imag)
-    for a, b in zip(sorted(poles, key=key), sorted(ref, key=key)):
+    for a, b in pole_matching(poles, np.linalg.eigvals(A)):
         assert abs(a - b) <= 1e-3 * max(1.0, abs(b)), (a, b)
     assert st["details"]["zero_modes"] == 1
     assert min(p.real for p in poles) < -3000          # the damped distal link near -3900 1/s

@@ -10,7 +10,7 @@
                   computed from the kinematics, independently of R.
 ``contact``       f stays positive (the finger only pushes); time and depth of lift-off.
 ``friction``      the friction coefficient the rolling contact needs, max |λ| / f.
-``stability``     poles of the loop linearised at the final state.
+``stability``     poles of the loop linearised at the equilibrium nearest the final state.
 
 There is no null-space check: on Q = R = 0 the configuration is 2-dimensional and the task
 coordinates (θ, Y) leave no redundant direction.
@@ -45,7 +45,8 @@ WORK = ("W_in", "W_damp", "W_f", "W_lambda") + tuple(f"qd2int[{i}]" for i in (1,
 def energy_balance(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
     """Ekin − Ekin(0) = W_in − W_damp + W_f + W_lambda (no gravity acts on finger or object; the plant, any input)."""
     lack = C.missing_outputs(r, ("Ekin",) + WORK[:4], "energy_balance")
-    return lack or C.energy_balance(r.t, r["Ekin"], r["W_in"], r["W_damp"], r["W_f"] + r["W_lambda"], th)
+    return lack or C.energy_balance(r.t, r["Ekin"], r["W_in"], r["W_damp"], r["W_f"] + r["W_lambda"], th,
+                                    tolerance=s.tolerance)
 
 
 def _split_terms(r: RunResult, s: FingerScenario):
@@ -84,16 +85,16 @@ def lyapunov(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
     exact, small, Dc = _split_terms(r, s)
     D = Dc + r["W_damp"]
     W_con = r["W_f"] - s.gains().f_d * (r["Q"] - r["Q"][0]) + r["W_lambda"] + small
-    return C.lyapunov_split(r.t, finger_V(r, s), D, r["W_in"] - (exact + small), W_con, th, label=name, sym="V",
-                            note=note, details={"function": name})
+    return C.lyapunov_split(r.t, finger_V(r, s), D, r["W_in"] - (exact + small), W_con, th, tolerance=s.tolerance,
+                            label=name, sym="V", note=note, details={"function": name})
 
 
 def posture(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
     """Eq (24): θ → θ_d, Y → 0, f → f_d and rest at the end of the horizon (LaSalle on M4)."""
     g = s.gains()
     qd = r.stack(QD3)
-    finals = {"theta_err": abs(r["theta"][-1] - g.theta_d), "Y": abs(r["Y"][-1]), "f_err": abs(r["f"][-1] - g.f_d),
-              "qd_norm": float(np.linalg.norm(qd[-1])), "thetad": abs(r["thetad"][-1])}
+    finals = {"theta_err": r["theta"] - g.theta_d, "Y": r["Y"], "f_err": r["f"] - g.f_d,
+              "qd_norm": np.linalg.norm(qd, axis=1), "thetad": r["thetad"]}
     return C.converges(r.t, finals, "posture", th, error=np.abs(r["theta"] - g.theta_d),
                        details={"theta_end": float(r["theta"][-1])})
 
@@ -101,7 +102,7 @@ def posture(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
 def rest(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
     """Eq (29): the finger and the object come to rest (wherever θ ends)."""
     qd = r.stack(QD3)
-    return C.converges(r.t, {"qd_norm": float(np.linalg.norm(qd[-1])), "thetad": abs(r["thetad"][-1])}, "rest", th,
+    return C.converges(r.t, {"qd_norm": np.linalg.norm(qd, axis=1), "thetad": r["thetad"]}, "rest", th,
                        details={"theta_end": float(r["theta"][-1]), "Y_end": float(r["Y"][-1])})
 
 

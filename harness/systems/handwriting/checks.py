@@ -3,11 +3,11 @@
 ``energy_balance`` the plant's E_m = Ekin + Epot against its work integrals (any input).
 ``lyapunov``      E of eq (8) non-increasing; its change split exactly into dissipation,
                   sampling work, constraint work and model-error work (eq 7 under sample-and-hold).
-``m1``            convergence to M1 (eq 10) at the end of the horizon, with settle times.
+``m1``            convergence to M1 (eq 10), with settle times (continued up to max_horizon).
 ``constraint``    max |φ| over the run.
 ``contact``       λ stays positive (the pen can only push on the paper).
 ``nullspace``     share of joint motion in the null space of J = [J_x; J_φ] (eq 32, Fig 8).
-``stability``     poles of the closed loop linearised at the final state (python-control).
+``stability``     poles of the closed loop linearised at the equilibrium nearest the final state.
 """
 from __future__ import annotations
 
@@ -45,7 +45,8 @@ WORK = ("W_in", "W_damp", "W_lambda") + tuple(f"qd2int[{i}]" for i in range(1, 5
 def energy_balance(r: RunResult, s: Scenario, th: dict) -> C.CheckResult:
     """Ekin + Epot − (its value at t = 0) = W_in − W_damp + W_lambda (the plant, for any input)."""
     lack = C.missing_outputs(r, ("Ekin", "Epot") + WORK[:3], "energy_balance")
-    return lack or C.energy_balance(r.t, r["Ekin"] + r["Epot"], r["W_in"], r["W_damp"], r["W_lambda"], th)
+    return lack or C.energy_balance(r.t, r["Ekin"] + r["Epot"], r["W_in"], r["W_damp"], r["W_lambda"], th,
+                                    tolerance=s.tolerance)
 
 
 def _pitch_cosines(q: np.ndarray) -> np.ndarray:
@@ -96,16 +97,17 @@ def lyapunov(r: RunResult, s: Scenario, th: dict) -> C.CheckResult:
     D = Dc + r["W_damp"]
     W_con = r["W_lambda"] - g.lambda_d * (r["z"] - r["z"][0])
     G = Wg - (r["Epot"] - r["Epot"][0])
-    return C.lyapunov_split(r.t, energy(r, s), D, r["W_in"] - Wu, W_con, th, model_work=G, label="E", sym="E")
+    return C.lyapunov_split(r.t, energy(r, s), D, r["W_in"] - Wu, W_con, th, model_work=G, tolerance=s.tolerance,
+                            label="E", sym="E")
 
 
 def m1(r: RunResult, s: Scenario, th: dict) -> C.CheckResult:
-    """Convergence to M1 = {φ = 0, x = x_d, y = y_d, q̇ = 0} (eq 10), λ → λ_d."""
+    """Convergence to M1 = {φ = 0, x = x_d, y = y_d, q̇ = 0} (eq 10), λ → λ_d, judged on the
+    residuals' time series (settle time; a run not settled yet: its tail's decay)."""
     g = s.gains()
     _, qd = joints(r)
-    finals = {"x_err": abs(r["x"][-1] - g.x_d[0]), "y_err": abs(r["y"][-1] - g.x_d[1]),
-              "phi": abs(r["z"][-1]), "phid": abs(r["phid"][-1]), "qd_norm": float(np.linalg.norm(qd[-1])),
-              "lambda_err": abs(r["lambda"][-1] - g.lambda_d)}
+    finals = {"x_err": r["x"] - g.x_d[0], "y_err": r["y"] - g.x_d[1], "phi": r["z"], "phid": r["phid"],
+              "qd_norm": np.linalg.norm(qd, axis=1), "lambda_err": r["lambda"] - g.lambda_d}
     return C.converges(r.t, finals, "m1", th, error=np.hypot(r["x"] - g.x_d[0], r["y"] - g.x_d[1]))
 
 
@@ -119,7 +121,7 @@ def contact(r: RunResult, s: Scenario, th: dict) -> C.CheckResult:
 
 
 def nullspace(r: RunResult, s: Scenario, th: dict) -> C.CheckResult:
-    """∫‖(I − J⁺J) q̇‖dt / ∫‖q̇‖dt and range(‖Δq‖²)/range(‖q‖²), J = [J_x; J_φ] (eq 32, Fig 8)."""
+    """The share and the net drift of the joint path in the null space of J = [J_x; J_φ] (eq 32, Fig 8)."""
     q, qd = joints(r)
     return C.nullspace(r.t, q, qd, s.arm_model().nullspace_projector, th)
 
