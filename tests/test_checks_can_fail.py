@@ -71,7 +71,7 @@ def test_lyapunov_fails_on_a_rise_alone(runner):
     """Energy put in by a torque pulse and reported: E rises, the balance closes."""
     s = replace(load_scenario(EQ5), horizon=1.0)
     c = hw.lyapunov(_run(runner, s, Injecting(gains=s.gains(), model=s.arm_model())), s, thresholds_for(s))
-    assert not c.passed
+    assert c.fails
     assert c.metric > 10 * c.threshold                                   # the rise criterion fails
     assert c.details["balance_rel"] <= c.details["balance_threshold"]   # the balance holds
     assert c.details["sampling_work_end"] > 0.1 * c.details["E0"]      # the pulse shows as work of the held input
@@ -109,7 +109,7 @@ def test_constraint_fails_with_a_weak_baumgarte_gain(runner):
     th = thresholds_for(s)
     weak_c = hw.constraint(_run(runner, s, s.make_controller()), s, th)
     strong_c = hw.constraint(_run(runner, strong, strong.make_controller()), strong, th)
-    assert not weak_c.passed and weak_c.metric > 100 * weak_c.threshold
+    assert weak_c.fails and weak_c.metric > 100 * weak_c.threshold
     assert strong_c.metric < weak_c.metric / 100                        # the gain is what made it fail
 
 
@@ -131,7 +131,7 @@ def test_nullspace_fails_on_null_space_motion(runner):
     c = hw.nullspace(r, s, th)
     plain = hw.nullspace(_run(runner, s, s.make_controller()), s, th)
     assert plain.passed
-    assert not c.passed and c.metric > th["nullspace.share_max"]
+    assert c.fails and c.metric > th["nullspace.share_max"]
 
 
 # ---- the generic checks, one criterion at a time, on signals ------------------------------------
@@ -145,7 +145,7 @@ TH = {"lyapunov.max_rise_rel": 1e-3, "lyapunov.identity_residual_rel": 1e-2, "ly
 def test_generic_lyapunov_criteria_each_fail_alone():
     V = 1.0 + 0.1 * np.sin(6 * T)                       # rises and falls; D balances it exactly
     c = C.lyapunov(T, V, -(V - V[0]), TH)
-    assert not c.passed and c.metric > TH["lyapunov.max_rise_rel"] and c.details["identity_residual_rel"] < 1e-12
+    assert c.fails and c.metric > TH["lyapunov.max_rise_rel"] and c.details["identity_residual_rel"] < 1e-12
     V = np.exp(-T)                                      # falls; nothing declared dissipated
     c = C.lyapunov(T, V, np.zeros_like(T), TH)
     assert c.fails and c.criterion == "identity" and c.metric == c.details["identity_residual_rel"] > 0.5
@@ -157,7 +157,7 @@ def test_generic_lyapunov_split_criteria_each_fail_alone():
     z = np.zeros_like(T)
     V = 1.0 + 0.1 * np.sin(6 * T)                      # rises and falls, all of it sampling work: closes
     c = C.lyapunov_split(T, V, z, V - V[0], z, TH)
-    assert not c.passed and c.metric > TH["lyapunov.max_rise_rel"] and c.details["balance_rel"] < 1e-12
+    assert c.fails and c.metric > TH["lyapunov.max_rise_rel"] and c.details["balance_rel"] < 1e-12
     V = np.exp(-T)                                     # falls; the dissipation reported is 1 % short
     c = C.lyapunov_split(T, V, 0.99 * (1.0 - V), z, z, TH)
     assert c.fails and c.criterion == "balance" and c.metric == c.details["balance_rel"] > 1e-3
@@ -172,7 +172,7 @@ def test_generic_energy_balance_fails_on_a_missing_term():
     Win, Wd = Em + 0.1 * T, 0.1 * T
     assert C.energy_balance(T, Em, Win, Wd, np.zeros_like(T), TH).passed
     c = C.energy_balance(T, Em, Win, Wd * (1 + 1e-5), np.zeros_like(T), TH)
-    assert not c.passed and 1e-7 < c.metric < 1e-5
+    assert c.fails and 1e-7 < c.metric < 1e-5
 
 
 def test_generic_nullspace_criteria_each_fail_alone():
@@ -198,16 +198,16 @@ def test_generic_nullspace_criteria_each_fail_alone():
 def test_generic_bounded_stays_above_and_converges_fail():
     phi = np.where(T > 0.5, 2e-6, 0.0)
     c = C.bounded(T, {"phi": phi}, "constraint.max_phi", TH)
-    assert not c.passed and c.metric == 2e-6 and c.where > 0.5
+    assert c.fails and c.metric == 2e-6 and c.where > 0.5
     assert C.bounded(T, {"phi": phi / 4}, "constraint.max_phi", TH).passed
     lam = 0.5 - np.where((T > 0.3) & (T < 0.31), 1.0, 0.0)
     c = C.stays_above(T, lam, 0.0, sym="lambda", what="lift-off")
-    assert not c.passed and c.metric == -0.5 and np.isclose(c.details["time_below_s"], 0.009, atol=1.5e-3)
+    assert c.fails and c.metric == -0.5 and np.isclose(c.details["time_below_s"], 0.009, atol=1.5e-3)
     assert C.stays_above(T, lam + 1.0, 0.0, sym="lambda", what="lift-off").passed
     for worst in ("x_err", "y_err"):
         finals = {"x_err": 1e-5, "y_err": 1e-5, worst: 2e-4}
         c = C.converges(T, finals, "m1", TH)
-        assert not c.passed and c.details["worst"] == worst
+        assert c.fails and c.details["worst"] == worst
     assert C.converges(T, {"x_err": 1e-5, "y_err": 1e-5}, "m1", TH).passed
 
 
@@ -240,7 +240,7 @@ def test_finger_lyapunov_fails_on_a_rise_alone(fmu_dir):
     with FMU(fmu_dir / "fmi2" / "FingerObject.fmu") as fmu:
         r = _finger(fmu, s)
     c = fc.lyapunov(r, s, thresholds_for(s))
-    assert not c.passed and c.metric > 0.1
+    assert c.fails and c.metric > 0.1
     assert c.details["balance_rel"] <= c.details["balance_threshold"]
     assert c.details["dissipation_end"] < 0
 
@@ -257,7 +257,7 @@ def test_finger_lyapunov_fails_on_an_open_balance_alone(finger_silent_damping):
     assert c.fails and c.criterion == "balance"
     assert c.details["rise_rel"] <= th["lyapunov.max_rise_rel"]       # V never rises
     assert c.details["balance_rel"] > 1e3 * c.details["balance_threshold"]
-    assert not fc.energy_balance(r, s, th).passed                     # the plant's own balance is open too
+    assert fc.energy_balance(r, s, th).fails                     # the plant's own balance is open too
 
 
 def test_finger_posture_is_inconclusive_alone_when_the_horizon_is_too_short(fmu_dir):

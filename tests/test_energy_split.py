@@ -112,7 +112,8 @@ def test_a_plant_with_a_wrong_inertia_term_fails_the_energy_balance(runner, wron
     assert r.ok, r.reason
     th = thresholds_for(s)
     c = hc.energy_balance(r, s, th)
-    assert c.fails and c.metric > 1e3 * c.threshold, c.message
+    # 3.5e-5 of the terms' total variation (the old scale, the largest term, read 1e-4): 350 × the threshold
+    assert c.fails and c.metric > 100 * c.threshold, c.message
     ly = hc.lyapunov(r, s, th)
     assert ly.fails and ly.details["balance_rel"] > 100 * ly.details["balance_threshold"]   # nor can the split
 
@@ -179,8 +180,8 @@ def test_sampling_work_overtakes_dissipation_where_the_loop_goes_unstable(runner
     r = _run(runner, s, s.make_controller())
     th = thresholds_for(s)
     c = hc.lyapunov(r, s, th)
-    assert c.details["balance_rel"] <= th["lyapunov.balance_rel"]
+    assert c.details["balance_rel"] <= c.details["balance_threshold"]
     if stable:
         assert c.passed and c.details["S_over_D_max"] < 0.1
     else:
-        assert not c.passed and c.details["S_over_D_max"] > 1.0 and c.metric > 1.0
+        assert c.fails and c.details["S_over_D_max"] > 1.0 and c.metric > 1.0

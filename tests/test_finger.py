@@ -257,8 +257,8 @@ def test_a_rolling_constant_off_by_0_1_mm_makes_the_contact_slip(finger_fmus):
     with Runner(finger_fmus[2].parent.parent) as runner:
         r = runner.run(s)
     c = {ch.name: ch for ch in run_checks(r, s, thresholds_for(s))}
-    assert not c["rolling"].passed and c["rolling"].metric > 1e-3       # the Baumgarte pull on R slips
-    assert not c["constraint"].passed
+    assert c["rolling"].fails and c["rolling"].metric > 1e-3       # the Baumgarte pull on R slips
+    assert c["constraint"].fails
     vt, _ = slip_velocities(r, s)
     # what slipped is the 0.1 mm the rolling constant was off, within 1 %
     dist = float(np.sum(0.5 * (vt[1:] + vt[:-1]) * np.diff(r.t)))
@@ -271,7 +271,7 @@ def test_flipped_damping_fails_lyapunov(finger_fmus):
     with Runner(finger_fmus[2].parent.parent) as runner:
         r = runner.run(s)
     c = {ch.name: ch for ch in run_checks(r, s, thresholds_for(s))}
-    assert not c["lyapunov"].passed and c["lyapunov"].metric > 0.1
+    assert c["lyapunov"].fails and c["lyapunov"].metric > 0.1
 
 
 def test_lift_off_is_reported_not_hidden(finger_fmus):
@@ -288,7 +288,7 @@ def test_lift_off_is_reported_not_hidden(finger_fmus):
         r = runner.run(s)
     c = {ch.name: ch for ch in run_checks(r, s, thresholds_for(s))}
     assert r["f"].min() < 0
-    assert not c["contact"].passed and "lift off" in c["contact"].message
+    assert c["contact"].fails and "lift off" in c["contact"].message
     assert c["contact"].details["time_below_s"] > 0
 
 
@@ -297,7 +297,7 @@ def test_friction_needed_is_reported_and_can_gate(full_runs):
     mu = np.abs(r["lambda"]) / r["f"]
     assert c["friction"].metric == pytest.approx(mu.max())
     gated = run_checks(r, s, thresholds_for(s, {"friction.mu_max": 0.5 * mu.max()}))
-    assert not {ch.name: ch for ch in gated}["friction"].passed
+    assert {ch.name: ch for ch in gated}["friction"].fails
 
 
 # ---- scenarios and studies -----------------------------------------------------------------
@@ -345,7 +345,7 @@ def test_monte_carlo_study_runs_and_reports(fmu_dir, tmp_path):
     from harness.montecarlo import load_study, run_study
 
     spec = load_study(ROOT / "studies" / "mc_finger.toml")
-    spec = replace(spec, runs=3, base=replace(spec.base, horizon=0.5, step=1e-3, record_every=10),
+    spec = replace(spec, runs=3, base=replace(spec.base, horizon=0.5, max_horizon=0.5, step=1e-3, record_every=10),
                    max_fail_fraction=1.0)
     out = run_study(spec, fmu_dir, tmp_path, workers=1, stream=io.StringIO())
     assert out.n_runs == 3
@@ -356,6 +356,7 @@ def test_monte_carlo_study_runs_and_reports(fmu_dir, tmp_path):
     by = {c["check"]: c for c in summary["checks"]}
     assert by["constraint"]["pass"] == 3 and by["rolling"]["pass"] == 3
     assert by["posture"]["pass"] == 0                       # 0.5 s is far too short to settle: it says so
+    assert by["posture"]["failures"] + by["posture"]["inconclusive"] == 3
     html = (out.folder / "index.html").read_text()
     assert "Q = R = 0" in html
 
@@ -363,7 +364,7 @@ def test_monte_carlo_study_runs_and_reports(fmu_dir, tmp_path):
 def test_finger_report_explains_v0(fmu_dir, tmp_path):
     from harness.verify import verify
 
-    s = replace(load_scenario(EQ29), horizon=0.2, step=1e-3, record_every=10)
+    s = replace(load_scenario(EQ29), horizon=0.2, max_horizon=0.2, step=1e-3, record_every=10)
     rep = verify("finger_short", [s], fmu_dir, tmp_path)
     html = (tmp_path / "finger_short" / "index.html").read_text()
     assert "not positive definite on the constraint manifold M4" in html
@@ -372,4 +373,5 @@ def test_finger_report_explains_v0(fmu_dir, tmp_path):
     assert summary["thresholds"]["friction.mu_max"] == "inf"
     assert [c["name"] for c in summary["runs"][0]["checks"]] == [
         "run", "energy_balance", "lyapunov", "rest", "constraint", "rolling", "contact", "friction", "stability"]
-    assert not rep.passed                                    # 0.2 s: the object has not stopped yet
+    rest = next(c for c in rep.runs[0].checks if c.name == "rest")
+    assert not rep.runs[0].passed and rest.verdict != "pass"      # 0.2 s: the object has not stopped yet

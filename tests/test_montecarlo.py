@@ -26,7 +26,7 @@ COMPARE = ["run_id", "status", "passed", "t_end", "m1.x_err", "m1.y_err", "lyapu
 
 
 def small_spec(runs=6, horizon=0.3, seed=5, **kw) -> MonteCarloSpec:
-    base = replace(load_scenario(EQ5), horizon=horizon)
+    base = replace(load_scenario(EQ5), horizon=horizon, max_horizon=horizon)   # not continued
     kw.setdefault("set", "euclidean")          # r in rad around q(0); the theorem's sets: test_theorem_sets.py
     return MonteCarloSpec(name=kw.pop("name", "small"), base=base, runs=runs, seed=seed, r=0.1, delta=0.2,
                           max_fail_fraction=1.0, **kw)
@@ -34,7 +34,7 @@ def small_spec(runs=6, horizon=0.3, seed=5, **kw) -> MonteCarloSpec:
 
 def write_study(path: Path, runs=6, horizon=0.3, seed=5, name="small") -> Path:
     scen = path.parent / f"{name}_scenario.toml"
-    scen.write_text(EQ5.read_text().replace("horizon = 5.0", f"horizon = {horizon}"))
+    scen.write_text(EQ5.read_text().replace("horizon = 5.0", f"horizon = {horizon}\nmax_horizon = {horizon}"))
     path.write_text(f'name = "{name}"\nscenario = "{scen.name}"\nruns = {runs}\nseed = {seed}\n'
                     '[sampling]\nset = "euclidean"\nr = 0.1\ndelta = 0.2\n[gate]\nmax_fail_fraction = 1.0\n')
     return path

@@ -24,7 +24,7 @@ FAULTS = {1: "worker process died (killed by signal SIGSEGV)", 2: "timeout: no r
 
 
 def spec(runs=6, horizon=0.05, timeout_s=60.0, name="faults", batch_size=1) -> MonteCarloSpec:
-    return MonteCarloSpec(name=name, base=replace(load_scenario(EQ5), horizon=horizon), runs=runs, seed=21,
+    return MonteCarloSpec(name=name, base=replace(load_scenario(EQ5), horizon=horizon, max_horizon=horizon), runs=runs, seed=21,
                           r=0.1, delta=0.2, set="euclidean", timeout_s=timeout_s, max_fail_fraction=1.0,
                           batch_size=batch_size)
 
@@ -227,7 +227,7 @@ def test_isolate_mode_survives_a_segfaulting_fmu(tmp_path):
     build_model(ROOT / "models" / "HandwritingRobot.mo", fmus, fmi_versions=(2,),
                 extra_cflags=("-DBENCH_FAULT_KIND=1", "-DBENCH_FAULT_TIME=0.01", "-DBENCH_FAULT_X0=-1.0"))
     scen = tmp_path / "s.toml"
-    scen.write_text(EQ5.read_text().replace("horizon = 5.0", "horizon = 0.05"))
+    scen.write_text(EQ5.read_text().replace("horizon = 5.0", "horizon = 0.05\nmax_horizon = 0.05"))
     proc = subprocess.run([sys.executable, "-m", "harness", "verify", "--no-build", "--isolate", "--out", str(fmus),
                            "--reports", str(tmp_path / "r"), "--study", "iso", str(scen)],
                           capture_output=True, text=True, timeout=300, cwd=ROOT)

@@ -29,7 +29,7 @@ PY = sys.executable
 
 def _study(tmp: Path, runs: int, horizon: float = 0.05, name: str = "st") -> Path:
     scen = tmp / "scen.toml"
-    scen.write_text(EQ5.read_text().replace("horizon = 5.0", f"horizon = {horizon}"))
+    scen.write_text(EQ5.read_text().replace("horizon = 5.0", f"horizon = {horizon}\nmax_horizon = {horizon}"))
     study = tmp / f"{name}.toml"
     study.write_text(f'name = "{name}"\nscenario = "{scen}"\nruns = {runs}\nseed = 3\n'
                      '[gate]\nmax_fail_fraction = 1.0\n')

@@ -234,3 +234,29 @@ def test_flipped_damping_fails_lyapunov_with_a_clean_message(runner):
     c = hw.lyapunov(r, flipped, thresholds_for(s))
     assert c.fails and c.criterion in ("rise", "positive") and "−-" not in c.message and "D = -" in c.message
     assert "S/D undefined" in c.message
+
+
+# ---- continuation on every path: controller FMUs (FMI 2 and 3), lockstep batches ---------------
+@pytest.mark.parametrize("version", [2, 3])
+def test_a_controller_fmu_run_is_continued_like_a_python_law(runner, version):
+    s = replace(load_scenario(EQ5), horizon=1.0, fmi_version=version, controller_fmu="HandwritingEq5")
+    th = thresholds_for(s)
+    r, checks = runner.run_checked(s, th)
+    m1 = next(c for c in checks if c.name == "m1")
+    assert m1.passed and r.t[-1] > 1.0 and "settle_s" in m1.details, m1.message
+    law = replace(s, controller_fmu="")
+    r_py, _ = runner.run_checked(law, th)
+    assert r_py.t[-1] == r.t[-1]                           # the same continuation as the Python law's
+    assert np.abs(r_py["x"] - r["x"]).max() < 1e-9
+
+
+def test_lockstep_batch_runs_are_continued_in_the_monte_carlo_rows(fmu_dir):
+    from harness.montecarlo import MonteCarloSpec, run_ids
+
+    base = replace(load_scenario(EQ5), horizon=1.0)
+    spec = MonteCarloSpec(name="cont", base=base, runs=2, seed=3, batch_size=2, max_fail_fraction=1.0)
+    with Runner(fmu_dir) as runner:
+        rows = run_ids(runner, spec, [0, 1])
+    for smp, res in rows:
+        assert res["t_end"] > 1.0 and res["m1.outcome"] == "pass" and res["m1.settle_s"] <= res["t_end"], res
+        assert res["outcome"] in ("pass", "fail") and res["m1.pass"] is True

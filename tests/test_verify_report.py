@@ -187,12 +187,17 @@ def test_thresholds_come_from_config_scenario_and_command_line(fmu_dir, tmp_path
     with pytest.raises(KeyError, match="unknown threshold"):
         thresholds_for(None, {"m1.xx": 1.0})
     short = tmp_path / "short.toml"
-    short.write_text(EQ5.read_text().replace("horizon = 5.0", "horizon = 0.5"))
-    # 0.5 s is too short to converge: fails by default, passes when the thresholds say so
-    assert verify_cli(fmu_dir, tmp_path / "r", "--study", "a", short).returncode == 1
+    short.write_text(EQ5.read_text().replace("horizon = 5.0", "horizon = 0.5\nmax_horizon = 0.5"))
+    # 0.5 s, not continued, is too short to settle: m1 cannot decide by default (converging), and
+    # passes when the thresholds say so; a threshold that the run violates fails it
+    outcome = lambda study: {c["name"]: c["verdict"] for c in json.loads(
+        (tmp_path / "r" / study / "summary.json").read_text())["runs"][0]["checks"]}["m1"]
+    assert verify_cli(fmu_dir, tmp_path / "r", "--study", "a", short).returncode == 0 and outcome("a") == "inconclusive"
     loose = ["--threshold", "m1.x_err=0.1", "--threshold", "m1.y_err=0.1", "--threshold", "m1.qd_norm=10",
              "--threshold", "m1.lambda_err=1", "--threshold", "m1.phid=1"]
-    assert verify_cli(fmu_dir, tmp_path / "r", "--study", "b", short, *loose).returncode == 0
+    assert verify_cli(fmu_dir, tmp_path / "r", "--study", "b", short, *loose).returncode == 0 and outcome("b") == "pass"
+    assert verify_cli(fmu_dir, tmp_path / "r", "--study", "c", short, "--threshold",
+                      "constraint.max_phi=1e-30").returncode == 1
 
 
 def test_a_report_keeps_its_attachments_when_its_folder_is_replaced(tmp_path):
