@@ -31,7 +31,8 @@ needs_landlock = pytest.mark.skipif(landlock_abi() < 1, reason="the kernel has n
 
 
 def _spec(box: Box | None, name: str, runs: int = 6) -> MonteCarloSpec:
-    return MonteCarloSpec(name=name, base=replace(load_scenario(EQ5), horizon=0.05, max_horizon=0.05), runs=runs, seed=21, r=0.1,
+    base = replace(load_scenario(EQ5), horizon=0.05, max_horizon=0.05)     # machinery: not continued
+    return MonteCarloSpec(name=name, base=base, runs=runs, seed=21, r=0.1,
                           delta=0.2, set="euclidean", timeout_s=60.0, max_fail_fraction=1.0, box=box)
 
 

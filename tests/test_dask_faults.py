@@ -27,7 +27,8 @@ COMPARE = ["status", "passed", "t_end", "m1.x_err", "m1.y_err", "lyapunov.metric
 
 
 def _spec(runs: int, name: str, horizon: float = 0.3) -> MonteCarloSpec:
-    return MonteCarloSpec(name=name, base=replace(load_scenario(EQ5), horizon=horizon, max_horizon=horizon), runs=runs, seed=11, r=0.1,
+    base = replace(load_scenario(EQ5), horizon=horizon, max_horizon=horizon)     # machinery: not continued
+    return MonteCarloSpec(name=name, base=base, runs=runs, seed=11, r=0.1,
                           delta=0.2, set="euclidean", max_fail_fraction=1.0)
 
 

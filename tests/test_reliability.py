@@ -24,7 +24,8 @@ FAULTS = {1: "worker process died (killed by signal SIGSEGV)", 2: "timeout: no r
 
 
 def spec(runs=6, horizon=0.05, timeout_s=60.0, name="faults", batch_size=1) -> MonteCarloSpec:
-    return MonteCarloSpec(name=name, base=replace(load_scenario(EQ5), horizon=horizon, max_horizon=horizon), runs=runs, seed=21,
+    base = replace(load_scenario(EQ5), horizon=horizon, max_horizon=horizon)     # machinery: not continued
+    return MonteCarloSpec(name=name, base=base, runs=runs, seed=21,
                           r=0.1, delta=0.2, set="euclidean", timeout_s=timeout_s, max_fail_fraction=1.0,
                           batch_size=batch_size)
 

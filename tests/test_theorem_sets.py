@@ -148,7 +148,8 @@ def _tiny_region(tmp_path) -> Path:
     import re
 
     text = (ROOT / "studies" / "region" / "eq5_k15_contact.toml").read_text()
-    for key, value in (("name", '"tiny"'), ("horizon", "0.05\nmax_horizon = 0.05"), ("runs_per_level", "6"), ("runs", "6"),
+    for key, value in (("name", '"tiny"'), ("horizon", "0.05\nmax_horizon = 0.05"), ("runs_per_level", "6"),
+                       ("runs", "6"),
                        ("levels", "2"), ("search", '["delta"]'), ("max_fail_prob", "0.6")):
         text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, count=1, flags=re.M)
         assert n == 1, key
