@@ -25,7 +25,9 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
+import typing
 from pathlib import Path
 
 from .build import INTEGRATORS
@@ -85,12 +87,22 @@ def _parse_thresholds(items) -> dict[str, float]:
             out[name.strip()] = float(value)
         except ValueError:
             raise UsageError(f"--threshold {name}: {value!r} is not a number") from None
+        if not math.isfinite(out[name.strip()]):
+            raise UsageError(f"--threshold {name}: {value!r} is not a finite number (a NaN or inf threshold would "
+                             "decide every verdict the same way)")
     thresholds_for(None, out)          # ThresholdError naming an unknown one and the closest names
     return out
 
 
 class UsageError(ValueError):
     """A command-line argument that does not fit (exit status 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors as one line on stderr and exit status 2 (no usage block)."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"error: {self.prog}: {' '.join(message.split())} (see --help)\n")
 
 
 def _parse_starts(items, fmu) -> dict:
@@ -115,7 +127,10 @@ def _cmd_simulate(args) -> int:
         res = simulate_fmu(fmu, args.interface, args.start_time, args.stop_time, args.step, inputs,
                            _parse_starts(args.start, fmu), outputs, args.tolerance)
     out = Path(args.output or f"{Path(args.fmu).stem}_out.csv")
-    res.to_csv(out)
+    from .atomic import replace_file
+
+    with replace_file(out, "write the simulation result") as tmp:
+        res.to_csv(tmp)
     end = f"; the FMU asked to terminate at t = {res.terminated_at:g} s" if res.terminated_at is not None else ""
     print(f"{args.fmu}: {args.interface}, {len(res.t)} output points from t = {res.t[0]:g} to {res.t[-1]:g} s, "
           f"{res.events} events{end}; wrote {out}", file=sys.stderr)
@@ -207,6 +222,7 @@ def _cmd_run(args) -> int:
     import pandas as pd
 
     from .checks import thresholds_for
+    from .ownership import check_folder, write_marker
     from .report import StudyReport, write_report
     from .study import Runner
     from .systems.handwriting.paper import FIGURES, PAPER_FILES, reproduce
@@ -214,6 +230,9 @@ def _cmd_run(args) -> int:
 
     overrides = _parse_thresholds(args.threshold)
     paper_dir = Path(args.reports) / "paper"
+    check_folder(paper_dir, "verify")             # the figures are written there before the report
+    paper_dir.mkdir(parents=True, exist_ok=True)
+    write_marker(paper_dir, "verify", "paper")
     summary, runs = reproduce(Path(args.out), paper_dir, Path(args.scenarios))
     with Runner(Path(args.out)) as runner:
         records = check_runs(runs, runner, overrides)
@@ -256,6 +275,9 @@ def _cmd_mc(args) -> int:
 
     spec = load_study(args.study_file)
     if args.runs is not None:
+        from .limits import check_runs
+
+        check_runs(args.runs, "--runs")
         spec = replace(spec, runs=args.runs)
     box = _box(args)
     if box:
@@ -264,7 +286,7 @@ def _cmd_mc(args) -> int:
     if not args.no_build and not spec.base.fmu:
         _build_systems([spec.base], Path(args.out))
     out = run_study(spec, Path(args.out), Path(args.reports), workers=args.workers, scheduler=args.scheduler,
-                    overrides=overrides, write_html=not args.no_report)
+                    overrides=overrides, write_html=not args.no_report, connect_timeout_s=args.scheduler_timeout)
     for fmt in args.export or ():
         from .montecarlo import export
 
@@ -295,7 +317,7 @@ def _cmd_region(args) -> int:
     if not args.no_build and not rspec.study.base.fmu:
         _build_systems([rspec.study.base], Path(args.out))
     res = run_region(rspec, Path(args.out), Path(args.reports), workers=args.workers, scheduler=args.scheduler,
-                     overrides=_parse_thresholds(args.threshold))
+                     overrides=_parse_thresholds(args.threshold), connect_timeout_s=args.scheduler_timeout)
     for s in res.searches:
         print(f"{rspec.name}: {s.param}* {'>=' if s.at_top else '='} {s.estimate:.4g} "
               f"({', '.join(f'{k} = {v:g}' for k, v in s.fixed.items())})")
@@ -303,17 +325,30 @@ def _cmd_region(args) -> int:
     return 0
 
 
+def _positive(text: str) -> float:
+    """An argparse type: a finite positive number."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite positive number")
+    return v
+
+
 def _cmd_replay(args) -> int:
     from .montecarlo import load_study, replay
     from .report import RunRecord, StudyReport, write_report
 
     spec = load_study(args.study_file)
+    if not 0 <= args.run_id < spec.runs:
+        raise UsageError(f"run id {args.run_id}: {spec.name} has runs 0 to {spec.runs - 1}")
     folder = Path(args.reports) / spec.name
     s, r, checks = replay(folder, args.run_id, Path(args.out), spec)
     rep = StudyReport(name=f"{spec.name}-replay-{args.run_id}",
                       description=f"replay of run {args.run_id} of {spec.name}",
                       runs=[RunRecord(s, r, tuple(checks))])
-    index = write_report(rep, folder / "replays" / str(args.run_id))
+    index = write_report(rep, folder / "replays" / str(args.run_id), kind="replay")
     for c in checks:
         print(f"{c.name:11s} {c.verdict}  {c.message}")
     log.info("trajectory and report: %s", index.parent)
@@ -375,7 +410,7 @@ def _prog() -> str:
 def main(argv: list[str] | None = None) -> int:
     from ._version import __version__
 
-    p = argparse.ArgumentParser(prog=_prog(), description="Command line of the manifold-stability verification bench.")
+    p = _Parser(prog=_prog(), description="Command line of the manifold-stability verification bench.")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = p.add_subparsers(dest="cmd", required=True)
     for name, fn, help_ in (("build", _cmd_build, "build FMUs from models/"),
@@ -421,6 +456,9 @@ def main(argv: list[str] | None = None) -> int:
     sp3.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
     sp3.add_argument("--no-build", action="store_true", help="use the FMUs already in --out")
     sp3.set_defaults(func=_cmd_region)
+    for sp_ in (sp, sp3):
+        sp_.add_argument("--scheduler-timeout", type=_positive, default=30.0, metavar="S",
+                         help="how long connecting to the Dask scheduler may take [s] (default 30)")
     sp2 = sub.add_parser("replay", help="re-run one sample of a Monte-Carlo study with its full trajectory")
     sp2.add_argument("study_file")
     sp2.add_argument("run_id", type=int)

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from .errors import StorageError
 
-__all__ = ["atomic_folder", "atomic_files", "storage_error"]
+__all__ = ["atomic_folder", "atomic_files", "storage_error", "replace_file"]
 
 _RENAME_EXCHANGE = 2
 _STAGE = ".{name}.staging-{pid}-"
@@ -140,3 +140,39 @@ def atomic_files(folder, last: str = "index.html"):
         raise storage_error(folder, exc) from None
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def replace_file(out, what: str = "write"):
+    """Yield a temporary path beside ``out``; on success it is renamed onto ``out`` (one step,
+    in ``out``'s own folder). ``out`` must be absent or a regular file: a device, a folder, a
+    link or anything else the bench did not write is refused (:class:`~harness.errors.StorageError`)
+    and left as it is. Missing parent folders are created."""
+    import stat
+
+    out = Path(out)
+    try:
+        st = os.lstat(out)
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        raise storage_error(out, exc, what) from None
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        kind = "a folder" if stat.S_ISDIR(st.st_mode) else "a link" if stat.S_ISLNK(st.st_mode) else \
+            "not a regular file"
+        raise StorageError(errno.EEXIST, f"cannot {what} {out}: it is {kind}; the bench replaces only regular files",
+                           str(out))
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.")
+        os.close(fd)
+    except OSError as exc:
+        raise storage_error(out, exc, what) from None
+    try:
+        yield Path(tmp)
+        os.replace(tmp, out)
+    except OSError as exc:
+        raise storage_error(out, exc, what) from None
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)

@@ -216,6 +216,9 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
         raise ValueError(f"horizon and communication step must be positive (got {horizon}, {h})")
     if master not in ("sample-and-hold", "jacobi"):
         raise ValueError(f"unknown master algorithm {master!r} (sample-and-hold or jacobi)")
+    from .limits import check_run_size
+
+    check_run_size(horizon, h, record_every, f"run of {instance.fmu.name!r}")
     n = int(round(horizon / h))
     if abs(n * h - horizon) > 1e-9 * horizon:
         raise ValueError(f"horizon {horizon} is not a multiple of the step {h}")

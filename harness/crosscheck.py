@@ -88,13 +88,22 @@ def _write_csv(path: Path, table: dict) -> None:
 
 
 def _read_csv(path: Path) -> dict:
-    with path.open(newline="") as fh:
-        rows = list(csv.reader(fh))
-    if not rows or rows[0][0].strip().strip('"') != "time":
-        raise CrossCheckError(f"{path}: a cross-check table starts with a 'time' column")
-    names = [h.strip().strip('"') for h in rows[0]]
     try:
-        data = np.array([[float(v) for v in r] for r in rows[1:] if r], dtype=float)
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise CrossCheckError(f"{path}: cannot read the table: {exc}") from None
+    if not rows or not rows[0] or rows[0][0].strip().strip('"') != "time":
+        raise CrossCheckError(f"{path}: a cross-check table starts with a header line whose first column is 'time'")
+    names = [h.strip().strip('"') for h in rows[0]]
+    body = [r for r in rows[1:] if r]
+    if not body:
+        raise CrossCheckError(f"{path}: the table has a header and no rows")
+    if any(len(r) != len(names) for r in body):
+        bad = next(i for i, r in enumerate(rows[1:], 2) if r and len(r) != len(names))
+        raise CrossCheckError(f"{path}: line {bad} has {len(rows[bad - 1])} values for {len(names)} columns")
+    try:
+        data = np.array([[float(v) for v in r] for r in body], dtype=float)
     except ValueError as exc:
         raise CrossCheckError(f"{path}: not a table of numbers ({exc})") from None
     return {n: data[:, i] for i, n in enumerate(names)}
@@ -103,7 +112,11 @@ def _read_csv(path: Path) -> dict:
 def read_opt(path: Path) -> dict:
     """``<Model>_ref.opt``: ``Key, value`` lines (StartTime, StopTime, StepSize, RelTol)."""
     out = {}
-    for line in Path(path).read_text().splitlines():
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CrossCheckError(f"{path}: cannot read the experiment: {exc}") from None
+    for line in text.splitlines():
         if not line.strip():
             continue
         k, _, v = line.partition(",")

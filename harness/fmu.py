@@ -32,6 +32,17 @@ __all__ = ["shares_interpreter", "FLOAT_CALLS", "FLOAT_TYPES", "INT_TYPES", "VAL
            "settable", "Instance"]
 
 
+def _unzip_errors() -> tuple[type[BaseException], ...]:
+    """What reading a damaged or unusual zip member raises: a corrupt deflate stream (zlib.error),
+    a compression method Python lacks (NotImplementedError), the encrypted flag (RuntimeError),
+    a damaged LZMA stream (lzma.LZMAError), a truncated member (EOFError), a bad CRC (BadZipFile)."""
+    import lzma
+    import zlib
+
+    return (zipfile.BadZipFile, OSError, EOFError, ValueError, zlib.error, NotImplementedError, RuntimeError,
+            lzma.LZMAError)
+
+
 def _check_archive(archive: Path, limits: ArchiveLimits) -> None:
     """Check the archive (:func:`~harness.mdcheck.archive_problems`) and its
     modelDescription.xml (:func:`~harness.mdcheck.semantic_problems`) before anything is
@@ -50,8 +61,9 @@ def _check_archive(archive: Path, limits: ArchiveLimits) -> None:
             xml = zf.read("modelDescription.xml")
         except KeyError:
             raise FMUError(f"{archive}: not an FMU: the archive has no modelDescription.xml") from None
-        except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
-            raise FMUError(f"{archive}: cannot read modelDescription.xml from the archive ({exc})") from None
+        except _unzip_errors() as exc:
+            raise FMUError(f"{archive}: cannot read modelDescription.xml from the archive "
+                           f"({type(exc).__name__}: {exc})") from None
     try:
         bad = semantic_problems(xml)
     except ET.ParseError as exc:
@@ -62,11 +74,15 @@ def _check_archive(archive: Path, limits: ArchiveLimits) -> None:
 
 def _safe_extract(archive: Path, dest: Path) -> None:
     """Extract an FMU already checked by :func:`_check_archive`."""
+    member = "?"
     try:
         with zipfile.ZipFile(archive) as zf:
-            zf.extractall(dest)
-    except (zipfile.BadZipFile, OSError, EOFError) as exc:
-        raise FMUError(f"{archive}: cannot extract the archive into {dest}: {exc}") from None
+            for info in zf.infolist():
+                member = info.filename
+                zf.extract(info, dest)
+    except _unzip_errors() as exc:
+        raise FMUError(f"{archive}: cannot extract {member!r} from the archive ({type(exc).__name__}: "
+                       f"{' '.join(str(exc).split())})") from None
 
 
 #: FMUs loaded whose binary runs Python code in this interpreter (pythonfmu): their C++
@@ -138,8 +154,9 @@ class FMU:
         from fmpy.model_description import ValidationError
 
         self.path = Path(path)
-        if not self.path.is_file():
-            raise FMUError(f"{self.path}: no such FMU file")
+        if not self.path.is_file():              # a FIFO or device would block or never end
+            raise FMUError(f"{self.path}: no such FMU file" if not self.path.exists() else
+                           f"{self.path}: not a regular file, so not an FMU archive")
         _check_archive(self.path, limits)
         try:
             self.model_description = fmpy.read_model_description(str(self.path), validate=True)
@@ -163,7 +180,12 @@ class FMU:
                                                   tuple(int(d) for d in (getattr(v, "shape", None) or ())),
                                                   v.initial, v.start)
         self._tmp: str | None = tempfile.mkdtemp(prefix="bench-fmu-")
-        _safe_extract(self.path, Path(self._tmp))
+        try:
+            _safe_extract(self.path, Path(self._tmp))
+        except FMUError:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._tmp = None
+            raise
         self.unzip_dir = self._tmp
 
     # -- variables ----------------------------------------------------------------------

@@ -127,8 +127,10 @@ def write_mc_report(outcome) -> Path:
 
 def _write_mc_files(outcome, res, smp, out: Path) -> None:
     spec = outcome.spec
-    smp.to_csv(out / "samples.csv", index=False)
-    res.to_csv(out / "results.csv", index=False)
+    from .csvout import write_csv
+
+    write_csv(smp, out / "samples.csv", index=False)
+    write_csv(res, out / "results.csv", index=False)
     from . import system as systems
 
     sys_ = systems.of(spec.base)

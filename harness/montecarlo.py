@@ -30,7 +30,6 @@ import queue as _queue
 import sqlite3
 import threading
 import time
-import tomllib
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Annotated, Any, Callable
@@ -158,7 +157,7 @@ class StudyFile(_Table):
     #: a scenario file (relative to the study file) or an inline scenario table
     scenario: str | dict[str, Any]
     runs: NonNegInt | None = None
-    seed: NonNegInt | None = None
+    seed: Annotated[int, Field(strict=True, ge=0, lt=2 ** 63)] | None = None   #: stored as SQLite INTEGER
     #: the base scenario's max_horizon [s]: how long a run that has not settled is continued
     max_horizon: Positive | None = None
     description: str = ""
@@ -172,12 +171,16 @@ class StudyFile(_Table):
 
 def load_study(path: str | os.PathLike[str]) -> MonteCarloSpec:
     """Read a study file (TOML); the scenario path is relative to the study file."""
+    from .limits import check_runs, load_toml
+
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ScenarioError(f"{path}: cannot read study: {exc}") from None
+    data = load_toml(path, "study")
     f = validate(StudyFile, data, str(path))
+    if f.runs is not None:
+        check_runs(f.runs, f"{path}")
+    from .ownership import check_name
+
+    check_name(f.name, f"{path}: name")
     base = load_scenario(path.parent / f.scenario) if isinstance(f.scenario, str) else parse_scenario(f.scenario,
                                                                                                         str(path))
     if base.sweep:
@@ -396,11 +399,16 @@ class ResultStore:
 
     TABLES = ("samples", "results")
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, check: bool = False):
+        """``check``: run SQLite's ``quick_check`` on an existing store first (a study that
+        resumes does); a damaged store is refused with one line and left as it is."""
         self.path = Path(path)
+        existed = self.path.is_file() and self.path.stat().st_size > 0
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.db = sqlite3.connect(str(self.path), timeout=60, isolation_level=None, check_same_thread=False)
+            if check and existed:
+                self._quick_check()
             self.db.execute("PRAGMA journal_mode=WAL")
             self.db.execute("PRAGMA synchronous=FULL")
             tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
@@ -408,6 +416,11 @@ class ResultStore:
                 self._create()
             self.kinds: dict[str, dict[str, str]] = {t: {} for t in self.TABLES}
             self._load_kinds()
+        except sqlite3.DatabaseError as exc:
+            if existed and not isinstance(exc, sqlite3.OperationalError):
+                raise StudyError(f"{self.path}: is not a readable results store ({exc}); it is left as it is: move "
+                                 "it aside and run the same command again") from None
+            raise _store_error(self.path, exc, "open the results store") from None
         except (sqlite3.Error, OSError) as exc:
             raise _store_error(self.path, exc, "open the results store") from None
 
@@ -463,8 +476,10 @@ class ResultStore:
         if cur is None:
             self._write("INSERT INTO meta VALUES (?, ?)", (key, value))
         elif cur[0] != value:
-            raise ScenarioError(f"{self.path}: holds a study with a different {key}; use another --reports "
-                                f"folder or delete {self.path} to start over")
+            what = {"thresholds": "thresholds (--threshold or the scenario's [thresholds]): its stored verdicts were "
+                                  "judged by others, and a resume would mix the two"}.get(key, key)
+            raise ScenarioError(f"{self.path}: holds a study with different {what}; use another --reports "
+                                f"folder, or move {self.path} aside to start over")
 
     def done(self) -> set[int]:
         return {r[0] for r in self.db.execute("SELECT run_id FROM results")}
@@ -513,6 +528,16 @@ class ResultStore:
                 raise
         except (sqlite3.Error, OSError) as exc:
             raise _store_error(self.path, exc, "write to") from None
+
+    def _quick_check(self) -> None:
+        try:
+            verdict = "; ".join(str(r[0]) for r in self.db.execute("PRAGMA quick_check"))
+        except sqlite3.DatabaseError as exc:
+            verdict = str(exc)
+        if verdict != "ok":
+            self.db.close()
+            raise StudyError(f"{self.path}: the results store is damaged (SQLite quick_check: {verdict[:200]}); it is "
+                             "left as it is: move it aside (or restore it) and run the same command again")
 
     def integrity(self) -> str:
         """SQLite's own ``PRAGMA integrity_check`` (``"ok"`` when the file is sound)."""
@@ -699,8 +724,45 @@ def _dask_task(system_paths: list[str], payload: bytes) -> list[tuple]:
 NO_WORKER_TIMEOUT_S = 300.0
 
 
+#: how long connecting to a Dask scheduler may take before the study stops with one line [s]
+CONNECT_TIMEOUT_S = 30.0
+
+
+def connect(scheduler: str, timeout_s: float = CONNECT_TIMEOUT_S) -> Any:
+    """A ``distributed.Client`` of the scheduler at ``scheduler``, or :class:`StudyError` in one
+    line: a malformed address at once, no answer (nothing listening, or a port that accepts
+    and never speaks) after ``timeout_s``. The connection is made in a helper thread held to
+    that deadline, so a handshake that never ends cannot hang the study."""
+    import re
+
+    if not isinstance(scheduler, str) or not re.fullmatch(r"(tcp|tls|ws|wss|inproc|ucx)://[^\s/]+", scheduler):
+        raise StudyError(f"--scheduler {scheduler!r}: not a Dask scheduler address (e.g. tcp://127.0.0.1:8786)")
+    import dask
+    from distributed import Client
+
+    box: dict[str, Any] = {}
+
+    def work() -> None:
+        try:
+            with dask.config.set({"distributed.comm.timeouts.connect": f"{timeout_s}s"}):
+                box["client"] = Client(scheduler, timeout=f"{timeout_s}s")
+        except BaseException as exc:          # handed to the caller as one line
+            box["error"] = exc
+
+    t = threading.Thread(target=work, name="dask-connect", daemon=True)
+    t.start()
+    t.join(timeout_s + 5.0)
+    if "client" in box:
+        return box["client"]
+    exc = box.get("error")
+    why = f"{type(exc).__name__}: {' '.join(str(exc).split())[:200]}" if exc is not None else "no answer"
+    raise StudyError(f"cannot connect to the Dask scheduler at {scheduler} within {timeout_s:g} s ({why}); check "
+                     "the address and that the scheduler runs, or give --scheduler-timeout")
+
+
 def _run_dask(spec: MonteCarloSpec, ids: list[int], fmu_dir: Path, scheduler: str, overrides: dict | None,
-              on_result: Callable[[dict | None, dict], None], no_worker_timeout_s: float = NO_WORKER_TIMEOUT_S) -> None:
+              on_result: Callable[[dict | None, dict], None], no_worker_timeout_s: float = NO_WORKER_TIMEOUT_S,
+              connect_timeout_s: float = CONNECT_TIMEOUT_S) -> None:
     """Runs on a Dask cluster, a task per chunk of run ids.
 
     Tasks carry the study and the ids; the workers sample, simulate and check. At most
@@ -719,12 +781,12 @@ def _run_dask(spec: MonteCarloSpec, ids: list[int], fmu_dir: Path, scheduler: st
     """
     import pickle
 
-    from distributed import Client, wait
+    from distributed import wait
 
     from . import system as systems
 
     paths = systems.loaded_paths()
-    with Client(scheduler, timeout="30s") as client:
+    with connect(scheduler, connect_timeout_s) as client:
         def submit(chunk: list[int], attempt: int) -> Any:
             key = f"{spec.name}-{spec.seed}-{chunk[0]}-{attempt}-{time.time_ns()}"
             return client.submit(_dask_task, paths, pickle.dumps((spec, chunk, str(fmu_dir), overrides)),
@@ -814,7 +876,7 @@ class StudyOutcome:
 
 def run_study(spec: MonteCarloSpec, fmu_dir: Path, reports_dir: Path, *, workers: int | None = None,
               scheduler: str | None = None, overrides: dict | None = None, stream: TextIO | None = None,
-              write_html: bool = True) -> StudyOutcome:
+              write_html: bool = True, connect_timeout_s: float = CONNECT_TIMEOUT_S) -> StudyOutcome:
     """Run (or resume) a study; results go to ``reports_dir/<name>/results.sqlite``.
 
     The study folder is locked while it runs (:class:`~harness.lock.StudyLock`): a second
@@ -822,15 +884,27 @@ def run_study(spec: MonteCarloSpec, fmu_dir: Path, reports_dir: Path, *, workers
     holder. A full disk stops the study with :class:`~harness.errors.StorageError`; the
     runs stored until then are kept and the same call resumes it.
     """
+    from .limits import check_runs
     from .lock import StudyLock
+    from .ownership import MARKER, check_folder, check_name, write_marker
 
-    folder = Path(reports_dir) / spec.name
+    check_runs(spec.runs, spec.source or spec.name)
+    folder = Path(reports_dir) / check_name(spec.name, "study name")
+    check_folder(folder, "mc")
     lock = StudyLock(folder).acquire()
+    if not (folder / MARKER).exists():
+        try:
+            write_marker(folder, "mc", spec.name)
+        except OSError as exc:
+            lock.release()
+            from .atomic import storage_error
+
+            raise storage_error(folder, exc, "write the study folder's marker in") from None
     if lock.took_over:
         log.warning("took over the lock of %s from pid %s, which is no longer running; resuming its study", folder,
                     lock.took_over.get("pid"))
     try:
-        outcome = _run_locked(spec, folder, fmu_dir, workers, scheduler, overrides, stream)
+        outcome = _run_locked(spec, folder, fmu_dir, workers, scheduler, overrides, stream, connect_timeout_s)
         if write_html:
             from .mcreport import write_mc_report
 
@@ -841,13 +915,19 @@ def run_study(spec: MonteCarloSpec, fmu_dir: Path, reports_dir: Path, *, workers
 
 
 def _run_locked(spec: MonteCarloSpec, folder: Path, fmu_dir: Path, workers: int | None, scheduler: str | None,
-                overrides: dict | None, stream: TextIO | None) -> StudyOutcome:
-    store = ResultStore(folder / "results.sqlite")
+                overrides: dict | None, stream: TextIO | None, connect_timeout_s: float = CONNECT_TIMEOUT_S
+                ) -> StudyOutcome:
+    store = ResultStore(folder / "results.sqlite", check=True)
     t0 = time.monotonic()
     try:
         key = json.dumps({k: v for k, v in asdict(spec).items() if k not in ("source", "description", "base", "box")},
                          sort_keys=True, default=str) + json.dumps(asdict(spec.base), sort_keys=True, default=str)
         store.check_meta("spec", key)
+        from .checks import thresholds_for
+
+        # the verdicts' thresholds (and, in the spec above, the gate) belong to the stored runs: a resume
+        # with others would mix two sets of verdicts in one report
+        store.check_meta("thresholds", json.dumps(thresholds_for(spec.base, overrides), sort_keys=True))
         done = store.done()
         ids = [i for i in range(spec.runs) if i not in done]
         if done:
@@ -865,7 +945,8 @@ def _run_locked(spec: MonteCarloSpec, folder: Path, fmu_dir: Path, workers: int 
         try:
             if ids:
                 if scheduler:
-                    _run_dask(spec, ids, fmu_dir, scheduler, overrides, on_result)
+                    _run_dask(spec, ids, fmu_dir, scheduler, overrides, on_result,
+                              connect_timeout_s=connect_timeout_s)
                 else:
                     _run_local(spec, ids, fmu_dir, workers or os.cpu_count() or 1, overrides, on_result)
         finally:

@@ -21,7 +21,6 @@ from __future__ import annotations
 import json
 import os
 import sys
-import tomllib
 import typing
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -144,10 +143,9 @@ def load_region(path: str | os.PathLike[str]) -> RegionSpec:
     """Read a study file with a ``[region]`` table."""
     path = Path(path)
     study = load_study(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8")).get("region")
-    except (OSError, tomllib.TOMLDecodeError) as exc:      # load_study read it a moment ago
-        raise ScenarioError(f"{path}: cannot read study: {exc}") from None
+    from .limits import load_toml
+
+    data = load_toml(path, "study").get("region")
     if not isinstance(data, dict):
         raise ScenarioError(f"{path}: a region search needs a [region] table (see harness/region.py)")
     t = validate(RegionTable, data, str(path), prefix="region.")
@@ -190,10 +188,12 @@ def _count(rspec: RegionSpec, folder: Path) -> tuple[int, int, dict]:
 
 
 def _test(rspec: RegionSpec, param: str, value: float, fixed: dict, folder: Path, fmu_dir: Path,
-          workers: int | None, scheduler: str | None, stream: TextIO, overrides: dict | None = None) -> Level:
+          workers: int | None, scheduler: str | None, stream: TextIO, overrides: dict | None = None,
+          connect_timeout_s: float = 30.0) -> Level:
     changes: dict[str, Any] = {param: value, **fixed}
     spec = replace(rspec.study, name=_level_name(param, value), runs=rspec.runs_per_level, **changes)
     run_study(spec, fmu_dir, folder, workers=workers, scheduler=scheduler, overrides=overrides,
+              connect_timeout_s=connect_timeout_s,
               stream=typing.cast(TextIO, _Quiet(stream)),
               write_html=False)
     n, f, per = _count(rspec, folder / spec.name)
@@ -221,15 +221,20 @@ class _Quiet:
 
 def run_region(rspec: RegionSpec, fmu_dir: Path, reports_dir: Path, *, workers: int | None = None,
                scheduler: str | None = None, overrides: dict | None = None,
-               stream: TextIO = sys.stderr) -> RegionResult:
+               stream: TextIO = sys.stderr, connect_timeout_s: float = 30.0) -> RegionResult:
     """Run (or resume) the region search; each level is a study under ``reports_dir/<name>/``.
 
     For each searched parameter: the top of its bracket first (when it holds, the estimate is
     that value, flagged as a lower bound); then ``levels`` bisection steps between the largest
     value that held (the bracket's low end at first) and the smallest that did not.
     """
-    folder = Path(reports_dir) / rspec.name
+    from .ownership import MARKER, check_folder, check_name, write_marker
+
+    folder = Path(reports_dir) / check_name(rspec.name, "study name")
+    check_folder(folder, "region")
     folder.mkdir(parents=True, exist_ok=True)
+    if not (folder / MARKER).exists():
+        write_marker(folder, "region", rspec.name)
     searches = []
     for param in rspec.search:
         other = [p for p in PARAMS if p != param][0]
@@ -237,12 +242,14 @@ def run_region(rspec: RegionSpec, fmu_dir: Path, reports_dir: Path, *, workers: 
         lo, hi = rspec.brackets[param]
         stream.write(f"{rspec.name}: largest {param} with {other} = {fixed[other]:g}, {rspec.runs_per_level} runs "
                      f"per level, failure probability ≤ {rspec.max_fail_prob:g} at 95 %\n")
-        levels = [_test(rspec, param, hi, fixed, folder, fmu_dir, workers, scheduler, stream, overrides)]
+        levels = [_test(rspec, param, hi, fixed, folder, fmu_dir, workers, scheduler, stream, overrides,
+                        connect_timeout_s)]
         at_top = levels[0].passed
         if not at_top:
             for _ in range(rspec.levels):
                 mid = 0.5 * (lo + hi)
-                lv = _test(rspec, param, mid, fixed, folder, fmu_dir, workers, scheduler, stream, overrides)
+                lv = _test(rspec, param, mid, fixed, folder, fmu_dir, workers, scheduler, stream, overrides,
+                           connect_timeout_s)
                 levels.append(lv)
                 lo, hi = (mid, hi) if lv.passed else (lo, mid)
         est = hi if at_top else lo
@@ -301,7 +308,9 @@ def write_region_report(result: RegionResult) -> Path:
                "max_fail_prob": spec.max_fail_prob, "confidence": spec.confidence, "estimates": result.estimates(),
                "levels": [asdict(lv) for s in result.searches for lv in s.levels]}
     (out / "region.json").write_text(json.dumps(summary, indent=2, default=str))
-    result.to_dataframe().to_csv(out / "region.csv", index=False)
+    from .csvout import write_csv
+
+    write_csv(result.to_dataframe(), out / "region.csv", index=False)
     searches = []
     for s in result.searches:
         fixed = ", ".join(f"{k} = {v:g}" for k, v in s.fixed.items())

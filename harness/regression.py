@@ -16,10 +16,10 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from .checks import CheckResult
 from .compare import Tolerance, compare_table
+from .csvout import read_csv, write_csv
 from .report import RunRecord, safe_name
 
 __all__ = ["accept", "compare_records", "regression_check"]
@@ -35,7 +35,7 @@ def accept(records: list[RunRecord], folder: Path) -> Path:
             raise ValueError(f"run {rec.scenario.name!r} failed ({rec.result.reason}): a failed run is no baseline")
         fname = f"{safe_name(rec.scenario.name)}.csv"
         tmp = folder / f".{fname}.partial"
-        rec.result.to_dataframe().to_csv(tmp, index=False, float_format="%.17g")
+        write_csv(rec.result.to_dataframe(), tmp, index=False, float_format="%.17g")
         tmp.replace(folder / fname)
         runs[rec.scenario.name] = fname
     meta = folder / "baseline.json"
@@ -51,7 +51,7 @@ def regression_check(rec: RunRecord, folder: Path, th: dict) -> CheckResult:
     thr = tol.rel
     if not path.exists():
         return CheckResult("regression", False, np.inf, thr, message=f"no baseline for this run ({path})")
-    base = pd.read_csv(path)
+    base = read_csv(path)
     if not rec.result.ok or len(rec.result.t) == 0:
         return CheckResult("regression", False, np.inf, thr, message=f"the run failed: {rec.result.reason}")
     names = [c for c in base.columns if c != "time"]

@@ -18,6 +18,7 @@ import pandas as pd
 
 from .checks import OUTCOMES, CheckResult, _num, outcome
 from .cosim import RunResult
+from .csvout import write_csv
 from .junit import Case, Suite, write_junit
 from .pages import render, save_figure
 from .scenario import ScenarioBase
@@ -109,7 +110,15 @@ def verdict_counts(counts: dict[str, int], failing: Iterable[Iterable[str]],
 
 
 def safe_name(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.=-]+", "_", name).strip("_") or "run"
+    """A file name for the run ``name``: itself when it is made of ``A-Za-z0-9_.=-`` only, else
+    its cleaned form and 8 hex digits of its SHA-256, so that two names that clean up alike
+    ("eq5 k=15", "eq5/k=15") never share one file."""
+    import hashlib
+
+    clean = re.sub(r"[^A-Za-z0-9_.=-]+", "_", name).strip("_.") or "run"
+    if clean == name:
+        return name
+    return f"{clean[:100]}-{hashlib.sha256(name.encode('utf-8', 'surrogatepass')).hexdigest()[:8]}"
 
 
 def study_plots(rep: StudyReport, out: Path, max_runs: int = 12) -> list[tuple[str, Path]]:
@@ -155,17 +164,21 @@ def finish_grid(plt: Any, fig: Any, axes: Any, titles: Iterable[str], path: Path
     return path
 
 
-def write_report(rep: StudyReport, out: Path) -> Path:
+def write_report(rep: StudyReport, out: Path, kind: str = "verify") -> Path:
     """Write the report into ``out``; returns the path of ``index.html``.
 
     The report is built in a staging folder and swapped into place in one step
     (:func:`~harness.atomic.atomic_folder`): a process killed while writing leaves the
-    previous report whole.
+    previous report whole. ``out`` must be absent, empty or the bench's own folder of
+    ``kind`` (:func:`~harness.ownership.check_folder`); the new one carries the marker.
     """
     from .atomic import atomic_folder
+    from .ownership import check_folder, write_marker
 
+    check_folder(Path(out), kind)
     with atomic_folder(out) as stage:
         _write_report_files(rep, stage)
+        write_marker(stage, kind, rep.name)
     return Path(out) / "index.html"
 
 
@@ -181,7 +194,7 @@ def _write_report_files(rep: StudyReport, out: Path) -> None:
     links = {}
     for rec in rep.runs:
         fname = f"runs/{safe_name(rec.scenario.name)}.csv"
-        rec.result.to_dataframe().to_csv(out / fname, index=False)
+        write_csv(rec.result.to_dataframe(), out / fname, index=False)
         links[rec.scenario.name] = fname
     # summary.json
     summary = {
@@ -197,7 +210,7 @@ def _write_report_files(rep: StudyReport, out: Path) -> None:
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     write_junit(out / "junit.xml", rep.name, junit_suites(rep))
-    rep.to_dataframe().to_csv(out / "verdicts.csv", index=False)
+    write_csv(rep.to_dataframe(), out / "verdicts.csv", index=False)
 
     check_names: list[str] = []
     for r in rep.runs:

@@ -33,6 +33,7 @@ says which parts are missing).
 """
 from __future__ import annotations
 
+import math
 import os
 import pickle
 import select
@@ -112,8 +113,8 @@ def _value(name: str, value):
         num = float(text[:-1] if unit else text) * _UNITS[unit]
     except ValueError:
         raise ValueError(f"box limit {name} must be a number (sizes may end in K, M, G, T), not {value!r}") from None
-    if not num > 0:
-        raise ValueError(f"box limit {name} must be positive, not {value!r}")
+    if not (num > 0 and math.isfinite(num)):
+        raise ValueError(f"box limit {name} must be a finite positive number, not {value!r}")
     return float(num) if name == "cpu_s" else int(num)
 
 

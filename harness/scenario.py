@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import itertools
 import os
-import tomllib
 import typing
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -209,6 +208,12 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> ScenarioBase:
         raise ScenarioError(f"{source}: horizon {s.horizon} is not a multiple of step {s.step}")
     if s.max_horizon is not None and s.max_horizon < s.horizon:
         raise ScenarioError(f"{source}: max_horizon {s.max_horizon} is shorter than the horizon {s.horizon}")
+    from .limits import check_run_size
+
+    longest = s.max_horizon or 10.0 * s.horizon
+    check_run_size(longest, s.step, s.record_every,
+                   f"{source}: {s.name}" + (f" (continued up to max_horizon = {longest:g} s)" if longest > s.horizon
+                                            else ""))
     for run in s.expand():          # every swept value is checked too
         run.validate()
     return s
@@ -216,11 +221,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> ScenarioBase:
 
 def load_scenario(path: str | os.PathLike[str]) -> ScenarioBase:
     """Read and check a TOML scenario file."""
+    from .limits import load_toml
+
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{path}: cannot read: {exc}") from None
-    return parse_scenario(data, str(path))
+    return parse_scenario(load_toml(path, "scenario"), str(path))

@@ -174,7 +174,9 @@ class SimulationResult:
                 df[c] = df[c].map(lambda b: "true" if b else "false")
             elif len(df) and isinstance(df[c].iloc[0], bytes):
                 df[c] = df[c].map(lambda b: b.hex())
-        df.to_csv(path, index=False, float_format="%.17g")
+        from .csvout import write_csv
+
+        write_csv(df, path, index=False, float_format="%.17g")
 
 
 def _column_names(v: VariableInfo) -> list[str]:
@@ -202,9 +204,9 @@ def read_input_csv(path, fmu: FMU) -> np.ndarray:
 
     path = Path(path)
     try:
-        with path.open(newline="") as fh:
+        with path.open(newline="", encoding="utf-8") as fh:
             rows = list(csv.reader(fh))
-    except OSError as exc:
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise BindingError(f"{path}: cannot read the input table: {exc}") from None
     if not rows or not rows[0] or rows[0][0].strip() != "time":
         raise BindingError(f"{path}: an input table starts with a 'time' column")

@@ -15,8 +15,6 @@ is validated against the standard's XSD schemas (as shipped by ``pyssp-standard`
 """
 from __future__ import annotations
 
-import shutil
-import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import dataclass, replace
@@ -194,13 +192,13 @@ def export_ssp(scenario, fmu_dir: Path, out: Path, version: str = "1.0") -> SSPE
                 "another SSP importer)",) if skipped else ()
     validate_ssd(doc, version)
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile(dir=out.parent, prefix=f".{out.name}.", delete=False) as tmp:
+    from .atomic import replace_file
+
+    with replace_file(out, "write the SSP") as tmp:     # a regular file or nothing is replaced, in its folder
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("SystemStructure.ssd", doc)
             z.write(plant_path, f"resources/{plant_path.name}")
             z.write(ctl_path, f"resources/{ctl_path.name}")
-    shutil.move(tmp.name, out)
     conns = connections(scenario.make_controller())
     return SSPExport(path=out, version=version, plant_fmu=plant_path.name, controller_fmu=ctl_path.name,
                      connections=conns, parameters={PLANT: scenario.start_values(), CONTROLLER: params},

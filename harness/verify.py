@@ -66,6 +66,19 @@ def verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, out_dir: Pat
     Progress (runs done of the total, elapsed, ETA) goes to ``stream`` (default ``sys.stderr``;
     :class:`~harness.progress.Progress`).
     """
+    from .lock import StudyLock
+    from .ownership import check_folder, check_name
+
+    folder = Path(out_dir) / check_name(name, "--study")
+    check_folder(folder, "verify")
+    with StudyLock(folder):                     # the lock mc takes: never two writers of one folder
+        return _verify(name, scenarios, fmu_dir, folder, overrides, description, isolate, timeout_s, baseline,
+                       accept, stream)
+
+
+def _verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, folder: Path, overrides: dict | None,
+            description: str, isolate: bool | Box, timeout_s: float, baseline: Path | None, accept: bool,
+            stream: TextIO | None) -> StudyReport:
     expanded = [r for sc in scenarios for r in sc.expand()]
     progress = Progress(len(expanded), stream=stream, label=name)
     records: list[RunRecord] = []
@@ -95,7 +108,7 @@ def verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, out_dir: Pat
     rep = StudyReport(name=name, description=description or "; ".join(s.description or s.name for s in scenarios),
                       runs=records,
                       thresholds={k: v for s in scenarios for k, v in thresholds_for(s, overrides).items()})
-    write_report(rep, Path(out_dir) / name)
+    write_report(rep, folder)
     return rep
 
 

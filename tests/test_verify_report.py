@@ -203,10 +203,12 @@ def test_thresholds_come_from_config_scenario_and_command_line(fmu_dir, tmp_path
 def test_a_report_keeps_its_attachments_when_its_folder_is_replaced(tmp_path):
     """The paper's figures and tables are written into the folder the report then replaces as a
     whole: they are attachments, copied into the new folder (they were lost once)."""
+    from harness.ownership import write_marker
     from harness.report import StudyReport, write_report
 
     out = tmp_path / "paper"
     out.mkdir()
+    write_marker(out, "verify", "paper")                 # as the main job marks it before writing the figures
     (out / "table.csv").write_text("a,b\n1,2\n")
     (out / "stale.txt").write_text("from the report before")
     write_report(StudyReport(name="paper", attachments=[out / "table.csv"]), out)

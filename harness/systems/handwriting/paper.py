@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from ...checks import thresholds_for
+from ...csvout import write_csv
 from ...linearize import critical_step, linearize, spectral_radius
 from ...pages import save_figure
 from ...scenario import ScenarioBase, load_scenario
@@ -45,7 +46,7 @@ def nullspace_norms(q: np.ndarray, model: ArmModel = ArmModel()) -> tuple[np.nda
 
 def _save_csv(run: Run, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    run.result.to_dataframe().to_csv(path, index=False)
+    write_csv(run.result.to_dataframe(), path, index=False)
 
 
 def _hw(s: ScenarioBase) -> Scenario:
@@ -269,8 +270,8 @@ def reproduce(fmu_dir: Path, out_dir: Path, scenarios_dir: Path = Path("scenario
         summary["k_sweep"], sweep_runs = k_sweep(runner, ks, out_dir)
         summary["adaptive"], adaptive_runs = adaptive(runner, ad, out_dir)
         summary["step_study"] = step_study(runner, _load(scenarios_dir / "handwriting_eq5.toml"), out_dir)
-    pd.DataFrame(summary["k_sweep"]["runs"]).to_csv(out_dir / "k_sweep_summary.csv", index=False)
-    pd.DataFrame(summary["adaptive"]["runs"]).to_csv(out_dir / "adaptive_summary.csv", index=False)
-    pd.DataFrame(summary["step_study"]["rows"]).to_csv(out_dir / "communication_step_study.csv", index=False)
+    write_csv(pd.DataFrame(summary["k_sweep"]["runs"]), out_dir / "k_sweep_summary.csv", index=False)
+    write_csv(pd.DataFrame(summary["adaptive"]["runs"]), out_dir / "adaptive_summary.csv", index=False)
+    write_csv(pd.DataFrame(summary["step_study"]["rows"]), out_dir / "communication_step_study.csv", index=False)
     (out_dir / "paper_summary.json").write_text(json.dumps(summary, indent=2))
     return summary, sweep_runs + adaptive_runs
