@@ -22,7 +22,8 @@ ROOT = Path(__file__).resolve().parents[1]
 MUTMUT = "mutmut==3.8.1"
 
 #: fast: the generic checks on made-up signals; system: the one-criterion runs on the FMUs too
-TESTS = {"fast": ["tests/test_checks_exact.py", "tests/test_checks_can_fail.py", "-k", "generic or checks_exact"],
+TESTS = {"fast": ["tests/test_checks_exact.py", "tests/test_checks_can_fail.py", "tests/test_verdicts.py", "-k",
+                  "generic or checks_exact or converges_on_series or three_outcomes or negative_gain"],
          "system": ["tests/test_checks_exact.py", "tests/test_checks_can_fail.py", "tests/test_energy_split.py"]}
 
 

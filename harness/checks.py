@@ -10,13 +10,16 @@ A system composes them with its own signals (``harness/systems/*/checks.py``):
 :func:`lyapunov`        the same for a plant without work integrals: V non-increasing, and the
                         identity V(t) − V(0) + D(t) = 0 with a dissipated energy D the system
                         declares (a quadrature: O(h) under sample-and-hold).
-:func:`converges`       named residuals at the end of the horizon against thresholds, with
-                        settle times of a named error signal.
+:func:`converges`       named residuals against thresholds: settled (with the settle time), or
+                        judged by the tail's decay (inconclusive: converging; fail: not).
 :func:`bounded`         the largest |residual| over the run (constraint residuals).
 :func:`stays_above`     a sign condition over the run (a contact force that may only push).
-:func:`nullspace`       the share of joint motion in the null space of a Jacobian the system
-                        provides, and the range ratio of ‖Δq‖² to ‖q‖².
-:func:`stability`       poles of the closed loop linearised at the final state (python-control).
+:func:`nullspace`       the share and the net drift of the joint path in the null space of a
+                        Jacobian the system provides.
+:func:`stability`       poles of the closed loop linearised at the equilibrium nearest the final
+                        state (python-control); none near it: inconclusive.
+
+Every check gives pass, fail or inconclusive (:class:`CheckResult`), with its cause.
 :func:`run_completed`   the run reached its horizon.
 
 Thresholds come from ``thresholds.toml`` next to this module (one config, the names

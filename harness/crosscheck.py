@@ -214,11 +214,11 @@ def check_tree(root: Path, tol: Tolerance = Tolerance(), report: Path | None = N
         raise CrossCheckError(f"{root}: no cross-check folder (<Model>.fmu with <Model>_ref.csv and _ref.opt) found")
     results = [check_case(f, tol) for f in folders]
     if report is not None:
-        report = Path(report)
-        report.mkdir(parents=True, exist_ok=True)
-        (report / "crosscheck.json").write_text(json.dumps(
-            {"tolerance": tol.__dict__, "passed": all(r.passed for r in results),
-             "cases": [r.to_dict() for r in results]}, indent=1, default=str))
+        from .atomic import replace_file
+
+        with replace_file(Path(report) / "crosscheck.json", "write the cross-check verdicts") as tmp:
+            tmp.write_text(json.dumps({"tolerance": tol.__dict__, "passed": all(r.passed for r in results),
+                                       "cases": [r.to_dict() for r in results]}, indent=1, default=str))
     for r in results:        # the cross-check rules' marker files
         (r.folder / ("passed" if r.passed else "failed")).write_text(r.message + "\n")
         other = r.folder / ("failed" if r.passed else "passed")

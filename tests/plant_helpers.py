@@ -88,3 +88,14 @@ def pole_matching(a, b):
 def poles_of(details):
     """The complex poles of a stability check's details."""
     return np.array([complex(*p) for p in details["poles"]])
+
+
+def run_law(runner, s, ctl):
+    """Scenario ``s`` on the runner's instance with the law ``ctl`` (λ tracked every step); must complete."""
+    from harness.cosim import bind, simulate
+
+    b = bind(runner.fmu_of(s), ctl, track=("lambda",))
+    r = simulate(runner.instance(s), ctl, b, horizon=s.horizon, h=s.step, start_values=s.start_values(),
+                 tolerance=s.tolerance, record_every=s.record_every)
+    assert r.ok, r.reason
+    return r

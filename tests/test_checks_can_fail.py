@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from plant_helpers import plant_variant
+from plant_helpers import plant_variant, run_law
 
 from harness import checks as C
 from harness.checks import thresholds_for
@@ -23,12 +23,6 @@ ROOT = Path(__file__).resolve().parents[1]
 EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"
 
 
-def _run(runner, s, ctl):
-    b = bind(runner.fmu_of(s), ctl, track=("lambda",))
-    r = simulate(runner.instance(s), ctl, b, horizon=s.horizon, h=s.step, start_values=s.start_values(),
-                 tolerance=s.tolerance, record_every=s.record_every)
-    assert r.ok, r.reason
-    return r
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +64,7 @@ class Injecting(Eq5Controller):
 def test_lyapunov_fails_on_a_rise_alone(runner):
     """Energy put in by a torque pulse and reported: E rises, the balance closes."""
     s = replace(load_scenario(EQ5), horizon=1.0)
-    c = hw.lyapunov(_run(runner, s, Injecting(gains=s.gains(), model=s.arm_model())), s, thresholds_for(s))
+    c = hw.lyapunov(run_law(runner, s, Injecting(gains=s.gains(), model=s.arm_model())), s, thresholds_for(s))
     assert c.fails
     assert c.metric > 10 * c.threshold                                   # the rise criterion fails
     assert c.details["balance_rel"] <= c.details["balance_threshold"]   # the balance holds
@@ -107,8 +101,8 @@ def test_constraint_fails_with_a_weak_baumgarte_gain(runner):
     s = replace(base, horizon=1.0, qd0=(0.0, 0.0, 0.05, 0.0), plant={**base.plant, "gamma_f": 2.0})
     strong = replace(s, plant={**base.plant, "gamma_f": 1000.0})
     th = thresholds_for(s)
-    weak_c = hw.constraint(_run(runner, s, s.make_controller()), s, th)
-    strong_c = hw.constraint(_run(runner, strong, strong.make_controller()), strong, th)
+    weak_c = hw.constraint(run_law(runner, s, s.make_controller()), s, th)
+    strong_c = hw.constraint(run_law(runner, strong, strong.make_controller()), strong, th)
     assert weak_c.fails and weak_c.metric > 100 * weak_c.threshold
     assert strong_c.metric < weak_c.metric / 100                        # the gain is what made it fail
 
@@ -127,9 +121,9 @@ def test_nullspace_fails_on_null_space_motion(runner):
 
     ctl = NullSpring(gains=s.gains(), model=model)
     th = thresholds_for(s)
-    r = _run(runner, s, ctl)
+    r = run_law(runner, s, ctl)
     c = hw.nullspace(r, s, th)
-    plain = hw.nullspace(_run(runner, s, s.make_controller()), s, th)
+    plain = hw.nullspace(run_law(runner, s, s.make_controller()), s, th)
     assert plain.passed
     assert c.fails and c.metric > th["nullspace.share_max"]
 

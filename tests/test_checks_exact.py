@@ -261,3 +261,94 @@ def test_a_rise_is_relative_to_v0_also_below_one_joule():
     z = np.zeros_like(T)
     for c in (C.lyapunov_split(T, V, z, V - V[0], z, TH), C.lyapunov(T, V, -(V - V[0]), TH)):
         assert c.metric == pytest.approx(rise / 0.4, rel=1e-12) and c.details["V0"] == 0.4
+
+
+# ---- issue 25: the tail fit, the convergence fields, the positivity test, against independent sums --------
+def _independent_tail(t, d, windows=10):
+    """What tail_decay computes, written out: window maxima over the last half, np.polyfit of
+    their logs against the window centres over all windows and over the later half."""
+    from scipy.stats import t as student
+
+    t0 = t[-1] - 0.5 * (t[-1] - t[0])
+    edges = np.linspace(t0, t[-1], windows + 1)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    env = []
+    for w in range(windows):
+        inside = (t >= edges[w]) & ((t < edges[w + 1]) if w < windows - 1 else (t <= edges[w + 1]))
+        env.append(d[inside].max())
+    y = np.log(np.array(env))
+
+    def fit(x, yy):
+        b, a = np.polyfit(x, yy, 1)
+        res = yy - (a + b * x)
+        se = np.sqrt(res @ res / (len(x) - 2) / ((x - x.mean()) @ (x - x.mean())))
+        return b, se, b + student.ppf(0.975, len(x) - 2) * se, a
+
+    b, se, up, _ = fit(centres, y)
+    late = centres >= centres[windows // 2]
+    bl, _, upl, al = fit(centres[late], y[late])
+    level = np.exp(al + bl * t[-1])
+    proj = t[-1] + np.log(level) / -bl if bl < 0 and level > 1 else (t[-1] if bl < 0 else np.inf)
+    return b, se, up, bl, upl, level, proj
+
+
+def test_tail_decay_is_an_independent_least_squares_fit_of_the_window_maxima():
+    t = np.linspace(0.0, 10.0, 2001)
+    d = 50.0 * np.exp(-0.4 * t) * (1 + 0.2 * np.cos(5 * t)) + 1e-3 * np.sin(17 * t) ** 2
+    fit = C.tail_decay(t, d)
+    b, se, up, bl, upl, level, proj = _independent_tail(t, d)
+    assert fit.rate == pytest.approx(b, rel=1e-9) and fit.rate_se == pytest.approx(se, rel=1e-6)
+    assert fit.rate_upper == pytest.approx(up, rel=1e-9) and fit.rate_late == pytest.approx(bl, rel=1e-9)
+    assert fit.rate_late_upper == pytest.approx(upl, rel=1e-9) and fit.level_end == pytest.approx(level, rel=1e-9)
+    assert fit.projected_s == pytest.approx(proj, rel=1e-9) and fit.windows == 10 and fit.converging
+    assert fit.projected_s > t[-1]
+    below = 0.5 * np.exp(-0.4 * t)                        # already below the tolerance at the end: no delay
+    assert C.tail_decay(t, below).projected_s == t[-1]
+    plateau = 2.0 + np.exp(-t)                            # a decay that slows down: not converging
+    f = C.tail_decay(t, plateau)
+    assert f.rate < 0 and not f.converging and f.rate_late > 0.5 * f.rate
+    grow = np.exp(0.1 * t)
+    g = C.tail_decay(t, grow)
+    assert g.rate > 0 and not g.converging and g.projected_s == np.inf
+    assert C.tail_decay(t[:30], d[:30]) is None           # fewer than 2 samples per window in the tail
+
+
+def test_converges_reports_its_settle_time_projection_and_deciding_residual_exactly():
+    t = np.linspace(0.0, 4.0, 801)
+    x = 3e-4 * np.exp(-2.0 * t)
+    y = 5e-5 * np.ones_like(t)
+    c = C.converges(t, {"x_err": x, "y_err": y}, "m1", TH)
+    dist = np.maximum(np.abs(x) / TH["m1.x_err"], np.abs(y) / TH["m1.y_err"])
+    above = np.nonzero(dist > 1.0)[0]
+    assert c.passed and c.details["settled"] is True and c.details["settle_s"] == t[above[-1] + 1]
+    assert c.criterion == "x_err" or c.criterion == "y_err"
+    worst = max(("x_err", "y_err"), key=lambda k: {"x_err": x, "y_err": y}[k][-1] / TH[f"m1.{k}"])
+    assert c.criterion == worst and c.metric == {"x_err": x, "y_err": y}[worst][-1]
+    assert c.threshold == TH[f"m1.{worst}"] and c.where == t[-1] and f"{c.details['settle_s']:.4g}" in c.message
+    slow = 5e-3 * np.exp(-0.5 * t)
+    c = C.converges(t, {"x_err": slow, "y_err": y}, "m1", TH)
+    fit = C.tail_decay(t, np.maximum(slow / TH["m1.x_err"], y / TH["m1.y_err"]))
+    assert c.verdict == "inconclusive" and c.details["settled"] is False and c.details["settle_s"] == np.inf
+    assert c.details["projected_settle_s"] == fit.projected_s and c.details["tail_rate"] == fit.rate
+    assert c.details["tail_rate_se"] == fit.rate_se and c.details["tail_rate_upper"] == fit.rate_upper
+    assert c.metric == slow[-1] and c.threshold == TH["m1.x_err"] and c.criterion == "x_err"
+    assert f"{fit.projected_s:.3g}" in c.message and f"x_err = {slow[-1]:.3g} > " in c.message
+    stuck = 5e-3 * np.ones_like(t)
+    c = C.converges(t, {"x_err": stuck, "y_err": y}, "m1", TH)
+    assert c.fails and c.message.startswith("not converging: x_err") and "does not decay" in c.message
+    c = C.converges(t, {"x_err": 5e-3, "y_err": 1e-6}, "m1", TH)       # final values only: no tail to read
+    assert c.fails and c.message.startswith("not converged: x_err") and "settled" not in c.details
+
+
+def test_positivity_of_v_at_round_off_and_beyond():
+    z = np.zeros_like(T)
+    V = 1.0 - T / T[-1]                                   # reaches exactly 0 at the end: positive semi-definite
+    assert C._not_positive(T, V, "V") == ""
+    assert C._not_positive(T, V - 1e-13, "V") == ""       # round-off of V's size
+    msg = C._not_positive(T, V - 1e-11, "V")
+    assert msg.startswith("V is not positive definite: V = ") and f"t = {T[-1]:.4g} s" in msg
+    assert C._not_positive(T, z, "V") == ""               # at rest on the minimum
+    rises = np.sin(np.pi * T / T[-1]) ** 2
+    assert "V(0) = 0" in C._not_positive(T, rises, "V")
+    c = C.lyapunov_split(T, V - 0.01, z, z, z, TH)
+    assert c.fails and c.criterion == "positive" and c.metric == pytest.approx(-0.01) and c.threshold == 0.0

@@ -7,21 +7,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from cli_helpers import one_line, run
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def run(*args, cwd=ROOT):
-    return subprocess.run([sys.executable, "-m", "harness", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, timeout=300)
-
-
-def one_line(p, *words):
-    assert p.returncode == 2, (p.returncode, p.stderr)
-    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
-    for w in words:
-        assert w in lines[0], (w, lines[0])
 
 
 def test_unknown_model_is_refused(tmp_path):

@@ -7,14 +7,13 @@ import os
 import shutil
 import socket
 import struct
-import subprocess
-import sys
 import threading
 import time
 import zipfile
 from pathlib import Path
 
 import pytest
+from cli_helpers import one_line, run
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -23,20 +22,6 @@ from harness.report import safe_name
 
 ROOT = Path(__file__).resolve().parents[1]
 EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"
-
-
-def run(*args, cwd=ROOT, timeout=300, env=None):
-    return subprocess.run([sys.executable, "-m", "harness", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, timeout=timeout, env=env)
-
-
-def one_line(p, *words):
-    assert p.returncode == 2, (p.returncode, p.stderr)
-    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
-    for w in words:
-        assert w in lines[0], (w, lines[0])
-    return lines[0]
 
 
 def _tree(folder: Path) -> dict:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from plant_helpers import run_law
 from scipy.integrate import solve_ivp
 
 from harness import checks as C
@@ -34,12 +35,6 @@ def runner(fmu_dir):
         yield r
 
 
-def _run(runner, s, ctl):
-    b = bind(runner.fmu_of(s), ctl, track=("lambda",))
-    r = simulate(runner.instance(s), ctl, b, horizon=s.horizon, h=s.step, start_values=s.start_values(),
-                 tolerance=s.tolerance, record_every=s.record_every)
-    assert r.ok, r.reason
-    return r
 
 
 # ---- three outcomes ---------------------------------------------------------------------------
@@ -121,7 +116,7 @@ class Pushing(Eq5Controller):
 
 def test_a_law_pushing_away_from_x_d_fails_not_converging(runner):
     s = replace(load_scenario(EQ5), horizon=6.0)
-    r = _run(runner, s, Pushing(gains=s.gains(), model=s.arm_model()))
+    r = run_law(runner, s, Pushing(gains=s.gains(), model=s.arm_model()))
     c = hw.m1(r, s, thresholds_for(s))
     assert c.fails and c.message.startswith("not converging") and "x_err" in c.message, c.message
 
@@ -176,7 +171,7 @@ def test_a_law_pumping_torque_into_the_null_space_fails_nullspace(runner):
             N = model.nullspace_projector(np.asarray(y[0:4])[None, :])[0]
             return super().__call__(t, y) + N @ (0.02 * np.sin(2 * np.pi * 3 * t) * np.ones(4))
 
-    c = hw.nullspace(_run(runner, s, Pump(gains=s.gains(), model=model)), s, thresholds_for(s))
+    c = hw.nullspace(run_law(runner, s, Pump(gains=s.gains(), model=model)), s, thresholds_for(s))
     assert c.fails and c.criterion == "share" and c.metric > 0.25, c.message
 
 

@@ -31,6 +31,7 @@ def plots(records, out: Path) -> list[tuple[str, Path]]:
 def notes(records) -> list[str]:
     """The legend of the handwriting checks."""
     return ["Handwriting robot (Sections 2, 4, 5): run — reached the horizon; lyapunov — E of eq (8) non-increasing "
-            "(max rise / E(0)) and the identity of eq (7); m1 — convergence to M1 (eq 10); constraint — max |φ|; "
-            "contact — min λ > 0; nullspace — share of joint motion in the null space of [J_x; J_φ]; stability — "
-            "poles of the loop linearised at the final state."]
+            "(max rise / E(0)), positive, and its change split exactly (eq 7); m1 — convergence to M1 (eq 10), runs "
+            "continued up to max_horizon; constraint — max |φ|; contact — min λ > 0; nullspace — share and net drift "
+            "of the joint path in the null space of [J_x; J_φ]; stability — poles of the loop linearised at the "
+            "equilibrium nearest the final state. Inconclusive: the evidence cannot decide (the message says why)."]
