@@ -126,10 +126,11 @@ def test_verify_builds_and_passes(tmp_path):
     p = _verify(EXAMPLE / "reach.toml", "--study", "reach2", "--no-build", "--out", tmp_path / "fmus",
                 "--reports", tmp_path, cwd=tmp_path)
     assert p.returncode == 0, p.stderr
-    # a threshold the run cannot meet fails the check: exit status 1
-    p = _verify(EXAMPLE / "reach.toml", "--study", "tight", "--no-build", "--threshold", "reach.x_err=1e-12",
-                "--out", tmp_path / "fmus", "--reports", tmp_path)
-    assert p.returncode == 1, p.stderr
+    # a threshold the run cannot meet fails the check: exit status 1 (a tight reach.x_err no longer does:
+    # the run is continued until it settles to it, as converging runs are)
+    p = _verify(EXAMPLE / "reach.toml", "--study", "tight", "--no-build", "--threshold",
+                "energy.balance_tol_factor=1e-9", "--out", tmp_path / "fmus", "--reports", tmp_path)
+    assert p.returncode == 1 and "energy_balance 1" in p.stderr, p.stderr
 
 
 def test_flipped_damping_fails_lyapunov(reach_fmus):

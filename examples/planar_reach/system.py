@@ -259,16 +259,18 @@ def run_checks(r, s: ReachScenario, th: dict, linearizer=None) -> list:
         out += [lack, C.missing_outputs(r, work, "lyapunov")]
     else:
         z = np.zeros(len(r.t))
-        out.append(C.energy_balance(r.t, r["Ekin"] + r["Epot"], r["W_in"], z, z, th))
+        out.append(C.energy_balance(r.t, r["Ekin"] + r["Epot"], r["W_in"], z, z, th, tolerance=s.tolerance))
         c = -g.c if s.controller.fault == "flip_damping" else g.c
         D = c * sum(r[f"qd2int[{i}]"] for i in (1, 2, 3))
         P_hat = np.array([Arm3().potential(qi) for qi in q])            # the controller's nominal model
         VK = 0.5 * g.k * ((r["x"] - g.x_d[0]) ** 2 + (r["y"] - g.x_d[1]) ** 2)
         W_law = (P_hat - P_hat[0]) - D - (VK - VK[0])                     # ∫q̇ᵀu_c dt
         G = (P_hat - P_hat[0]) - (r["Epot"] - r["Epot"][0])
-        out.append(C.lyapunov_split(r.t, energy(r, s), D, r["W_in"] - W_law, z, th, model_work=G, label="E", sym="E"))
-    finals = {"x_err": abs(r["x"][-1] - g.x_d[0]), "y_err": abs(r["y"][-1] - g.x_d[1]),
-              "qd_norm": float(np.linalg.norm(qd[-1]))}
+        out.append(C.lyapunov_split(r.t, energy(r, s), D, r["W_in"] - W_law, z, th, model_work=G,
+                                    tolerance=s.tolerance, label="E", sym="E"))
+    # whole time series: the check reports the settle time, and a run not settled yet is continued
+    # (up to the scenario's max_horizon) or judged by its tail (harness.checks.converges)
+    finals = {"x_err": r["x"] - g.x_d[0], "y_err": r["y"] - g.x_d[1], "qd_norm": np.linalg.norm(qd, axis=1)}
     out.append(C.converges(r.t, finals, "reach", th, error=np.hypot(r["x"] - g.x_d[0], r["y"] - g.x_d[1]))
                if r.ok else C.failed("reach", r))
     out.append(C.nullspace(r.t, q, qd, Arm3().nullspace_projector, th))
