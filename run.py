@@ -102,7 +102,7 @@ def ensure_chromium() -> None:
 
 
 def ensure_sundials() -> None:
-    """The optional CVODE cross-check build (``harness.build``, integrator "cvode") links SUNDIALS
+    """The optional CVODE cross-check build (``harness.toolchain.build``, integrator "cvode") links SUNDIALS
     statically: unpack Debian's libsundials-dev (its headers and static libraries, none of its
     dependencies) into .venv/sundials. Best effort: without it that one test is skipped."""
     import shutil

@@ -33,9 +33,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from harness.cosim import bind, simulate  # noqa: E402
-from harness.fmu import FMU  # noqa: E402
-from harness.scenario import load_scenario  # noqa: E402
+from harness.fmi.fmu import FMU  # noqa: E402
+from harness.sim.cosim import bind, simulate  # noqa: E402
+from harness.spec.registry import load_scenario  # noqa: E402
 from harness.systems.handwriting.kinematics import ArmModel  # noqa: E402
 
 EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"
@@ -65,7 +65,7 @@ def limit(fmu_path: Path, inputs: np.ndarray, h: float, tol: float, u_vrs) -> fl
 
 def build_integrators(out: Path) -> dict[str, Path]:
     """The plant built with today's default integrator and with the one before issue 14."""
-    from harness.build import build_model
+    from harness.toolchain.build import build_model
 
     paths = {}
     for integ in ("limex", "limex-dense"):
@@ -145,7 +145,7 @@ def _free_port() -> int:
 
 
 def _completed(outcome) -> int:
-    from harness.montecarlo import ResultStore
+    from harness.studies.montecarlo import ResultStore
 
     st = ResultStore(outcome.folder / "results.sqlite")
     try:
@@ -175,14 +175,14 @@ def _cpu_by_role(roots) -> dict[str, float]:
                 t = pr.cpu_times()
             except psutil.Error:
                 continue
-            role = ("sandboxes" if "harness.sandbox" in cmd else "dask scheduler" if " scheduler" in cmd
+            role = ("sandboxes" if "harness.studies.sandbox" in cmd else "dask scheduler" if " scheduler" in cmd
                     else "dask workers and nannies")
             out[role] += t.user + t.system
     return out
 
 
 def throughput(fmu_dir: Path, runs: int, horizon: float) -> dict:
-    from harness.montecarlo import MonteCarloSpec, run_study
+    from harness.studies.montecarlo import MonteCarloSpec, run_study
 
     base = replace(load_scenario(EQ5), horizon=horizon)
     out = {}
@@ -238,7 +238,8 @@ def peak_memory(fmu_dir: Path, runs: int) -> dict:
     """Peak RSS of a study (master and workers), sampled with psutil while it runs."""
     code = (f"import sys; sys.path.insert(0, {str(ROOT)!r});"
             "from dataclasses import replace; from pathlib import Path;"
-            "from harness.montecarlo import MonteCarloSpec, run_study; from harness.scenario import load_scenario;"
+            "from harness.studies.montecarlo import MonteCarloSpec, run_study;"
+            "from harness.spec.registry import load_scenario;"
             f"b = replace(load_scenario({str(EQ5)!r}), horizon=0.002);"
             f"s = MonteCarloSpec(name='mem', base=b, runs={runs}, seed=3, max_fail_fraction=1.0, set='euclidean', "
             "r=0.1, delta=0.2);"
@@ -307,8 +308,8 @@ def main() -> int:
         u_vrs = fmu.vrs(ctl.writes)
         inst.free()
         # 2b. the harness in lockstep: B copies of the run, one vectorised controller, one C loop
-        from harness import system as systems
-        from harness.batch import simulate_batch
+        from harness.sim.batch import simulate_batch
+        from harness.spec import registry as systems
 
         B = 32
         insts = [fmu.instantiate("CS", f"lock{i}") for i in range(B)]
@@ -319,7 +320,7 @@ def main() -> int:
             i.free()
         batch_dev = float(max(abs(rb[0]["x"][-1] - r["x"][-1]), abs(rb[-1]["y"][-1] - r["y"][-1])))
         # 2c. the compiled closed loop: plant FMU and controller FMU stepped from C (issue 14)
-        from harness.study import Runner
+        from harness.studies.runner import Runner
 
         sc = replace(s, controller_fmu="HandwritingEq5")
         with Runner(fmu_dir) as R:

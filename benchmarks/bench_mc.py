@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 def main() -> int:
     from dask_helpers import dask_cluster
 
-    from harness.montecarlo import ResultStore, load_study, run_study
+    from harness.studies.montecarlo import ResultStore, load_study, run_study
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=1000)
@@ -64,8 +64,8 @@ def main() -> int:
     # the limit of this sitting: the default run's inputs replayed into the plant's doStep from C
     import bench_cosim as bc
 
-    from harness.cosim import bind, simulate
-    from harness.fmu import FMU
+    from harness.fmi.fmu import FMU
+    from harness.sim.cosim import bind, simulate
 
     s = spec.base
     plant = Path(args.fmus) / "fmi2" / "HandwritingRobot.fmu"

@@ -1,7 +1,7 @@
 """Mutation testing of the checks with mutmut (not in CI: it takes minutes to hours).
 
 Copies the tracked files of the checkout to ``build/mutation/``, writes a mutmut
-configuration there, mutates ``harness/checks.py`` (the generic checks; ``--system`` adds the
+configuration there, mutates ``harness/checks/*.py`` (the generic checks; ``--system`` adds the
 handwriting and finger checks) and runs the tests that exercise them on each mutant. Prints
 the surviving mutants and writes them to ``build/mutation/survivors.txt``.
 
@@ -43,8 +43,9 @@ def main(argv=None) -> int:
     for f in files:
         (work / f).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(ROOT / f, work / f)
-    mutate = ["harness/checks.py"] + (["harness/systems/handwriting/checks.py", "harness/systems/finger/checks.py"]
-                                      if args.system else [])
+    generic = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "harness" / "checks").glob("*.py"))
+    mutate = generic + (["harness/systems/handwriting/checks.py", "harness/systems/finger/checks.py"]
+                        if args.system else [])
     tests = TESTS["system" if args.system else "fast"]
     (work / "setup.cfg").write_text("[mutmut]\nsource_paths = harness\nonly_mutate =\n"
                                     + "".join(f"    {m}\n" for m in mutate)

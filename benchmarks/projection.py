@@ -29,8 +29,8 @@ LONG = 2.0          #: the re-run lasts this many times the projected settle tim
 def _settle(args):
     fmu_dir, spec, row, t_p = args
     from harness.checks import thresholds_for
-    from harness.montecarlo import scenario_of
-    from harness.study import Runner
+    from harness.studies.montecarlo import scenario_of
+    from harness.studies.runner import Runner
     from harness.systems.handwriting import checks as hw
 
     s = scenario_of(spec, row)
@@ -43,9 +43,9 @@ def _settle(args):
 
 
 def main(runs: int = 200, seed: int = 4242, max_horizon: float = 5.0) -> dict:
-    from harness.build import build_model
-    from harness.mcreport import outcomes
-    from harness.montecarlo import ResultStore, load_study, run_study
+    from harness.studies.mcreport import outcomes
+    from harness.studies.montecarlo import ResultStore, load_study, run_study
+    from harness.toolchain.build import build_model
 
     spec = load_study(ROOT / "studies" / "mc_eq5.toml")
     spec = replace(spec, name="projection", runs=runs, seed=seed, base=replace(spec.base, max_horizon=max_horizon))

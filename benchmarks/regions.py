@@ -19,7 +19,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from harness.region import load_region, run_region  # noqa: E402
+from harness.studies.region import load_region, run_region  # noqa: E402
 
 KEEP = ("region.json", "region.csv", "region_delta.svg", "region_r.svg")   # the HTML page stays in build/region
 

@@ -10,29 +10,11 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING
 
-from ._version import __version__
+from harness._version import __version__
 
 if TYPE_CHECKING:          # the same names for type checkers (the imports stay lazy at run time)
-    from .batch import simulate_batch
-    from .build import build_all, build_model
-    from .checks import (
-        CheckResult,
-        bounded,
-        converges,
-        default_thresholds,
-        energy_balance,
-        lyapunov,
-        lyapunov_split,
-        nullspace,
-        run_checks,
-        run_completed,
-        stability,
-        stays_above,
-        thresholds_for,
-    )
-    from .controller import Controller
-    from .cosim import Binding, RunResult, bind, simulate
-    from .errors import (
+    from harness.base.controller import Controller
+    from harness.base.errors import (
         BenchError,
         BindingError,
         BuildError,
@@ -48,38 +30,60 @@ if TYPE_CHECKING:          # the same names for type checkers (the imports stay 
         UnsupportedConstructError,
         UnsupportedFeatureError,
     )
-    from .fmu import FMU, Instance
-    from .montecarlo import MonteCarloSpec, StudyOutcome, load_study, run_study
-    from .region import load_region, run_region
-    from .report import RunRecord, StudyReport, write_report
-    from .scenario import ScenarioBase, load_scenario, parse_scenario
-    from .study import Run, Runner
-    from .system import System
-    from .verify import load_all, verify
+    from harness.checks import (
+        Check,
+        CheckResult,
+        bounded,
+        converges,
+        default_thresholds,
+        energy_balance,
+        lyapunov,
+        lyapunov_split,
+        nullspace,
+        run_checks,
+        run_completed,
+        stability,
+        stays_above,
+        thresholds_for,
+    )
+    from harness.fmi.fmu import FMU, Instance
+    from harness.report.verification import RunRecord, StudyReport, write_report
+    from harness.sim.batch import simulate_batch
+    from harness.sim.cosim import Binding, RunResult, bind, simulate
+    from harness.spec.registry import load_scenario, parse_scenario
+    from harness.spec.scenario import ScenarioBase
+    from harness.spec.system import Job, System
+    from harness.studies.montecarlo import MonteCarloSpec, StudyOutcome, load_study, run_study
+    from harness.studies.region import load_region, run_region
+    from harness.studies.runner import Run, Runner
+    from harness.studies.verify import load_all, verify
+    from harness.toolchain.build import build_all, build_model
 
+#: public name -> the module that defines it (the layer it lives in)
 _EXPORTS = {
-    # FMU import and co-simulation
-    "FMU": "fmu", "Instance": "fmu", "Controller": "controller", "bind": "cosim", "simulate": "cosim",
-    "Binding": "cosim", "RunResult": "cosim", "simulate_batch": "batch",
-    # scenarios, runs, checks, reports
-    "ScenarioBase": "scenario", "load_scenario": "scenario", "parse_scenario": "scenario",
-    "Runner": "study", "Run": "study",
+    "FMU": "fmi.fmu", "Instance": "fmi.fmu",
+    "Controller": "base.controller",
+    "bind": "sim.cosim", "simulate": "sim.cosim", "Binding": "sim.cosim", "RunResult": "sim.cosim",
+    "simulate_batch": "sim.batch",
+    "ScenarioBase": "spec.scenario",
+    "load_scenario": "spec.registry", "parse_scenario": "spec.registry",
+    "Runner": "studies.runner", "Run": "studies.runner",
     "CheckResult": "checks", "run_checks": "checks", "thresholds_for": "checks", "default_thresholds": "checks",
     "lyapunov": "checks", "lyapunov_split": "checks", "energy_balance": "checks", "converges": "checks",
     "bounded": "checks", "stays_above": "checks", "nullspace": "checks", "stability": "checks",
-    "run_completed": "checks",
-    "verify": "verify", "load_all": "verify", "StudyReport": "report", "RunRecord": "report",
-    "write_report": "report",
-    # studies
-    "MonteCarloSpec": "montecarlo", "load_study": "montecarlo", "run_study": "montecarlo",
-    "StudyOutcome": "montecarlo", "run_region": "region", "load_region": "region",
-    # systems and building
-    "System": "system", "build_model": "build", "build_all": "build",
-    # errors
-    "BenchError": "errors", "ModelicaSyntaxError": "errors", "UnsupportedConstructError": "errors",
-    "CompilerNotFoundError": "errors", "BuildError": "errors", "FMUError": "errors", "BindingError": "errors",
-    "ScenarioError": "errors", "UnsupportedFeatureError": "errors", "FMUModeError": "errors",
-    "ThresholdError": "errors", "StorageError": "errors", "StudyLockedError": "errors", "StudyError": "errors",
+    "run_completed": "checks", "Check": "checks",
+    "verify": "studies.verify", "load_all": "studies.verify",
+    "StudyReport": "report.verification", "RunRecord": "report.verification", "write_report": "report.verification",
+    "MonteCarloSpec": "studies.montecarlo", "load_study": "studies.montecarlo", "run_study": "studies.montecarlo",
+    "StudyOutcome": "studies.montecarlo",
+    "run_region": "studies.region", "load_region": "studies.region",
+    "System": "spec.system", "Job": "spec.system",
+    "build_model": "toolchain.build", "build_all": "toolchain.build",
+    "BenchError": "base.errors", "ModelicaSyntaxError": "base.errors", "UnsupportedConstructError": "base.errors",
+    "CompilerNotFoundError": "base.errors", "BuildError": "base.errors", "FMUError": "base.errors",
+    "BindingError": "base.errors", "ScenarioError": "base.errors", "UnsupportedFeatureError": "base.errors",
+    "FMUModeError": "base.errors", "ThresholdError": "base.errors", "StorageError": "base.errors",
+    "StudyLockedError": "base.errors", "StudyError": "base.errors",
 }
 
 __all__ = ["__version__", *_EXPORTS]

@@ -11,9 +11,9 @@ MODELS = ROOT / "models"
 
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory) -> Path:
-    from harness import system as systems
-    from harness.build import build_model
-    from harness.ctlfmu import build_system_controllers
+    from harness.spec import registry as systems
+    from harness.toolchain.build import build_model
+    from harness.toolchain.ctlfmu import build_system_controllers
 
     out = tmp_path_factory.mktemp("fmus")
     for mo in sorted(MODELS.glob("*.mo")):
@@ -40,7 +40,7 @@ def dask_cluster(tmp_path_factory):
 # Its binary embeds this Python interpreter; its C++ statics are destroyed after the
 # interpreter at exit and can corrupt the heap ("corrupted double-linked list", SIGABRT after
 # every test passed: seen once in a fresh-clone CI run). The command line ends such a process
-# with os._exit after flushing (harness.__main__.cli); the test session does the same, last.
+# with os._exit after flushing (harness.cli.cli); the test session does the same, last.
 _EXIT_STATUS: list[int] = []
 
 
@@ -50,7 +50,7 @@ def pytest_sessionfinish(session, exitstatus):
 
 @pytest.hookimpl(trylast=True)
 def pytest_unconfigure(config):
-    from harness.fmu import shares_interpreter
+    from harness.fmi.fmu import shares_interpreter
 
     if shares_interpreter() and _EXIT_STATUS:
         import logging

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from harness.fmu import FMU
+from harness.fmi.fmu import FMU
 
 Q = [f"q[{i}]" for i in range(1, 5)]
 QD = [f"qd[{i}]" for i in range(1, 5)]
@@ -49,7 +49,7 @@ def plant_variant(tmp_path_factory, model: str, old: str, new: str):
     FMU in a temporary folder: a plant with one deliberate defect. Returns the FMU's path."""
     from pathlib import Path
 
-    from harness.build import build_model
+    from harness.toolchain.build import build_model
 
     src = (Path(__file__).resolve().parents[1] / "models" / f"{model}.mo").read_text()
     bad = src.replace(old, new)
@@ -63,7 +63,7 @@ def plant_variant(tmp_path_factory, model: str, old: str, new: str):
 def run_in_each(fmu_dirs, s):
     """The same scenario run with the FMUs of each folder (builds of one plant compared); each
     run must complete."""
-    from harness.study import Runner
+    from harness.studies.runner import Runner
 
     out = []
     for d in fmu_dirs:
@@ -92,7 +92,7 @@ def poles_of(details):
 
 def run_law(runner, s, ctl):
     """Scenario ``s`` on the runner's instance with the law ``ctl`` (λ tracked every step); must complete."""
-    from harness.cosim import bind, simulate
+    from harness.sim.cosim import bind, simulate
 
     b = bind(runner.fmu_of(s), ctl, track=("lambda",))
     r = simulate(runner.instance(s), ctl, b, horizon=s.horizon, h=s.step, start_values=s.start_values(),

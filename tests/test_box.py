@@ -16,11 +16,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from harness.build import build_model
-from harness.confine import landlock_abi
-from harness.montecarlo import MonteCarloSpec, ResultStore, load_study, run_study, sample
-from harness.sandbox import KEEP_ENV, Box, Sandbox, box_info
-from harness.scenario import load_scenario
+from harness.spec.registry import load_scenario
+from harness.studies.confine import landlock_abi
+from harness.studies.montecarlo import MonteCarloSpec, ResultStore, load_study, run_study, sample
+from harness.studies.sandbox import KEEP_ENV, Box, Sandbox, box_info
+from harness.toolchain.build import build_model
 
 ROOT = Path(__file__).resolve().parents[1]
 EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"

@@ -85,7 +85,7 @@ def test_model_description_metadata(handwriting_fmus, version):
 
 
 def test_rebuild_is_reproducible(tmp_path):
-    from harness.build import build_model
+    from harness.toolchain.build import build_model
 
     a = build_model(MODELS / "HandwritingRobot.mo", tmp_path / "a")
     b = build_model(MODELS / "HandwritingRobot.mo", tmp_path / "b")
@@ -95,7 +95,7 @@ def test_rebuild_is_reproducible(tmp_path):
 
 
 def test_token_follows_the_source(tmp_path):
-    from harness.build import build_model
+    from harness.toolchain.build import build_model
 
     src = (MODELS / "HandwritingRobot.mo").read_text()
     changed = tmp_path / "HandwritingRobot.mo"
@@ -106,7 +106,7 @@ def test_token_follows_the_source(tmp_path):
 
 
 def test_every_modelica_declaration_has_unit_and_description():
-    from harness.frontend import PymocaFrontend
+    from harness.toolchain.frontend import PymocaFrontend
 
     for mo in MODELS.glob("*.mo"):
         flat = PymocaFrontend().flatten(mo)

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from harness.build import build_model
-from harness.errors import CompilerNotFoundError, ModelicaSyntaxError, UnsupportedConstructError
+from harness.base.errors import CompilerNotFoundError, ModelicaSyntaxError, UnsupportedConstructError
+from harness.toolchain.build import build_model
 
 GOOD = """model Decay "first-order decay"
   parameter Real k(unit = "1/s") = 2 "rate";
@@ -54,7 +54,7 @@ def test_cli_build_reports_the_broken_file_and_keeps_the_others(tmp_path):
 
 
 def test_a_good_small_model_builds_and_runs(tmp_path):
-    from harness.fmu import FMU
+    from harness.fmi.fmu import FMU
 
     res = build_model(write(tmp_path, "Decay", GOOD), tmp_path / "out")
     for version, path in res.fmus.items():

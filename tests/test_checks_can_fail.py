@@ -12,10 +12,10 @@ from plant_helpers import plant_variant, run_law
 
 from harness import checks as C
 from harness.checks import thresholds_for
-from harness.cosim import bind, simulate
-from harness.fmu import FMU
-from harness.scenario import load_scenario
-from harness.study import Runner
+from harness.fmi.fmu import FMU
+from harness.sim.cosim import bind, simulate
+from harness.spec.registry import load_scenario
+from harness.studies.runner import Runner
 from harness.systems.handwriting import checks as hw
 from harness.systems.handwriting.controllers import Eq5Controller
 
@@ -257,13 +257,12 @@ def test_finger_lyapunov_fails_on_an_open_balance_alone(finger_silent_damping):
 def test_finger_posture_is_inconclusive_alone_when_the_horizon_is_too_short(fmu_dir):
     """β = 0.5 has an 8 s time constant: after 3 s θ has not reached θ_d but is converging, so
     the posture check cannot decide (its projection is given); nothing else fails."""
-    from harness.systems.finger import checks as fc
 
     s = replace(load_scenario(EQ24).expand()[0], horizon=3.0)
     with FMU(fmu_dir / "fmi2" / "FingerObject.fmu") as fmu:
         r = _finger(fmu, s)
     th = thresholds_for(s)
-    c = {ch.name: ch for ch in fc.run_checks(r, s, th)}
+    c = {ch.name: ch for ch in C.run_checks(r, s, th)}
     p = c["posture"]
     assert p.verdict == "inconclusive" and "theta_err" in p.message and "converging, projected" in p.message
     assert p.details["settled"] is False and 3.0 < p.details["projected_settle_s"] < 60.0

@@ -12,6 +12,7 @@ import pytest
 from scipy.integrate import cumulative_trapezoid
 
 from harness import checks as C
+from harness.checks.core import _not_positive
 
 T = np.linspace(0.0, 2.0, 401) ** 1.5 / 2.0 ** 0.5      # non-uniform samples from 0 to 2
 TH = {"lyapunov.max_rise_rel": 1e-3, "lyapunov.identity_residual_rel": 1e-2, "lyapunov.balance_tol_factor": 10,
@@ -343,12 +344,12 @@ def test_converges_reports_its_settle_time_projection_and_deciding_residual_exac
 def test_positivity_of_v_at_round_off_and_beyond():
     z = np.zeros_like(T)
     V = 1.0 - T / T[-1]                                   # reaches exactly 0 at the end: positive semi-definite
-    assert C._not_positive(T, V, "V") == ""
-    assert C._not_positive(T, V - 1e-13, "V") == ""       # round-off of V's size
-    msg = C._not_positive(T, V - 1e-11, "V")
+    assert _not_positive(T, V, "V") == ""
+    assert _not_positive(T, V - 1e-13, "V") == ""       # round-off of V's size
+    msg = _not_positive(T, V - 1e-11, "V")
     assert msg.startswith("V is not positive definite: V = ") and f"t = {T[-1]:.4g} s" in msg
-    assert C._not_positive(T, z, "V") == ""               # at rest on the minimum
+    assert _not_positive(T, z, "V") == ""               # at rest on the minimum
     rises = np.sin(np.pi * T / T[-1]) ** 2
-    assert "V(0) = 0" in C._not_positive(T, rises, "V")
+    assert "V(0) = 0" in _not_positive(T, rises, "V")
     c = C.lyapunov_split(T, V - 0.01, z, z, z, TH)
     assert c.fails and c.criterion == "positive" and c.metric == pytest.approx(-0.01) and c.threshold == 0.0

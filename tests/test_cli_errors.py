@@ -95,5 +95,5 @@ def test_verbosity_flags_set_what_is_logged(fmu_dir, tmp_path):
         out[flag] = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert len(out["-q"]) == 1 and out["-q"][0].startswith("default: FAIL (0 pass, 1 fail: contact 1")
     assert any(ln.startswith("progress: default: 1/1 runs") for ln in out[None]) and len(out[None]) == 2
-    debug = [ln for ln in out["-v"] if ln.startswith("harness.cosim: debug: HandwritingRobot with Eq5Controller")]
+    debug = [ln for ln in out["-v"] if ln.startswith("harness.sim.cosim: debug: HandwritingRobot with Eq5Controller")]
     assert debug and "Python loop" in debug[0] and set(out[None]) - {out[None][0]} <= set(out["-v"])

@@ -1,7 +1,7 @@
 """The compiled closed loop (issue 14, item 1): plant FMU and controller FMU stepped from C.
 
 Every run through ``runtime/closed_loop.c`` is compared with the same run through the Python
-loop of :func:`harness.cosim.simulate` (``BENCH_COMPILED_LOOP=0``), which makes the same FMI
+loop of :func:`harness.sim.cosim.simulate` (``BENCH_COMPILED_LOOP=0``), which makes the same FMI
 calls one by one from Python: the recorded outputs, inputs, controller signals and
 every-step tracks must be equal to the bit, and a run that ends early must end at the same
 step for the same reason.
@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness import compiled
-from harness.build import build_model
-from harness.scenario import load_scenario
-from harness.study import Runner
+from harness.sim import compiled
+from harness.spec.registry import load_scenario
+from harness.studies.runner import Runner
+from harness.toolchain.build import build_model
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,6 +1,6 @@
 """Controller FMUs: each law of the bench as FMI 2.0 and 3.0 Co-Simulation, against the Python law.
 
-The FMU's C is generated from the function the Python law calls (harness.ctlfmu); these tests
+The FMU's C is generated from the function the Python law calls (harness.toolchain.ctlfmu); these tests
 hold the compiled FMU to the Python law at 50 random states in sequence (the integrals
 W_c and Θ̂ carry over from one state to the next), at random parameters and random
 communication steps, and run closed loops with the FMU in place of the Python law.
@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness import system as systems
-from harness.ctlfmu import FMUController, build_controller, controller_fmu_path
-from harness.errors import ScenarioError
-from harness.fmu import FMU
-from harness.scenario import load_scenario
-from harness.study import Runner
+from harness.base.errors import ScenarioError
+from harness.fmi.fmu import FMU
+from harness.spec import registry as systems
+from harness.spec.registry import load_scenario
+from harness.studies.runner import Runner
+from harness.toolchain.ctlfmu import FMUController, build_controller, controller_fmu_path
 
 ROOT = Path(__file__).resolve().parents[1]
 PLANAR = ROOT / "examples" / "planar_reach"
@@ -145,7 +145,7 @@ def test_controller_fmu_must_fit_the_law(fmu_dir):
 
 
 def test_a_study_with_a_controller_fmu_never_runs_the_python_batch_law():
-    from harness.montecarlo import batchable, load_study
+    from harness.studies.montecarlo import batchable, load_study
 
     spec = load_study(ROOT / "studies" / "mc_eq5.toml")
     assert batchable(spec)

@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.controller import Controller
-from harness.cosim import bind, simulate
-from harness.errors import BindingError, ScenarioError
-from harness.fmu import FMU
+from harness.base.controller import Controller
+from harness.base.errors import BindingError, ScenarioError
+from harness.fmi.fmu import FMU
 from harness.reference import handwriting as hw
-from harness.scenario import load_scenario, parse_scenario
-from harness.study import Runner
+from harness.sim.cosim import bind, simulate
+from harness.spec.registry import load_scenario, parse_scenario
+from harness.studies.runner import Runner
 
 ROOT = Path(__file__).resolve().parents[1]
 

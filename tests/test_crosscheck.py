@@ -10,9 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from harness import system as systems
-from harness.compare import Tolerance, compare_signal
-from harness.crosscheck import check_tree, read_opt, write_system_cases
+from harness.fmi.compare import Tolerance, compare_signal
+from harness.spec import registry as systems
+from harness.toolchain.crosscheck import check_tree, read_opt, write_system_cases
 
 
 @pytest.fixture(scope="module")

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from plant_helpers import run_in_each
 
-from harness.build import BuildError, build_model, find_sundials
-from harness.scenario import load_scenario
+from harness.spec.registry import load_scenario
+from harness.toolchain.build import BuildError, build_model, find_sundials
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -15,10 +15,10 @@ import pandas as pd
 import pytest
 from dask_helpers import dask_cluster
 
-from harness.build import build_model
-from harness.errors import StudyError
-from harness.montecarlo import MonteCarloSpec, ResultStore, _run_dask, run_study, sample
-from harness.scenario import load_scenario
+from harness.base.errors import StudyError
+from harness.spec.registry import load_scenario
+from harness.studies.montecarlo import MonteCarloSpec, ResultStore, _run_dask, run_study, sample
+from harness.toolchain.build import build_model
 
 ROOT = Path(__file__).resolve().parents[1]
 EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"

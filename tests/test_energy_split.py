@@ -18,11 +18,11 @@ import pytest
 from plant_helpers import plant_variant
 from scipy.integrate import cumulative_trapezoid
 
+from harness.base.controller import Controller
 from harness.checks import thresholds_for
-from harness.controller import Controller
-from harness.cosim import bind, simulate
-from harness.scenario import load_scenario
-from harness.study import Runner
+from harness.sim.cosim import bind, simulate
+from harness.spec.registry import load_scenario
+from harness.studies.runner import Runner
 from harness.systems.finger import checks as fc
 from harness.systems.handwriting import checks as hc
 
@@ -100,7 +100,7 @@ def wrong_inertia(tmp_path_factory):
 
 
 def test_a_plant_with_a_wrong_inertia_term_fails_the_energy_balance(runner, wrong_inertia):
-    from harness.fmu import FMU
+    from harness.fmi.fmu import FMU
 
     s = replace(load_scenario(EQ5), horizon=1.0)
     fmu = FMU(wrong_inertia)

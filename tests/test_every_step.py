@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from harness.checks import thresholds_for
-from harness.cosim import bind, simulate
-from harness.scenario import load_scenario
-from harness.study import Runner
+from harness.sim.cosim import bind, simulate
+from harness.spec.registry import load_scenario
+from harness.studies.runner import Runner
 from harness.systems.handwriting import checks as hw_checks
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -15,12 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from harness.base.errors import ScenarioError
 from harness.checks import run_checks, thresholds_for
-from harness.errors import ScenarioError
-from harness.fmu import FMU
+from harness.fmi.fmu import FMU
 from harness.reference import finger as fr
-from harness.scenario import load_scenario, parse_scenario
-from harness.study import Runner
+from harness.spec.registry import load_scenario, parse_scenario
+from harness.studies.runner import Runner
 from harness.systems.finger.checks import finger_V, slip_velocities
 from harness.systems.finger.controllers import STATES, FingerModel
 from harness.systems.finger.scenario import FingerScenario
@@ -322,7 +322,7 @@ def test_finger_scenarios_are_checked():
 
 
 def test_monte_carlo_samples_lie_on_both_constraints():
-    from harness.montecarlo import load_study, sample, scenario_of
+    from harness.studies.montecarlo import load_study, sample, scenario_of
 
     spec = load_study(ROOT / "studies" / "mc_finger.toml")
     for i in range(8):
@@ -342,7 +342,7 @@ def test_monte_carlo_samples_lie_on_both_constraints():
 
 
 def test_monte_carlo_study_runs_and_reports(fmu_dir, tmp_path):
-    from harness.montecarlo import load_study, run_study
+    from harness.studies.montecarlo import load_study, run_study
 
     spec = load_study(ROOT / "studies" / "mc_finger.toml")
     spec = replace(spec, runs=3, base=replace(spec.base, horizon=0.5, max_horizon=0.5, step=1e-3, record_every=10),
@@ -362,7 +362,7 @@ def test_monte_carlo_study_runs_and_reports(fmu_dir, tmp_path):
 
 
 def test_finger_report_explains_v0(fmu_dir, tmp_path):
-    from harness.verify import verify
+    from harness.studies.verify import verify
 
     s = replace(load_scenario(EQ29), horizon=0.2, max_horizon=0.2, step=1e-3, record_every=10)
     rep = verify("finger_short", [s], fmu_dir, tmp_path)

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from plant_helpers import pole_matching, poles_of
 
-from harness.scenario import load_scenario, parse_scenario
-from harness.study import Runner
+from harness.spec.registry import load_scenario, parse_scenario
+from harness.studies.runner import Runner
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -80,7 +80,7 @@ def test_pythonfmu_plant_gets_our_verdicts(python_arm, fmu_dir, tmp_path):
     """verify --fmu on the default scenario: the same verdicts as our FMU, x and y within 1e-5 m.
 
     The pythonfmu plant has neither Model Exchange nor directional derivatives, so its
-    stability check linearises by probing doStep (harness.linearize.linearize_cs)."""
+    stability check linearises by probing doStep (harness.sim.linearize.linearize_cs)."""
     import json
 
     import pandas as pd

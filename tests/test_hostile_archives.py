@@ -12,9 +12,9 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from harness.errors import FMUError
-from harness.fmu import FMU
-from harness.mdcheck import LEGAL_COMBINATIONS, ArchiveLimits, semantic_problems
+from harness.base.errors import FMUError
+from harness.fmi.fmu import FMU
+from harness.fmi.mdcheck import LEGAL_COMBINATIONS, ArchiveLimits, semantic_problems
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT.parent / "shared" / "reference-fmus"
@@ -153,13 +153,17 @@ def _mutate(md: _MD, kind: str, data) -> tuple[str, str]:
     """Apply one semantic fault; return (the variable it names, a phrase the refusal must hold)."""
     vs = md.vars
     if kind == "duplicate_vr":
-        pairs = [(a, b) for a in vs for b in vs if a is not b and md.group(a) == md.group(b)
-                 and (md.fmi3 or md.combo(a) != md.combo(b))]
+        if md.fmi3:              # FMI 3.0 §2.4.7: value references are unique
+            pool, phrase = vs, "same value reference"
+        else:                    # FMI 2.0 §2.2.7: an alias set has at most one (non-constant) start value
+            pool = [v for v in vs if md.holder(v).get("start") is not None and md.combo(v)[1] != "constant"]
+            phrase = "both have a start value"
+        pairs = [(a, b) for a in pool for b in pool if a is not b and md.group(a) == md.group(b)]
         assume(pairs)
         a, b = data.draw(st.sampled_from(pairs))
         b.set("valueReference", a.get("valueReference"))
         later = b if vs.index(b) > vs.index(a) else a
-        return later.get("name"), "same value reference"
+        return later.get("name"), phrase
     if kind == "combination":
         v = data.draw(st.sampled_from(vs))
         c, var = data.draw(st.sampled_from(_FORBIDDEN))
@@ -214,3 +218,26 @@ def test_the_unchanged_bases_pass(handwriting_fmus):
     for src in _bases(handwriting_fmus):
         assert semantic_problems(_members(src)["modelDescription.xml"]) == []
         FMU(src).close()
+
+
+def test_an_fmi2_output_that_aliases_a_local_or_a_derivative_is_accepted(handwriting_fmus, tmp_path):
+    """FMI 2.0 §2.2.7 lets variables sharing a value reference differ in causality and variability
+    (FMPy's validate_fmu agrees); what it forbids is a second start value in the set (above)."""
+    from fmpy.validation import validate_fmu
+
+    members = _members(handwriting_fmus[2])
+    md = _MD(members["modelDescription.xml"])
+    reals = [v for v in md.vars if md.type_of(v) == "Real"]
+    out = next(v for v in reals if v.get("causality") == "output" and md.holder(v).get("start") is None)
+    local = next(v for v in reals if v.get("causality", "local") == "local" and v is not out)
+    der = next(v for v in reals if md.holder(v).get("derivative") is not None)
+    out.set("valueReference", local.get("valueReference"))          # an output aliasing a local
+    out2 = next(v for v in reals if v.get("causality") == "output" and v is not out
+                and md.holder(v).get("start") is None)
+    out2.set("valueReference", der.get("valueReference"))           # ... and one aliasing a derivative
+    members["modelDescription.xml"] = md.bytes()
+    path = _write(tmp_path / "aliases.fmu", members)
+    assert semantic_problems(members["modelDescription.xml"]) == []
+    assert validate_fmu(str(path)) == []
+    with FMU(path) as f:
+        assert f.variables[out.get("name")].value_reference == f.variables[local.get("name")].value_reference

@@ -3,6 +3,7 @@ never changes a verdict silently, never hangs on an input, and at the command li
 user error is one line on stderr with exit status 2. One test per finding of the sweep."""
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import socket
@@ -17,8 +18,8 @@ from cli_helpers import one_line, run
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from harness.csvout import neutralise, read_csv, write_csv
-from harness.report import safe_name
+from harness.base.csvout import neutralise, read_csv, write_csv
+from harness.report.verification import safe_name
 
 ROOT = Path(__file__).resolve().parents[1]
 EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"
@@ -72,7 +73,7 @@ def test_verify_replaces_its_own_folder_and_refuses_anyone_elses(fmu_dir, tmp_pa
 
 # ---- 2. verify never replaces a Monte-Carlo study (and takes its lock) -----------------------
 def test_verify_refuses_the_folder_of_a_monte_carlo_study_and_its_lock(fmu_dir, tmp_path):
-    from harness.lock import StudyLock
+    from harness.studies.lock import StudyLock
 
     reports = tmp_path / "r"
     p = run("mc", "--no-build", "--out", fmu_dir, "--reports", reports, _study(tmp_path, "tiny"))
@@ -295,13 +296,20 @@ def test_small_tracebacks_of_the_sweep_are_one_line(fmu_dir, handwriting_fmus, t
     (b"time,x\n0,\xff\xfe\n", None, ["cannot read"]),
     ("time,x\n0,1\n1,2\n", b"StartTime, 0\nStopTime, \xff\n", ["cannot read"]),
 ])
-def test_unreadable_crosscheck_files_are_one_line(handwriting_fmus, tmp_path, ref, opt, words):
+def test_unreadable_crosscheck_files_are_an_error_verdict_of_one_line(handwriting_fmus, tmp_path, ref, opt, words):
+    """A folder whose files cannot be read is an ERROR with its reason on one line (issue 27: the
+    other folders go on, the verdicts are written), exit status 1, never a traceback."""
     case = tmp_path / "case" / "HandwritingRobot"
     case.mkdir(parents=True)
     shutil.copy(handwriting_fmus[2], case / "HandwritingRobot.fmu")
     (case / "HandwritingRobot_ref.csv").write_bytes(ref if isinstance(ref, bytes) else ref.encode())
     (case / "HandwritingRobot_ref.opt").write_bytes(opt or b"StartTime, 0\nStopTime, 1\nStepSize, 0.1\nRelTol, 1e-6\n")
-    one_line(run("crosscheck", tmp_path / "case", "--report", tmp_path / "rep"), *words)
+    p = run("crosscheck", tmp_path / "case", "--report", tmp_path / "rep")
+    assert p.returncode == 1 and "Traceback" not in p.stderr + p.stdout, (p.returncode, p.stderr)
+    lines = [ln for ln in p.stdout.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("ERROR") and all(w in lines[0] for w in words), p.stdout
+    doc = json.loads((tmp_path / "rep" / "crosscheck.json").read_text())
+    assert [c["verdict"] for c in doc["cases"]] == ["ERROR"] and (case / "failed").is_file()
 
 
 # ---- trust boundaries: CSV cells that a spreadsheet would run ------------------------------------------------
@@ -341,7 +349,7 @@ def test_random_argument_lists_end_in_one_line_or_a_verdict(tmp_path_factory, ar
     import contextlib
     import io
 
-    from harness.__main__ import main
+    from harness.cli import main
 
     tmp = tmp_path_factory.mktemp("argv")
     argv = [a.replace("NUL", "bad\x00") if a == "NUL" else a for a in argv]
@@ -384,7 +392,7 @@ def test_random_scenario_and_study_files_end_in_one_line_or_a_run(tmp_path_facto
     import contextlib
     import io
 
-    from harness.__main__ import main
+    from harness.cli import main
 
     tmp = tmp_path_factory.mktemp("toml")
     f = tmp / "f.toml"

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.build import build_model
-from harness.fmu import FMU
+from harness.fmi.fmu import FMU
+from harness.toolchain.build import build_model
 
 MODELS = Path(__file__).resolve().parent / "data" / "models"
 STEPS = (1e-4, 5e-5, 2.5e-5, 1.25e-5)

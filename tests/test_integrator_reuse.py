@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 from plant_helpers import run_in_each
 
-from harness.build import build_model
-from harness.scenario import load_scenario
+from harness.spec.registry import load_scenario
+from harness.toolchain.build import build_model
 
 ROOT = Path(__file__).resolve().parents[1]
 

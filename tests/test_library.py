@@ -21,7 +21,7 @@ def test_readme_library_example_runs(fmu_dir):
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert p.returncode == 0, p.stderr
     lines = p.stdout.splitlines()
-    from harness.scenario import load_scenario
+    from harness.spec.registry import load_scenario
 
     x, y = map(float, re.match(r"ok: x = (\S+) m, y = (\S+) m at t = 5 s", lines[0]).groups())
     x_d, y_d = load_scenario(ROOT / "scenarios" / "handwriting_eq5.toml").target()
@@ -42,3 +42,22 @@ def test_every_public_name_resolves_and_modules_declare_all():
         assert hasattr(mod, "__all__"), m.name
         assert all(hasattr(mod, n) for n in mod.__all__), m.name
     assert (Path(harness.__file__).parent / "py.typed").exists()
+
+
+#: harness.__all__ before the layers became packages (issue 28): every name must stay public
+BEFORE_THE_LAYERS = (
+    "BenchError", "Binding", "BindingError", "BuildError", "CheckResult", "CompilerNotFoundError", "Controller", "FMU",
+    "FMUError", "FMUModeError", "Instance", "ModelicaSyntaxError", "MonteCarloSpec", "Run", "RunRecord", "RunResult",
+    "Runner", "ScenarioBase", "ScenarioError", "StorageError", "StudyError", "StudyLockedError", "StudyOutcome",
+    "StudyReport", "System", "ThresholdError", "UnsupportedConstructError", "UnsupportedFeatureError", "__version__",
+    "bind", "bounded", "build_all", "build_model", "converges", "default_thresholds", "energy_balance", "load_all",
+    "load_region", "load_scenario", "load_study", "lyapunov", "lyapunov_split", "nullspace", "parse_scenario",
+    "run_checks", "run_completed", "run_region", "run_study", "simulate", "simulate_batch", "stability",
+    "stays_above", "thresholds_for", "verify", "write_report")
+
+
+def test_the_public_names_of_before_the_layers_are_all_still_public():
+    import harness
+
+    assert set(BEFORE_THE_LAYERS) <= set(harness.__all__)
+    assert harness.RunResult is harness.sim.result.RunResult and harness.Check is harness.checks.Check

@@ -14,10 +14,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from harness.mcreport import clopper_pearson_upper
-from harness.montecarlo import MonteCarloSpec, checks_of, load_study, run_study, sample
 from harness.reference import handwriting as hw
-from harness.scenario import load_scenario
+from harness.spec.registry import load_scenario
+from harness.studies.mcreport import clopper_pearson_upper
+from harness.studies.montecarlo import MonteCarloSpec, checks_of, load_study, run_study, sample
 
 ROOT = Path(__file__).resolve().parents[1]
 EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"
@@ -111,7 +111,7 @@ def test_same_seed_same_results_and_a_rerun_skips_finished_runs(fmu_dir, local_r
 
 
 def test_study_file_errors_name_the_file_and_key(tmp_path):
-    from harness.errors import ScenarioError
+    from harness.base.errors import ScenarioError
 
     p = write_study(tmp_path / "s.toml")
     p.write_text(p.read_text() + "[perturb]\nmass = 0.1\n")
@@ -181,7 +181,7 @@ def test_progress_lines_when_not_a_terminal(fmu_dir, tmp_path):
 def test_lockstep_batches_give_the_same_results(fmu_dir, local_results, tmp_path):
     _, single = local_results
     res = run_study(small_spec(batch_size=4), fmu_dir, tmp_path, workers=2, write_html=False)
-    from harness.montecarlo import ResultStore
+    from harness.studies.montecarlo import ResultStore
 
     st = ResultStore(res.folder / "results.sqlite")
     try:
@@ -217,7 +217,7 @@ def test_store_has_a_typed_column_per_field_that_sqlite_can_query(local_results)
 def test_store_gives_back_the_types_it_was_given_and_converts_the_old_layout(tmp_path):
     import json
 
-    from harness.montecarlo import ResultStore
+    from harness.studies.montecarlo import ResultStore
 
     rows = [({"run_id": 0, "q0_1": 0.5, "tries": 1}, {"run_id": 0, "status": "ok", "m1.pass": True, "wall_s": None,
                                                        "m1.metric": 1e-5, "passed": True}),
@@ -251,12 +251,14 @@ def test_store_gives_back_the_types_it_was_given_and_converts_the_old_layout(tmp
 
 
 def test_mc_exports_parquet(fmu_dir, tmp_path):
-    """`mc --export parquet` writes the two tables; pandas (pyarrow) reads them back equal to the store."""
-    from harness.montecarlo import ResultStore
+    """`mc --export parquet --export npz` writes the two tables in each format; they read back equal
+    to the store."""
+    from harness.studies.montecarlo import ResultStore
 
     study = write_study(tmp_path / "s.toml", runs=3)
     p = subprocess.run([sys.executable, "-m", "harness", "mc", str(study), "--no-build", "--out", str(fmu_dir),
-                        "--reports", str(tmp_path / "r"), "--workers", "1", "--no-report", "--export", "parquet"],
+                        "--reports", str(tmp_path / "r"), "--workers", "1", "--no-report", "--export", "parquet",
+                        "--export", "npz"],
                        capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert p.returncode == 0, p.stderr
     folder = tmp_path / "r" / "small"
@@ -267,3 +269,10 @@ def test_mc_exports_parquet(fmu_dir, tmp_path):
     pd.testing.assert_frame_equal(pd.read_parquet(folder / "results.parquet"), want_res)
     pd.testing.assert_frame_equal(pd.read_parquet(folder / "samples.parquet"), want_smp)
     assert f"wrote {folder / 'results.parquet'}" in p.stderr
+    with np.load(folder / "results.npz", allow_pickle=False) as z:        # the npz exporter of the same table
+        assert list(z.files) == list(want_res.columns)
+        for col in want_res.columns:
+            if z[col].dtype.kind in "biuf":          # numbers, and numbers with missing values (NaN)
+                assert np.array_equal(z[col], pd.to_numeric(want_res[col]).to_numpy(dtype=float), equal_nan=True), col
+            else:
+                assert list(z[col]) == list(want_res[col].astype(str)), col

@@ -21,10 +21,10 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from harness.checks import run_checks, thresholds_for
-from harness.fmu import FMU
-from harness.montecarlo import load_study, run_study
-from harness.scenario import load_scenario
-from harness.study import Runner
+from harness.fmi.fmu import FMU
+from harness.spec.registry import load_scenario
+from harness.studies.montecarlo import load_study, run_study
+from harness.studies.runner import Runner
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "planar_reach"
@@ -39,7 +39,7 @@ def test_the_core_names_no_planar_system():
 
 @pytest.fixture(scope="module")
 def reach_fmus(tmp_path_factory):
-    from harness.build import build_model
+    from harness.toolchain.build import build_model
 
     out = tmp_path_factory.mktemp("reach_fmus")
     build_model(EXAMPLE / "PlanarReach.mo", out)
@@ -68,7 +68,7 @@ def _reference_rhs(arm, u_of):
 
 @pytest.mark.parametrize("version", [2, 3])
 def test_plant_matches_the_independent_numpy_model(reach_fmus, version):
-    from harness.system import load_path
+    from harness.spec.registry import load_path
 
     mod_arm = load_path(EXAMPLE).scenario("x").arm()
     rng = np.random.default_rng(7)
@@ -118,8 +118,12 @@ def test_verify_builds_and_passes(tmp_path):
     assert (tmp_path / "fmus" / "fmi2" / "PlanarReach.fmu").is_file()
     summary = json.loads((tmp_path / "reach" / "summary.json").read_text())
     checks = {c["name"]: c for c in summary["runs"][0]["checks"]}
-    assert set(checks) == {"run", "energy_balance", "lyapunov", "reach", "nullspace", "stability"}
+    assert set(checks) == {"run", "energy_balance", "lyapunov", "reach", "nullspace", "speed", "stability"}
     assert all(c["verdict"] == "pass" for c in checks.values())
+    # speed (the rate check this system declares): the largest |qd_i| of the recorded run
+    run = pd.read_csv(next((tmp_path / "reach" / "runs").glob("*.csv")))
+    peak = max(run[f"qd[{i}]"].abs().max() for i in (1, 2, 3))
+    assert checks["speed"]["metric"] == pytest.approx(peak, rel=1e-12) and 0 < peak < 20.0
     assert checks["stability"]["details"]["zero_modes"] == 1            # the 1-D set of x = x_d at rest
     assert checks["nullspace"]["metric"] < 0.25
     # the same from another working directory: the scenario finds its system relative to itself

@@ -6,7 +6,7 @@ import pytest
 from plant_helpers import QD, Q, U, run_cs
 from scipy.integrate import solve_ivp
 
-from harness.fmu import FMU
+from harness.fmi.fmu import FMU
 from harness.reference import handwriting as hw
 
 

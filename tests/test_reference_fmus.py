@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.errors import BindingError, FMUModeError, UnsupportedFeatureError
-from harness.fmu import FMU
-from harness.simulation import read_input_csv, simulate_fmu
+from harness.base.errors import BindingError, FMUModeError, UnsupportedFeatureError
+from harness.fmi.fmu import FMU
+from harness.fmi.simulation import read_input_csv, simulate_fmu
 
 REF = Path(__file__).resolve().parents[2] / "shared" / "reference-fmus"
 if not REF.is_dir():                                   # CI clones next to a copy of shared/

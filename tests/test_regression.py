@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 from junitparser import JUnitXml
 
-from harness.scenario import load_scenario
-from harness.verify import verify
+from harness.spec.registry import load_scenario
+from harness.studies.verify import verify
 
 ROOT = Path(__file__).resolve().parents[1]
 

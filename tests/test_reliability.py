@@ -10,11 +10,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from harness.build import build_model
-from harness.errors import FMUError, ModelicaSyntaxError, UnsupportedConstructError
-from harness.fmu import FMU
-from harness.montecarlo import MonteCarloSpec, run_study, sample
-from harness.scenario import load_scenario
+from harness.base.errors import FMUError, ModelicaSyntaxError, UnsupportedConstructError
+from harness.fmi.fmu import FMU
+from harness.spec.registry import load_scenario
+from harness.studies.montecarlo import MonteCarloSpec, run_study, sample
+from harness.toolchain.build import build_model
 
 ROOT = Path(__file__).resolve().parents[1]
 EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"
@@ -37,7 +37,7 @@ def normal_results(fmu_dir, tmp_path_factory):
 
 
 def _results(res):
-    from harness.montecarlo import ResultStore
+    from harness.studies.montecarlo import ResultStore
 
     st = ResultStore(res.folder / "results.sqlite")
     try:
@@ -124,8 +124,8 @@ def test_mo_file_that_is_not_modelica(tmp_path, content):
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from harness.errors import BindingError, ScenarioError  # noqa: E402
-from harness.scenario import parse_scenario  # noqa: E402
+from harness.base.errors import BindingError, ScenarioError  # noqa: E402
+from harness.spec.registry import parse_scenario  # noqa: E402
 
 _values = st.recursive(st.none() | st.booleans() | st.integers(-10, 10) | st.floats(allow_nan=True) |
                        st.text(max_size=5),
@@ -161,8 +161,8 @@ def fmu_for_binding(handwriting_fmus):
 @given(st.lists(st.text(min_size=1, max_size=12), min_size=1, max_size=3),
        st.lists(st.text(min_size=1, max_size=8), max_size=2))
 def test_binding_accepts_or_names_the_variable(fmu_for_binding, reads, writes):
-    from harness.controller import Controller
-    from harness.cosim import bind
+    from harness.base.controller import Controller
+    from harness.sim.cosim import bind
 
     class C(Controller):
         def __call__(self, t, y):

@@ -13,7 +13,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from harness.build import RUNTIME, find_compiler
+from harness.toolchain.build import RUNTIME, find_compiler
 
 
 @pytest.fixture(scope="module")
@@ -123,8 +123,8 @@ def test_singular_and_non_finite_matrices_are_refused(linalg):
 
 def test_do_step_refuses_a_communication_point_that_is_not_the_fmus_time(handwriting_fmus):
     """FMI: currentCommunicationPoint continues where the last step ended."""
-    from harness.errors import FMUError
-    from harness.fmu import FMU
+    from harness.base.errors import FMUError
+    from harness.fmi.fmu import FMU
 
     for version, path in handwriting_fmus.items():
         with FMU(path) as fmu:

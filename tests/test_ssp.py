@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.scenario import load_scenario
-from harness.ssp import OSP, SSD, SSV, SSPError, export_ssp, validate_ssd
-from harness.study import Runner
+from harness.spec.registry import load_scenario
+from harness.studies.runner import Runner
+from harness.toolchain.ssp import OSP, SSD, SSV, SSPError, export_ssp, validate_ssd
 
 ROOT = Path(__file__).resolve().parents[1]
 SIGNALS = ("x", "y", "lambda")

@@ -19,8 +19,8 @@ import pandas as pd
 import pytest
 from junitparser import JUnitXml
 
-from harness.montecarlo import ResultStore
-from harness.scenario import load_scenario
+from harness.spec.registry import load_scenario
+from harness.studies.montecarlo import ResultStore
 
 ROOT = Path(__file__).resolve().parents[1]
 EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"
@@ -188,7 +188,7 @@ def test_second_study_is_refused_naming_the_holder_and_a_stale_lock_is_taken_ove
 
 # ---- a report writer killed half-way -------------------------------------------------------
 _WRITER = """import pickle, sys
-from harness.report import write_report
+from harness.report.verification import write_report
 rep = pickle.load(open(sys.argv[1], "rb"))
 print("ready", flush=True)
 while True:
@@ -211,7 +211,7 @@ def _report_is_whole(folder: Path) -> None:
 def test_killed_report_writer_leaves_a_whole_report(fmu_dir, tmp_path):
     """A process rewriting a report in a loop is killed at 12 random moments; every time
     the folder holds one whole report (the previous or the new), never a mix or a torso."""
-    from harness.verify import verify
+    from harness.studies.verify import verify
 
     s = replace(load_scenario(EQ5), horizon=0.2)
     rep = verify("kill", [s, replace(s, name=s.name + "-b")], fmu_dir, tmp_path / "first")
@@ -231,7 +231,7 @@ def test_killed_report_writer_leaves_a_whole_report(fmu_dir, tmp_path):
         p.wait(10)
         _report_is_whole(target)
     leftovers = [x.name for x in target.parent.iterdir() if x.name != "kill"]
-    from harness.report import write_report
+    from harness.report.verification import write_report
 
     write_report(rep, target)                               # the next writer clears what a killed one left
     assert [x.name for x in target.parent.iterdir()] == ["kill"], leftovers

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from harness import system as systems
-from harness.errors import ScenarioError
-from harness.scenario import parse_scenario
+from harness.base.errors import ScenarioError
+from harness.spec import registry as systems
+from harness.spec.registry import parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "planar_reach"
@@ -33,10 +33,10 @@ def test_a_user_package_registers_a_system_by_entry_point(tmp_path):
     (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: user-reach\nVersion: 0.1\n")
     (dist / "entry_points.txt").write_text(f"[{systems.ENTRY_POINT_GROUP}]\nreach = user_reach:SYSTEM\n")
     (tmp_path / "user_reach.py").write_text(textwrap.dedent(f"""
-        from harness.system import load_path
+        from harness.spec.registry import load_path
         SYSTEM = load_path({str(EXAMPLE)!r})
         """))
-    code = ("from harness import system as S; from harness.scenario import parse_scenario; "
+    code = ("from harness.spec import registry as S; from harness.spec.registry import parse_scenario; "
             "s = parse_scenario({'name': 'x', 'model': 'PlanarReach'}, 'x.toml'); "
             "print(sorted(S.registry()), type(s).__name__, S.of(s).source.startswith('entry point'))")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
@@ -70,8 +70,8 @@ def test_a_system_record_and_its_scenario_schema_are_checked_on_load(tmp_path):
         from __future__ import annotations
         from dataclasses import dataclass
         from typing import ClassVar
-        from harness.scenario import ScenarioBase
-        from harness.system import System
+        from harness.spec.scenario import ScenarioBase
+        from harness.spec.system import System
 
         @dataclass(frozen=True)
         class S(ScenarioBase):
@@ -103,9 +103,9 @@ def test_unknown_model_names_the_known_ones():
 
 def test_thresholds_of_a_study_of_several_systems():
     """A system's own threshold overrides its runs only; an unknown name is an error anywhere."""
+    from harness.base.errors import ThresholdError
     from harness.checks import thresholds_for
-    from harness.errors import ThresholdError
-    from harness.scenario import load_scenario
+    from harness.spec.registry import load_scenario
 
     arm = load_scenario(ROOT / "scenarios" / "handwriting_eq5.toml")
     reach = load_scenario(EXAMPLE / "reach.toml")

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.errors import ScenarioError
-from harness.fmu import FMU
-from harness.montecarlo import load_study, sample, scenario_of
+from harness.base.errors import ScenarioError
+from harness.fmi.fmu import FMU
+from harness.studies.montecarlo import load_study, sample, scenario_of
 
 ROOT = Path(__file__).resolve().parents[1]
 Q = tuple(f"q[{i}]" for i in range(1, 5))
@@ -128,8 +128,8 @@ def test_clopper_pearson_equals_the_beta_quantiles():
     ``confidence`` quantile of Beta(k + 1, n − k)."""
     from scipy.stats import beta
 
-    from harness.mcreport import clopper_pearson_upper
-    from harness.region import clopper_pearson
+    from harness.studies.mcreport import clopper_pearson_upper
+    from harness.studies.region import clopper_pearson
 
     for n in (1, 2, 13, 20, 60, 1000):
         for k in sorted({0, 1, n // 3, n // 2, n - 1, n}):
@@ -163,8 +163,8 @@ def test_region_search_bisects_resumes_and_reports(fmu_dir, tmp_path):
     second call runs nothing again (same result), and the report states the sets."""
     import json
 
-    from harness.montecarlo import ResultStore
-    from harness.region import load_region, run_region
+    from harness.studies.montecarlo import ResultStore
+    from harness.studies.region import load_region, run_region
 
     rspec = load_region(_tiny_region(tmp_path))
     out = tmp_path / "out"

@@ -14,11 +14,11 @@ from scipy.integrate import solve_ivp
 
 from harness import checks as C
 from harness.checks import thresholds_for
-from harness.cosim import bind, simulate
-from harness.junit import Case, Suite, write_junit
 from harness.reference.handwriting import ArmParameters
-from harness.scenario import load_scenario
-from harness.study import Runner
+from harness.report.junit import Case, Suite, write_junit
+from harness.sim.cosim import bind, simulate
+from harness.spec.registry import load_scenario
+from harness.studies.runner import Runner
 from harness.systems.handwriting import checks as hw
 from harness.systems.handwriting.controllers import Eq5Controller
 from harness.systems.handwriting.sampling import project_to_constraint, reference_state
@@ -246,7 +246,7 @@ def test_a_controller_fmu_run_is_continued_like_a_python_law(runner, version):
 
 
 def test_lockstep_batch_runs_are_continued_in_the_monte_carlo_rows(fmu_dir):
-    from harness.montecarlo import MonteCarloSpec, run_ids
+    from harness.studies.montecarlo import MonteCarloSpec, run_ids
 
     base = replace(load_scenario(EQ5), horizon=1.0)
     spec = MonteCarloSpec(name="cont", base=base, runs=2, seed=3, batch_size=2, max_fail_fraction=1.0)

@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 from plant_helpers import pole_matching, poles_of
 
+from harness.checks import run_checks as handwriting_checks
 from harness.checks import thresholds_for
 from harness.reference import handwriting as hw
-from harness.scenario import load_scenario
-from harness.study import Runner
-from harness.systems.handwriting.checks import run_checks as handwriting_checks
+from harness.spec.registry import load_scenario
+from harness.studies.runner import Runner
 
 ROOT = Path(__file__).resolve().parents[1]
 EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"
@@ -203,8 +203,8 @@ def test_thresholds_come_from_config_scenario_and_command_line(fmu_dir, tmp_path
 def test_a_report_keeps_its_attachments_when_its_folder_is_replaced(tmp_path):
     """The paper's figures and tables are written into the folder the report then replaces as a
     whole: they are attachments, copied into the new folder (they were lost once)."""
-    from harness.ownership import write_marker
-    from harness.report import StudyReport, write_report
+    from harness.base.ownership import write_marker
+    from harness.report.verification import StudyReport, write_report
 
     out = tmp_path / "paper"
     out.mkdir()
@@ -221,7 +221,7 @@ def test_report_escapes_what_the_files_say(fmu_dir, tmp_path):
     scenario cannot inject markup into the page (autoescape), and the JUnit file stays XML."""
     from junitparser import JUnitXml
 
-    from harness.verify import load_all, verify
+    from harness.studies.verify import load_all, verify
 
     p = tmp_path / "evil.toml"
     p.write_text((ROOT / "scenarios" / "handwriting_eq5.toml").read_text()

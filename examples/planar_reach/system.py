@@ -1,7 +1,7 @@
 """A user's system for the bench: a 3-joint planar arm reaching a point in the vertical plane.
 
-Written only against the bench's public API (``harness.system``, ``harness.scenario``,
-``harness.controller``, ``harness.checks``, ``harness.report``): adding it touched nothing
+Written only against the bench's public API (``harness.spec.system``, ``harness.spec.scenario``,
+``harness.base.controller``, ``harness.checks``, ``harness.report.verification``): adding it touched nothing
 in ``harness/``. A scenario names this folder with ``system = "."``.
 
 Plant ``PlanarReach.mo``: uniform rods (centre of mass at mid-length, inertia m l²/12),
@@ -23,12 +23,22 @@ import numpy as np
 from pydantic import with_config
 
 from harness import checks as C
-from harness.controller import Controller, DampingWork
-from harness.ctlfmu import ControllerFMU, Parameter, Signal
-from harness.report import finish_grid, pyplot
-from harness.scenario import ScenarioBase
-from harness.schema import FORBID, Positive, Vec2, Vec3
-from harness.system import System
+from harness.plugin import (
+    FORBID,
+    Check,
+    Controller,
+    ControllerFMU,
+    DampingWork,
+    Parameter,
+    Positive,
+    ScenarioBase,
+    Signal,
+    System,
+    Vec2,
+    Vec3,
+    finish_grid,
+    pyplot,
+)
 
 HERE = Path(__file__).resolve().parent
 Q = ("q[1]", "q[2]", "q[3]")
@@ -243,40 +253,60 @@ def energy(r, s: ReachScenario) -> np.ndarray:
     return r["Ekin"] + 0.5 * g.k * ((r["x"] - g.x_d[0]) ** 2 + (r["y"] - g.x_d[1]) ** 2)
 
 
-def run_checks(r, s: ReachScenario, th: dict, linearizer=None) -> list:
-    """energy_balance (Ekin + Epot against W_in), lyapunov (E split exactly: −c Σ∫q̇ᵢ² dissipated,
-    the held input's work against u = g − c q̇ − J_xᵀkΔx, whose q̇ᵀu is d/dt(P̂ − ½k|Δx|²) −
-    c q̇ᵀq̇, and the model-error work ΔP̂ − ΔP), reach, nullspace, stability."""
-    out = [C.run_completed(r, s.horizon)]
-    names = ["energy_balance", "lyapunov", "reach", "nullspace"] + (["stability"] if linearizer is not None else [])
-    if len(r.t) < 2:
-        return out + [C.failed(n, r) for n in names]
+WORK = ("Ekin", "Epot", "W_in", "qd2int[1]", "qd2int[2]", "qd2int[3]")
+_ENERGY = "its energy cannot be accounted for"
+
+
+def energy_balance(r, s: ReachScenario, th: dict):
+    """Ekin + Epot against W_in (no damping or constraint work in this plant)."""
+    z = np.zeros(len(r.t))
+    return C.energy_balance(r.t, r["Ekin"] + r["Epot"], r["W_in"], z, z, th, tolerance=s.tolerance)
+
+
+def lyapunov(r, s: ReachScenario, th: dict):
+    """E split exactly: −c Σ∫q̇ᵢ² dissipated, the held input's work against u = g − c q̇ − J_xᵀkΔx,
+    whose q̇ᵀu is d/dt(P̂ − ½k|Δx|²) − c q̇ᵀq̇, and the model-error work ΔP̂ − ΔP."""
     g = s.gains()
-    q, qd = r.stack(Q), r.stack(QD)
-    work = ("Ekin", "Epot", "W_in", "qd2int[1]", "qd2int[2]", "qd2int[3]")
-    lack = C.missing_outputs(r, work, "energy_balance")
-    if lack:
-        out += [lack, C.missing_outputs(r, work, "lyapunov")]
-    else:
-        z = np.zeros(len(r.t))
-        out.append(C.energy_balance(r.t, r["Ekin"] + r["Epot"], r["W_in"], z, z, th, tolerance=s.tolerance))
-        c = -g.c if s.controller.fault == "flip_damping" else g.c
-        D = c * sum(r[f"qd2int[{i}]"] for i in (1, 2, 3))
-        P_hat = np.array([Arm3().potential(qi) for qi in q])            # the controller's nominal model
-        VK = 0.5 * g.k * ((r["x"] - g.x_d[0]) ** 2 + (r["y"] - g.x_d[1]) ** 2)
-        W_law = (P_hat - P_hat[0]) - D - (VK - VK[0])                     # ∫q̇ᵀu_c dt
-        G = (P_hat - P_hat[0]) - (r["Epot"] - r["Epot"][0])
-        out.append(C.lyapunov_split(r.t, energy(r, s), D, r["W_in"] - W_law, z, th, model_work=G,
-                                    tolerance=s.tolerance, label="E", sym="E"))
-    # whole time series: the check reports the settle time, and a run not settled yet is continued
-    # (up to the scenario's max_horizon) or judged by its tail (harness.checks.converges)
+    q = r.stack(Q)
+    c = -g.c if s.controller.fault == "flip_damping" else g.c
+    D = c * sum(r[f"qd2int[{i}]"] for i in (1, 2, 3))
+    P_hat = np.array([Arm3().potential(qi) for qi in q])            # the controller's nominal model
+    VK = 0.5 * g.k * ((r["x"] - g.x_d[0]) ** 2 + (r["y"] - g.x_d[1]) ** 2)
+    W_law = (P_hat - P_hat[0]) - D - (VK - VK[0])                     # ∫q̇ᵀu_c dt
+    G = (P_hat - P_hat[0]) - (r["Epot"] - r["Epot"][0])
+    z = np.zeros(len(r.t))
+    return C.lyapunov_split(r.t, energy(r, s), D, r["W_in"] - W_law, z, th, model_work=G,
+                            tolerance=s.tolerance, label="E", sym="E")
+
+
+def reach(r, s: ReachScenario, th: dict):
+    """x → x_d at rest, on the whole time series: the check reports the settle time, and a run
+    not settled yet is continued (up to the scenario's max_horizon) or judged by its tail."""
+    g = s.gains()
+    qd = r.stack(QD)
     finals = {"x_err": r["x"] - g.x_d[0], "y_err": r["y"] - g.x_d[1], "qd_norm": np.linalg.norm(qd, axis=1)}
-    out.append(C.converges(r.t, finals, "reach", th, error=np.hypot(r["x"] - g.x_d[0], r["y"] - g.x_d[1]))
-               if r.ok else C.failed("reach", r))
-    out.append(C.nullspace(r.t, q, qd, Arm3().nullspace_projector, th))
-    if linearizer is not None:
-        out.append(C.stability(r, s, th, linearizer))
-    return out
+    return C.converges(r.t, finals, "reach", th, error=np.hypot(r["x"] - g.x_d[0], r["y"] - g.x_d[1]))
+
+
+def nullspace(r, s: ReachScenario, th: dict):
+    return C.nullspace(r.t, r.stack(Q), r.stack(QD), Arm3().nullspace_projector, th)
+
+
+def speed(r, s: ReachScenario, th: dict):
+    """The joints' speed bounded (the rate of q, from the plant's own q̇)."""
+    return C.rate_bounded(r.t, {n: r[n] for n in Q}, "speed.max_qd", th, rates={n: r[d] for n, d in zip(Q, QD)},
+                          name="speed", unit="rad/s")
+
+
+#: the checks of a planar-reach run, in report order (after ``run``)
+CHECKS = (
+    Check("energy_balance", energy_balance, signals=WORK, missing=_ENERGY),
+    Check("lyapunov", lyapunov, signals=WORK, missing=_ENERGY),
+    Check("reach", reach, needs_complete=True),
+    Check("nullspace", nullspace),
+    Check("speed", speed),
+    Check("stability", C.stability, linearised=True),
+)
 
 
 # ---- Monte-Carlo sampling ---------------------------------------------------------------------
@@ -340,10 +370,9 @@ SYSTEM = System(
     name="planar_reach",
     model="PlanarReach",
     scenario=ReachScenario,
-    checks=run_checks,
-    check_names=lambda s: ("run", "energy_balance", "lyapunov", "reach", "nullspace", "stability"),
+    checks=CHECKS,
     model_file=HERE / "PlanarReach.mo",
-    thresholds={"reach.x_err": 1e-4, "reach.y_err": 1e-4, "reach.qd_norm": 1e-3},
+    thresholds={"reach.x_err": 1e-4, "reach.y_err": 1e-4, "reach.qd_norm": 1e-3, "speed.max_qd": 20.0},
     sample=sample,
     scenario_of=scenario_of,
     plots=plots,

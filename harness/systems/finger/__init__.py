@@ -7,10 +7,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ...system import System
-from . import checks, plots, sampling
-from .fmus import CONTROLLER_FMUS, crosscheck_case
-from .scenario import FingerScenario
+from harness.plugin import System, read_thresholds
+from harness.systems.finger import checks, jobs, plots, sampling
+from harness.systems.finger.fmus import CONTROLLER_FMUS, crosscheck_case
+from harness.systems.finger.scenario import FingerScenario
 
 SETS = {
     "theorem": "N_V(δ) ∩ N^M(r), Theorem 1's sets carried over to V of eq (27), around the reference state z⁰ "
@@ -33,8 +33,8 @@ SYSTEM = System(
     name="finger",
     model="FingerObject",
     scenario=FingerScenario,
-    checks=checks.run_checks,
-    check_names=checks.check_names,
+    checks=checks.CHECKS,
+    thresholds=read_thresholds(Path(__file__).with_name("thresholds.toml")),
     model_file=Path(__file__).resolve().parents[3] / "models" / "FingerObject.mo",
     sample=sampling.sample,
     scenario_of=sampling.scenario_of,
@@ -57,4 +57,5 @@ SYSTEM = System(
     crosscheck=crosscheck_case,
     every_step=("f",),                 # the contact check's sign condition, at every step
     sets=SETS,
+    jobs=jobs.JOBS,
 )

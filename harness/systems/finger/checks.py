@@ -19,17 +19,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ... import checks as C
-from ...cosim import RunResult
-from .controllers import QD3
-from .scenario import FingerScenario
+from harness import checks as C
+from harness.plugin import RunResult
+from harness.systems.finger.controllers import QD3
+from harness.systems.finger.scenario import FingerScenario
 
-NAMES = ("run", "energy_balance", "lyapunov", "posture", "rest", "constraint", "rolling", "contact", "friction",
-         "stability")
-
-
-__all__ = ["NAMES", "finger_V", "WORK", "energy_balance", "lyapunov", "posture", "rest", "constraint",
-           "slip_velocities", "rolling", "contact", "friction", "check_names", "run_checks"]
+__all__ = ["CHECKS", "NAMES", "finger_V", "WORK", "energy_balance", "lyapunov", "posture", "rest", "constraint",
+           "slip_velocities", "rolling", "contact", "friction"]
 
 
 def finger_V(r: RunResult, s: FingerScenario) -> np.ndarray:
@@ -40,13 +36,13 @@ def finger_V(r: RunResult, s: FingerScenario) -> np.ndarray:
 
 
 WORK = ("W_in", "W_damp", "W_f", "W_lambda") + tuple(f"qd2int[{i}]" for i in (1, 2, 3))
+_ENERGY = "its energy cannot be accounted for"
 
 
 def energy_balance(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
     """Ekin − Ekin(0) = W_in − W_damp + W_f + W_lambda (no gravity acts on finger or object; the plant, any input)."""
-    lack = C.missing_outputs(r, ("Ekin",) + WORK[:4], "energy_balance")
-    return lack or C.energy_balance(r.t, r["Ekin"], r["W_in"], r["W_damp"], r["W_f"] + r["W_lambda"], th,
-                                    tolerance=s.tolerance)
+    return C.energy_balance(r.t, r["Ekin"], r["W_in"], r["W_damp"], r["W_f"] + r["W_lambda"], th,
+                            tolerance=s.tolerance)
 
 
 def _split_terms(r: RunResult, s: FingerScenario):
@@ -76,9 +72,6 @@ def lyapunov(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
     continuous law of eq (24); W_con = ∫(f − f_d)Q̇ dt + ∫λṘ dt + the terms of q̇ᵀu_c that are
     products with the constraint residuals (:func:`_split_terms`).
     """
-    lack = C.missing_outputs(r, ("Ekin",) + WORK, "lyapunov")
-    if lack:
-        return lack
     name = "V0 (eq 30)" if s.gains().beta == 0 else "V (eq 27)"
     note = ("; V0 is not positive definite on M4 (no term in theta), so it shows the object stops, not where"
             if s.gains().beta == 0 else "")
@@ -151,21 +144,21 @@ def friction(r: RunResult, s: FingerScenario, th: dict) -> C.CheckResult:
                          details={"mu_end": float(mu[-1])})
 
 
-def check_names(s: FingerScenario) -> tuple[str, ...]:
-    return tuple(c for c in NAMES if c != ("posture" if s.gains().beta == 0 else "rest"))
+def _stops(s: FingerScenario) -> bool:
+    """Eq (29), the stopping control (β = 0): judged at rest, not at a posture."""
+    return s.gains().beta == 0
 
 
-def run_checks(r: RunResult, s: FingerScenario, th: dict, linearizer=None) -> list[C.CheckResult]:
-    """All checks of one finger run (a run that stopped early is checked on what it recorded)."""
-    final = "rest" if s.gains().beta == 0 else "posture"
-    out = [C.run_completed(r, s.horizon)]
-    names = ["energy_balance", "lyapunov", final, "constraint", "rolling", "contact", "friction"] + (
-        ["stability"] if linearizer is not None else [])
-    if len(r.t) < 2:
-        return out + [C.failed(n, r) for n in names]
-    out += [energy_balance(r, s, th), lyapunov(r, s, th)]
-    out.append((rest if final == "rest" else posture)(r, s, th) if r.ok else C.failed(final, r))
-    out += [constraint(r, s, th), rolling(r, s, th), contact(r, s, th), friction(r, s, th)]
-    if linearizer is not None:
-        out.append(C.stability(r, s, th, linearizer))
-    return out
+#: the checks of a finger run, in report order (after ``run``); eq (24) gets ``posture``, eq (29) ``rest``
+CHECKS = (
+    C.Check("energy_balance", energy_balance, signals=("Ekin",) + WORK[:4], missing=_ENERGY),
+    C.Check("lyapunov", lyapunov, signals=("Ekin",) + WORK, missing=_ENERGY),
+    C.Check("posture", posture, when=lambda s: not _stops(s), needs_complete=True),
+    C.Check("rest", rest, when=_stops, needs_complete=True),
+    C.Check("constraint", constraint),
+    C.Check("rolling", rolling),
+    C.Check("contact", contact),
+    C.Check("friction", friction),
+    C.Check("stability", C.stability, linearised=True),
+)
+NAMES = ("run",) + tuple(c.name for c in CHECKS)     #: every name, for eq (24) and eq (29)

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ...controller import Controller, DampingWork
+from harness.plugin import Controller, DampingWork
 
 Q3 = ("q[1]", "q[2]", "q[3]")
 QD3 = ("qd[1]", "qd[2]", "qd[3]")

@@ -1,12 +1,15 @@
 """The finger's laws as controller FMUs: eq (24) and the stopping control of eq (29).
 
 Generated from :func:`~.controllers.eq24_scalar`, the function the Python law calls, on
-CasADi symbols (see :mod:`harness.ctlfmu`).
+CasADi symbols (see :mod:`harness.toolchain.ctlfmu`).
 """
 from __future__ import annotations
 
-from ...ctlfmu import ControllerFMU, Parameter, Signal
-from .controllers import (
+import numpy as np
+
+from harness.plugin import ControllerFMU, CrossCheckCase, Parameter, Signal, constant_inputs
+from harness.reference import finger as fr
+from harness.systems.finger.controllers import (
     Q3,
     QD3,
     U3,
@@ -89,10 +92,6 @@ CONTROLLER_FMUS = (EQ24, EQ29)
 def crosscheck_case():
     """Driven open-loop run for the FMI cross-check folders: eq (24)'s torque at the start
     posture plus a constant push, 0.1 s; the reference from the independent numpy model."""
-    import numpy as np
-
-    from ...crosscheck import CrossCheckCase, constant_inputs
-    from ...reference import finger as fr
 
     z0 = np.r_[fr.Q0, 0.0]
     u = fr.eq24_torque(z0, np.zeros(4)) + np.array([1e-3, -1e-3, 5e-4])

@@ -5,8 +5,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ...report import finish_grid, pyplot
-from .checks import finger_V
+from harness.plugin import finish_grid, pyplot
+from harness.systems.finger.checks import finger_V
 
 __all__ = ["plots", "notes"]
 

@@ -21,14 +21,15 @@ from dataclasses import replace
 
 import numpy as np
 
-from ...montecarlo import draw_step, ray_boundary
-from .scenario import FingerScenario
+from harness.plugin import draw_step, ray_boundary
+from harness.reference import finger as fr
+from harness.reference.finger import FingerParameters
+from harness.systems.finger.scenario import FingerScenario
 
 __all__ = ["project_to_contact", "reference_state", "SETS", "sample", "scenario_of"]
 
 
 def _finger_parameters(spec, rng):
-    from ...reference.finger import FingerParameters
 
     base = spec.base
     pm = base.plant_model()
@@ -45,7 +46,6 @@ def _finger_parameters(spec, rng):
 
 def project_to_contact(z, P, iters: int = 30) -> np.ndarray:
     """Minimum-norm Newton steps in z = (q, θ) onto Q = 0 and R = 0 (eqs 15, 18), c0 fixed."""
-    from ...reference import finger as fr
 
     z = np.array(z, dtype=float)
     for _ in range(iters):
@@ -67,7 +67,6 @@ def reference_state(base, P, iters: int = 50) -> np.ndarray:
 
 @functools.lru_cache(maxsize=64)
 def _reference_state(q0: tuple, th: float, P, iters: int) -> tuple:
-    from ...reference import finger as fr
 
     q = np.array(q0, dtype=float)
 
@@ -85,7 +84,6 @@ def _reference_state(q0: tuple, th: float, P, iters: int) -> tuple:
 
 
 def _metric(z, P) -> np.ndarray:
-    from ...reference import finger as fr
 
     M = np.zeros((4, 4))
     M[:3, :3] = fr.inertia(z[:3], P)
@@ -95,7 +93,6 @@ def _metric(z, P) -> np.ndarray:
 
 def _potential(z, P, g0, beta_eff) -> tuple[float, float]:
     """(½βlΔθ² + ½(f_d/r)Y², Y) at z on the contact."""
-    from ...reference import finger as fr
 
     _, Y = fr.constraints(z, P)
     Y = float(np.real(Y))
@@ -107,7 +104,6 @@ def _theorem_state(spec, rng, P, g0, beta_eff, max_tries):
     uniform in the M(z⁰)-metric, the offset uniform along the ray up to the boundary of both
     sets (bisection), projected onto Q = R = 0; ż uniform in the kinetic ellipsoid of what the
     sets leave (2-dimensional tangent space)."""
-    from ...reference import finger as fr
 
     z_ref = reference_state(spec.base, P)
     B = np.linalg.svd(fr.constraint_gradient(z_ref, P))[2][2:].T      # basis of G(z⁰) d = 0
@@ -141,7 +137,6 @@ def _theorem_state(spec, rng, P, g0, beta_eff, max_tries):
 
 
 def _euclidean_state(spec, rng, P, g0, beta_eff, max_tries):
-    from ...reference import finger as fr
 
     base = spec.base
     z0 = np.r_[base.q0, base.theta0]
@@ -169,7 +164,6 @@ SETS = {"theorem": _theorem_state, "euclidean": _euclidean_state}
 
 def sample(spec, i: int, max_tries: int = 100) -> dict:
     """Finger sample ``i`` in the study's ``set`` (see the module), on Q = R = 0 with Q̇ = Ṙ = 0."""
-    from ...reference import finger as fr
 
     rng = np.random.default_rng([spec.seed, i])
     base = spec.base

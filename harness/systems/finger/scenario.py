@@ -7,11 +7,8 @@ from typing import ClassVar, Literal
 
 from pydantic import with_config
 
-from ...controller import Controller
-from ...errors import ScenarioError
-from ...scenario import ScenarioBase
-from ...schema import FORBID, Finite, NonNeg, Positive, PosVec3, Vec3
-from .controllers import STATES, Eq24Controller, FingerGains, FingerModel
+from harness.plugin import FORBID, Controller, Finite, NonNeg, Positive, PosVec3, ScenarioBase, ScenarioError, Vec3
+from harness.systems.finger.controllers import STATES, Eq24Controller, FingerGains, FingerModel
 
 #: CONVENTIONS.md finger posture: θ = 0, tip on the surface at Y = 0.005 m, ψ3 = π/2
 FINGER_Q0 = (-0.28244608, 0.98468568, 0.86855672)

@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ...system import System
-from . import checks, plots, sampling
-from .batch import BatchEq5
-from .fmus import CONTROLLER_FMUS, crosscheck_case
-from .scenario import Scenario
+from harness.plugin import System, read_thresholds
+from harness.systems.handwriting import checks, jobs, plots, sampling
+from harness.systems.handwriting.batch import BatchEq5
+from harness.systems.handwriting.fmus import CONTROLLER_FMUS, crosscheck_case
+from harness.systems.handwriting.scenario import Scenario
 
 SETS = {
     "theorem": "N_6(δ) ∩ N^8(r) of Theorem 1 as eqs (11) and (13) write them, around the reference state "
@@ -37,8 +37,8 @@ SYSTEM = System(
     name="handwriting",
     model="HandwritingRobot",
     scenario=Scenario,
-    checks=checks.run_checks,
-    check_names=checks.check_names,
+    checks=checks.CHECKS,
+    thresholds=read_thresholds(Path(__file__).with_name("thresholds.toml")),
     model_file=Path(__file__).resolve().parents[3] / "models" / "HandwritingRobot.mo",
     sample=sampling.sample,
     scenario_of=sampling.scenario_of,
@@ -64,4 +64,6 @@ SYSTEM = System(
     crosscheck=crosscheck_case,
     every_step=("lambda",),            # the contact check's sign condition, at every step
     sets=SETS,
+    jobs=jobs.JOBS,
+    default_scenario="handwriting_eq5.toml",
 )

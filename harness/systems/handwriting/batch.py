@@ -1,9 +1,9 @@
-"""Eq (5) for B runs at once: the vectorised controller of lockstep batches (:mod:`harness.batch`)."""
+"""Eq (5) for B runs at once: the vectorised controller of lockstep batches (:mod:`harness.sim.batch`)."""
 from __future__ import annotations
 
 import numpy as np
 
-from .controllers import Eq5Controller
+from harness.systems.handwriting.controllers import Eq5Controller
 
 __all__ = ["BatchEq5"]
 

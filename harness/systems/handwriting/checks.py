@@ -15,17 +15,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from ... import checks as C
-from ...cosim import RunResult
-from .controllers import QD, Q
-from .scenario import Scenario
+from harness import checks as C
+from harness.plugin import RunResult
+from harness.systems.handwriting.controllers import QD, Q
+from harness.systems.handwriting.scenario import Scenario
 
-NAMES = ("run", "energy_balance", "lyapunov", "m1", "constraint", "contact", "nullspace", "stability")
-
-
-__all__ = ["NAMES", "joints", "energy", "WORK", "energy_balance", "continuous_law_work", "lyapunov", "m1",
-           "constraint", "contact", "nullspace", "linearisation_scenario", "stability", "check_names",
-           "run_checks"]
+__all__ = ["CHECKS", "NAMES", "joints", "energy", "WORK", "energy_balance", "continuous_law_work", "lyapunov",
+           "m1", "constraint", "contact", "nullspace", "linearisation_scenario", "stability"]
 
 
 def joints(r: RunResult) -> tuple[np.ndarray, np.ndarray]:
@@ -40,13 +36,13 @@ def energy(r: RunResult, s: Scenario) -> np.ndarray:
 
 
 WORK = ("W_in", "W_damp", "W_lambda") + tuple(f"qd2int[{i}]" for i in range(1, 5))
+_ENERGY = "its energy cannot be accounted for"
 
 
 def energy_balance(r: RunResult, s: Scenario, th: dict) -> C.CheckResult:
     """Ekin + Epot − (its value at t = 0) = W_in − W_damp + W_lambda (the plant, for any input)."""
-    lack = C.missing_outputs(r, ("Ekin", "Epot") + WORK[:3], "energy_balance")
-    return lack or C.energy_balance(r.t, r["Ekin"] + r["Epot"], r["W_in"], r["W_damp"], r["W_lambda"], th,
-                                    tolerance=s.tolerance)
+    return C.energy_balance(r.t, r["Ekin"] + r["Epot"], r["W_in"], r["W_damp"], r["W_lambda"], th,
+                            tolerance=s.tolerance)
 
 
 def _pitch_cosines(q: np.ndarray) -> np.ndarray:
@@ -89,9 +85,6 @@ def lyapunov(r: RunResult, s: Scenario, th: dict) -> C.CheckResult:
     D = c Σ∫q̇ᵢ²dt + ∫q̇ᵀC0q̇ dt, S = W_in − W_u (:func:`continuous_law_work`), the work of
     the held input against the continuous law; W_con = ∫(λ − λ_d)φ̇ dt; G = ∫q̇ᵀ(ĝ − g) dt.
     """
-    lack = C.missing_outputs(r, ("Ekin", "Epot") + WORK, "lyapunov")
-    if lack:
-        return lack
     g = s.gains()
     Wu, Wg, Dc = continuous_law_work(r, s)
     D = Dc + r["W_damp"]
@@ -139,23 +132,14 @@ def stability(r: RunResult, s: Scenario, th: dict, linearizer) -> C.CheckResult:
     return C.stability(r, s_lin, th, linearizer, note)
 
 
-def check_names(s: Scenario) -> tuple[str, ...]:
-    return NAMES
-
-
-def run_checks(r: RunResult, s: Scenario, th: dict, linearizer=None) -> list[C.CheckResult]:
-    """All checks of one run.
-
-    A run that stopped early is still checked on the samples it recorded (so that, say, a
-    rising E shows up in ``lyapunov``), and fails ``run`` and ``m1`` with its reason.
-    """
-    out = [C.run_completed(r, s.horizon)]
-    names = ["energy_balance", "lyapunov", "m1", "constraint", "contact",
-             "nullspace"] + (["stability"] if linearizer is not None else [])
-    if len(r.t) < 2:
-        return out + [C.failed(n, r) for n in names]
-    out += [energy_balance(r, s, th), lyapunov(r, s, th), m1(r, s, th) if r.ok else C.failed("m1", r),
-            constraint(r, s, th), contact(r, s, th), nullspace(r, s, th)]
-    if linearizer is not None:
-        out.append(stability(r, s, th, linearizer))
-    return out
+#: the checks of a handwriting run, in report order (after ``run``)
+CHECKS = (
+    C.Check("energy_balance", energy_balance, signals=("Ekin", "Epot") + WORK[:3], missing=_ENERGY),
+    C.Check("lyapunov", lyapunov, signals=("Ekin", "Epot") + WORK, missing=_ENERGY),
+    C.Check("m1", m1, needs_complete=True),
+    C.Check("constraint", constraint),
+    C.Check("contact", contact),
+    C.Check("nullspace", nullspace),
+    C.Check("stability", stability, linearised=True),
+)
+NAMES = C.names_of(CHECKS, None)

@@ -1,6 +1,6 @@
 """Controllers of the handwriting robot: eq (5) and the adaptive law of eqs (36), (37).
 
-Written against the FMU's inputs and outputs by name (:class:`harness.controller.Controller`);
+Written against the FMU's inputs and outputs by name (:class:`harness.base.controller.Controller`);
 gravity and Jacobians come from the controller's own nominal :class:`ArmModel`.
 """
 from __future__ import annotations
@@ -9,8 +9,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ...controller import Controller, DampingWork
-from .kinematics import ArmModel, adaptive_rate_scalar, eq5_scalar
+from harness.plugin import Controller, DampingWork
+from harness.systems.handwriting.kinematics import ArmModel, adaptive_rate_scalar, eq5_scalar
 
 Q = tuple(f"q[{i}]" for i in range(1, 5))
 QD = tuple(f"qd[{i}]" for i in range(1, 5))

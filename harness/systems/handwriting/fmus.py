@@ -2,13 +2,16 @@
 
 The FMUs' C code comes from the same functions the Python laws call
 (:func:`~.kinematics.eq5_scalar`, :func:`~.kinematics.adaptive_rate_scalar`), evaluated on
-CasADi symbols (see :mod:`harness.ctlfmu`).
+CasADi symbols (see :mod:`harness.toolchain.ctlfmu`).
 """
 from __future__ import annotations
 
-from ...ctlfmu import ControllerFMU, Parameter, Signal
-from .controllers import QD, AdaptiveController, Eq5Controller, HandwritingGains, Q, U
-from .kinematics import ArmModel, adaptive_rate_scalar, eq5_scalar
+import numpy as np
+
+from harness.plugin import ControllerFMU, CrossCheckCase, Parameter, Signal, constant_inputs
+from harness.reference import handwriting as hw
+from harness.systems.handwriting.controllers import QD, AdaptiveController, Eq5Controller, HandwritingGains, Q, U
+from harness.systems.handwriting.kinematics import ArmModel, adaptive_rate_scalar, eq5_scalar
 
 _D = ArmModel()
 _G = HandwritingGains()
@@ -108,10 +111,6 @@ CONTROLLER_FMUS = (EQ5, ADAPTIVE)
 def crosscheck_case():
     """Driven open-loop run for the FMI cross-check folders: gravity hold of the start posture
     plus a constant push, 0.3 s; the reference from the independent numpy model."""
-    import numpy as np
-
-    from ...crosscheck import CrossCheckCase, constant_inputs
-    from ...reference import handwriting as hw
 
     u = hw.gravity(hw.Q0) + np.array([1e-3, -2e-3, 1e-3, 5e-4])
     t = np.linspace(0.0, 0.3, 301)

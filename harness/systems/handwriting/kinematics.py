@@ -111,7 +111,7 @@ def _pen_terms(model: ArmModel, q, mt=math):
     """Sines of the absolute angles, S, dS/dq_j, dz/dq_j (j = 2..4), sin q1, cos q1 (eq 3, 4).
 
     ``mt`` provides ``sin`` and ``cos``: :mod:`math` for numbers, :mod:`casadi` for the
-    symbols from which the controller FMUs' C code is generated (:mod:`harness.ctlfmu`).
+    symbols from which the controller FMUs' C code is generated (:mod:`harness.toolchain.ctlfmu`).
     """
     l1, l2, l3, l4 = model.l
     q1, q2, q3, q4 = q[0], q[1], q[2], q[3]

@@ -12,15 +12,23 @@ from typing import Any
 
 import numpy as np
 
-from ...checks import thresholds_for
-from ...csvout import write_csv
-from ...linearize import critical_step, linearize, spectral_radius
-from ...pages import save_figure
-from ...scenario import ScenarioBase, load_scenario
-from ...study import Run, Runner
-from .checks import joints, lyapunov
-from .kinematics import ArmModel
-from .scenario import Scenario
+from harness.plugin import (
+    Progress,
+    Run,
+    Runner,
+    ScenarioBase,
+    critical_step,
+    linearize,
+    load_scenario,
+    save_figure,
+    spectral_radius,
+    thresholds_for,
+    write_csv,
+)
+from harness.reference import handwriting as ref
+from harness.systems.handwriting.checks import joints, lyapunov
+from harness.systems.handwriting.kinematics import ArmModel
+from harness.systems.handwriting.scenario import Scenario
 
 STEPS_MS = (0.05, 0.1, 0.2, 0.25, 0.32, 0.4, 0.5, 1.0, 2.0)
 
@@ -165,7 +173,6 @@ def adaptive(runner: Runner, scenario: Scenario, out: Path) -> tuple[dict, list[
 def step_study(runner: Runner, base: Scenario, out: Path, horizon: float = 1.0) -> dict:
     """Error of x, y, λ against the continuous reference for h in STEPS_MS, and the h at
     which the sampled damping feedback loses stability (linearised at the final equilibrium)."""
-    from ...reference import handwriting as ref
 
     plt = _plt()
     s0 = replace(base, horizon=horizon, record_every=1, sweep={})
@@ -256,8 +263,6 @@ def reproduce(fmu_dir: Path, out_dir: Path, scenarios_dir: Path = Path("scenario
     later, so the lines do not count failures.
     """
     import pandas as pd
-
-    from ...progress import Progress
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -5,8 +5,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ...report import finish_grid, pyplot
-from .checks import energy
+from harness.plugin import finish_grid, pyplot
+from harness.systems.handwriting.checks import energy
 
 __all__ = ["plots", "notes"]
 

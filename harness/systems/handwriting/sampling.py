@@ -28,15 +28,16 @@ from dataclasses import replace
 
 import numpy as np
 
-from ...montecarlo import draw_step, ray_boundary
-from .scenario import Scenario
+from harness.plugin import draw_step, ray_boundary
+from harness.reference import handwriting as hw
+from harness.reference.handwriting import ArmParameters
+from harness.systems.handwriting.scenario import Scenario
 
 __all__ = ["project_to_constraint", "reference_state", "set_energies", "set_measures", "SETS", "sample",
            "scenario_of", "batchable"]
 
 
 def _plant(spec, rng):
-    from ...reference.handwriting import ArmParameters
 
     P = ArmParameters()
     m = np.array(P.m)
@@ -51,7 +52,6 @@ def _plant(spec, rng):
 
 def project_to_constraint(q, P, iters: int = 30) -> np.ndarray:
     """Minimum-norm Newton steps onto φ(q) = 0."""
-    from ...reference import handwriting as hw
 
     q = np.array(q, dtype=float)
     for _ in range(iters):
@@ -71,7 +71,6 @@ def reference_state(q_start, x_d, P, iters: int = 50) -> np.ndarray:
 
 @functools.lru_cache(maxsize=64)
 def _reference_state(q_start: tuple, x_d: tuple, P, iters: int) -> tuple:
-    from ...reference import handwriting as hw
 
     q = np.array(q_start, dtype=float)
     for _ in range(iters):
@@ -86,7 +85,6 @@ def _reference_state(q_start: tuple, x_d: tuple, P, iters: int) -> tuple:
 
 def set_energies(q, qd, q_ref, k, x_d, P) -> tuple[float, float]:
     """(E, ½q̇ᵀHq̇ + ½ΔqᵀHΔq): E of eq (13) and the quantity of eq (11) at (q, q̇)."""
-    from ...reference import handwriting as hw
 
     H = hw.inertia(q, P)
     dx = hw.tip(q, P)[:2] - np.asarray(x_d)
@@ -109,7 +107,6 @@ def _theorem_state(spec, rng, P, k, xd, max_tries):
     3-dimensional set), projected onto φ = 0; then q̇ uniform in the kinetic ellipsoid of
     what both sets leave. Every sample is checked against both sets as written.
     """
-    from ...reference import handwriting as hw
 
     q_ref = reference_state(spec.base.q0, xd, P)
     _, J0, _, _ = hw.constraint(q_ref, np.zeros(4), P)
@@ -146,7 +143,6 @@ def _theorem_state(spec, rng, P, k, xd, max_tries):
 
 def _euclidean_state(spec, rng, P, k, xd, max_tries):
     """(q, q̇, tries): a Euclidean joint ball of radius r around q(0), projected on φ = 0, E(0) ≤ δ²."""
-    from ...reference import handwriting as hw
 
     q0 = np.asarray(spec.base.q0, dtype=float)
     for tries in range(1, max_tries + 1):

@@ -18,11 +18,9 @@ from typing import ClassVar, Literal
 
 from pydantic import with_config
 
-from ...controller import Controller
-from ...scenario import ScenarioBase
-from ...schema import FORBID, Finite, NonNeg, Positive, PosVec4, Vec2, Vec3, Vec4
-from .controllers import QD, AdaptiveController, Eq5Controller, HandwritingGains, Q
-from .kinematics import ArmModel
+from harness.plugin import FORBID, Controller, Finite, NonNeg, Positive, PosVec4, ScenarioBase, Vec2, Vec3, Vec4
+from harness.systems.handwriting.controllers import QD, AdaptiveController, Eq5Controller, HandwritingGains, Q
+from harness.systems.handwriting.kinematics import ArmModel
 
 #: CONVENTIONS.md initial posture (pen at (0, 0.0912, 0) m, pen link vertical)
 Q0 = (0.0, -1.221719190373, -1.593618307854, -0.326255155362)

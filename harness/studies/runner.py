@@ -1,0 +1,202 @@
+"""Running scenarios: FMU instances are created once and reset between runs."""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from harness.base.controller import Controller
+from harness.checks import run_checks
+from harness.fmi.fmu import FMU, Instance
+from harness.sim.batch import simulate_batch
+from harness.sim.cosim import Binding, RunResult, bind, simulate
+from harness.sim.linearize import linearize, linearize_cs, needs_cs_probing
+from harness.spec import registry as systems
+from harness.spec.scenario import ScenarioBase
+from harness.toolchain.ctlfmu import controller_for, parameters_for, resolve
+
+if TYPE_CHECKING:
+    from harness.checks import CheckResult
+    from harness.toolchain.ctlfmu import FMUController
+
+
+def _unsettled(checks: list[CheckResult]) -> bool:
+    """Whether a convergence check of the run says it has not settled yet."""
+    return any(c.details.get("settled") is False for c in checks)
+
+
+__all__ = ["Run", "Runner"]
+
+
+@dataclass(frozen=True)
+class Run:
+    """A scenario and what came of it."""
+
+    scenario: ScenarioBase
+    result: RunResult
+
+
+class Runner:
+    """Keeps one FMU instance per (model, FMI version, interface) and reuses it."""
+
+    def __init__(self, fmu_dir: Path, on_run: Callable[[ScenarioBase, RunResult], None] | None = None) -> None:
+        """``on_run(scenario, result)``, if given, is called after every run (progress)."""
+        self.fmu_dir = Path(fmu_dir)
+        self.on_run = on_run
+        self._fmus: dict[tuple, FMU] = {}
+        self._instances: dict[tuple, Instance] = {}
+        self._controllers: dict[tuple, FMUController] = {}
+        self.instantiations = 0     #: FMU instances created so far (reused across runs)
+
+    def fmu(self, model: str, version: int) -> FMU:
+        key = (model, version)
+        if key not in self._fmus:
+            self._fmus[key] = FMU(self.fmu_dir / f"fmi{version}" / f"{model}.fmu")
+        return self._fmus[key]
+
+    def fmu_of(self, s: ScenarioBase) -> FMU:
+        """The plant of ``s``: its foreign ``fmu`` when it names one, else the built model."""
+        if not s.fmu:
+            return self.fmu(s.model, s.fmi_version)
+        key = (str(Path(s.fmu).resolve()),)
+        if key not in self._fmus:
+            self._fmus[key] = FMU(s.fmu)
+        return self._fmus[key]
+
+    @staticmethod
+    def _key(s: ScenarioBase, *rest: object) -> tuple:
+        return (s.fmu or s.model, s.fmi_version, *rest)
+
+    def instance(self, s: ScenarioBase) -> Instance:
+        key = self._key(s, s.interface)
+        if key not in self._instances:
+            self._instances[key] = self.fmu_of(s).instantiate(s.interface, s.name)
+            self.instantiations += 1
+        return self._instances[key]
+
+    def controller(self, s: ScenarioBase) -> Controller:
+        """The scenario's Python law, or its controller FMU (one instance per FMU, parameters per run)."""
+        if not s.controller_fmu:
+            return s.make_controller()
+
+        spec, path = resolve(s, self.fmu_dir)
+        key = (str(Path(path).resolve()),)
+        ctl = self._controllers.get(key)
+        if ctl is None:
+            ctl = self._controllers[key] = controller_for(s, self.fmu_dir)
+            self.instantiations += 1
+        else:
+            ctl.parameters = parameters_for(spec, s)
+        return ctl
+
+    def run(self, s: ScenarioBase, record: tuple[str, ...] | None = None) -> RunResult:
+
+        controller = self.controller(s)
+        fmu = self.fmu_of(s)
+        binding: Binding = bind(fmu, controller, record, track=systems.of(s).every_step)
+        r = simulate(self.instance(s), controller, binding, horizon=s.horizon, h=s.step,
+                     start_values=s.start_values(), tolerance=s.tolerance,
+                     record_every=s.record_every, bounds=s.bounds, master=s.master,
+                     master_options=s.master_options)
+        if self.on_run is not None:
+            self.on_run(s, r)
+        return r
+
+    def run_checked(self, s: ScenarioBase, th: dict, result: RunResult | None = None,
+                    stability: bool = True) -> tuple[RunResult, list[CheckResult]]:
+        """Run ``s`` (or take its ``result``), check it, and continue a run that has not settled.
+
+        A run whose convergence check says it has not settled (``details["settled"]`` False:
+        :func:`harness.checks.converges`) is run again over a longer horizon, up to the
+        scenario's ``max_horizon`` (default 10 × horizon): to 1.2 × the projected settle
+        time of its tail, or twice as long when there is no projection, at least 1.25 × as
+        long, on whole recording intervals. The run is deterministic in its step grid, so
+        the samples it had are reproduced exactly and the checks see one run that simply
+        extends. Returns the final run and its checks (stability on the final run only).
+        """
+
+        lin = self.linearize if stability else None
+        r = result if result is not None else self.run(s)
+        checks = run_checks(r, s, th, lin)
+        H, H_max = s.horizon, s.max_horizon or 10.0 * s.horizon
+        grid = s.step * s.record_every
+        s_run = s
+        extended = False
+        while r.ok and H < H_max * (1 - 1e-12) and _unsettled(checks):
+            proj = max((c.details.get("projected_settle_s", math.inf) for c in checks), default=math.inf)
+            target = 1.2 * proj if math.isfinite(proj) else 2.0 * H
+            target = max(target, 1.25 * H)
+            H = min(H_max, math.ceil(target / grid - 1e-9) * grid)
+            H = round(H / s.step) * s.step            # a whole number of steps
+            s_run = replace(s, horizon=H)
+            r = self.run(s_run)
+            checks = run_checks(r, s_run, th, None)
+            extended = True
+        if extended:
+            checks = run_checks(r, s_run, th, lin)
+        return r, checks
+
+    def linearize(self, s: ScenarioBase, controller: Controller, x: np.ndarray) -> Any:
+        """Linearise the closed loop of ``s`` at state ``x`` on a cached ME instance (an FMU
+        without ME and directional derivatives is probed through Co-Simulation instead)."""
+
+        if needs_cs_probing(self.fmu_of(s)):
+            key = self._key(s, "CS", "probe")
+            if key not in self._instances:
+                self._instances[key] = self.fmu_of(s).instantiate("CS", f"{s.model}-probe")
+                self.instantiations += 1
+            return linearize_cs(self.fmu_of(s), controller, x, s.start_values(), s.state_names(),
+                                instance=self._instances[key])
+
+        key = self._key(s, "ME")
+        if key not in self._instances:
+            self._instances[key] = self.fmu_of(s).instantiate("ME", f"{s.model}-linearize")
+            self.instantiations += 1
+        inst = self._instances[key]
+        inst.reset()
+        return linearize(self.fmu_of(s), controller, x, s.start_values(), instance=inst, state_names=s.state_names())
+
+    def batch_instances(self, s: ScenarioBase, n: int) -> list[Instance]:
+        """``n`` Co-Simulation instances of the scenario's FMU for lockstep runs (cached)."""
+        out = []
+        for i in range(n):
+            key = self._key(s, "CS", "batch", i)
+            if key not in self._instances:
+                self._instances[key] = self.fmu_of(s).instantiate("CS", f"{s.model}-batch{i}")
+                self.instantiations += 1
+            out.append(self._instances[key])
+        return out
+
+    def run_batch(self, scenarios: list[ScenarioBase]) -> list[RunResult]:
+        """Runs of one FMU in lockstep with the system's vectorised law (see :mod:`harness.sim.batch`)."""
+
+        s0 = scenarios[0]
+        sys_ = systems.of(s0)
+        if sys_.batch is None:
+            raise ValueError(f"system {sys_.name!r} has no vectorised controller for lockstep batches")
+        binding = bind(self.fmu_of(s0), s0.make_controller(), track=sys_.every_step)
+        return simulate_batch(self.batch_instances(s0, len(scenarios)), binding, scenarios, sys_.batch(scenarios))
+
+    def run_all(self, scenario: ScenarioBase) -> list[Run]:
+        return [Run(s, self.run(s)) for s in scenario.expand()]
+
+    def close(self) -> None:
+        for ctl in self._controllers.values():
+            ctl.close()
+        self._controllers.clear()
+        for inst in self._instances.values():
+            inst.free()
+        for f in self._fmus.values():
+            f.close()
+        self._instances.clear()
+        self._fmus.clear()
+
+    def __enter__(self) -> Runner:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
