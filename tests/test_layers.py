@@ -14,7 +14,7 @@ HARNESS = ROOT / "harness"
 
 #: the layers from the bottom up: a module may import its own layer and those below
 LAYERS = ("base", "reference", "fmi", "toolchain", "sim", "spec", "checks", "report", "studies", "plugin", "systems",
-          "cli", "top")
+          "cli", "pytest_plugin", "top")
 
 #: the modules that may import harness modules inside a function, and why
 LAZY = {
