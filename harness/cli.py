@@ -357,6 +357,14 @@ def _cmd_export_ssp(args) -> int:
     return 0
 
 
+def _cmd_schemas(args) -> int:
+    from harness.studies.schemas import write_schemas
+
+    for path in write_schemas(Path(args.out)):
+        print(f"wrote {path}", file=sys.stderr)
+    return 0
+
+
 def _cmd_crosscheck(args) -> int:
     from harness.fmi.compare import Tolerance
     from harness.toolchain.crosscheck import check_tree
@@ -466,6 +474,10 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--out", default="fmus", help="folder of the FMUs (default: fmus)")
     sp.add_argument("--no-build", action="store_true", help="use the FMUs already in --out")
     sp.set_defaults(func=_cmd_export_ssp)
+    sp = sub.add_parser("schemas", help="write the JSON Schemas of scenario and study files (editors validate TOML "
+                        "with a '#:schema PATH' line)")
+    sp.add_argument("--out", default="schemas", help="folder to write them to (default: schemas)")
+    sp.set_defaults(func=_cmd_schemas)
     sp = sub.add_parser("crosscheck", help="check every FMU of a folder tree that ships FMI cross-check files")
     sp.add_argument("dir", help="a folder in the FMI cross-check layout (<Model>.fmu, _in.csv, _ref.csv, _ref.opt)")
     sp.add_argument("--rel", type=float, default=1e-4, help="tube half-width relative to each signal's range (1e-4)")
