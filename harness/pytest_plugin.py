@@ -118,8 +118,10 @@ class BenchItem(pytest.Item):
         c = self.runs.checks(self.scenario).get(self.check)
         if c is None:
             pytest.skip(f"{self.check}: not run for this scenario")
+            return
         if c.verdict == "inconclusive":
             pytest.skip(f"inconclusive: {c.message}")
+            return
         if c.verdict == "fail":
             raise BenchCheckFailed(f"{self.check} failed: {c.message} (metric {c.metric:.6g}, threshold "
                                    f"{c.threshold:.6g})")
