@@ -26,7 +26,8 @@ import numpy as np
 
 from harness.toolchain.symbolic import ExplicitModel
 
-__all__ = ["Layout", "layout_of", "variables", "generate_sources", "quadrature_split", "dependencies"]
+__all__ = ["Layout", "layout_of", "variables", "generate_sources", "quadrature_split", "dependencies",
+           "initial_dependencies"]
 
 
 @dataclass(frozen=True)
@@ -214,3 +215,23 @@ def dependencies(em: ExplicitModel) -> tuple[list[list[int]], list[list[int]]]:
         rows[r].append(c)
     nx = f.x.numel()
     return [sorted(r) for r in rows[:nx]], [sorted(r) for r in rows[nx:]]
+
+
+def initial_dependencies(em: ExplicitModel) -> tuple[list[list[int]], list[list[int]], list[list[int]]]:
+    """Structural dependencies of ``der(x)``, ``z`` and the calculated parameters on the knowns of
+    initialisation, ``(x, u, p)`` (0-based indices into that concatenation).
+
+    The states start from ``initial="exact"`` values and the parameters are ``initial="exact"``,
+    so with the inputs they are the knowns an ``InitialUnknown`` may depend on (FMI 2.0 §2.2.8,
+    FMI 3.0 §2.4.8): listing them lets a master see that an output such as the pen position
+    depends on the states only, not on the inputs, and find no algebraic loop.
+    """
+    f = em.flat
+    cp = f.calculated if f.calculated.numel() else ca.SX(0, 1)
+    sp = ca.jacobian(ca.vertcat(em.xdot, em.z, cp), ca.vertcat(f.x, f.u, f.p)).sparsity()
+    rows: list[list[int]] = [[] for _ in range(sp.size1())]
+    for r, c in zip(*sp.get_triplet()):
+        rows[r].append(c)
+    nx, nz = f.x.numel(), em.z.numel()
+    rows = [sorted(r) for r in rows]
+    return rows[:nx], rows[nx:nx + nz], rows[nx + nz:]

@@ -4,7 +4,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 
 from harness.fmi.units import BASE, base_units
-from harness.toolchain.codegen import Layout, dependencies, layout_of, variables
+from harness.toolchain.codegen import Layout, dependencies, initial_dependencies, layout_of, variables
 from harness.toolchain.symbolic import ExplicitModel
 
 __all__ = ["model_description", "build_description"]
@@ -77,6 +77,8 @@ def model_description(em: ExplicitModel, fmi_version: int, token: str, tool: str
     exp = f.experiment
     dx_deps, z_deps = dependencies(em)
     known_vr = [lay.off_x + i for i in range(lay.n_x)] + [lay.off_u + i for i in range(lay.n_u)]
+    init_dx, init_z, init_cp = initial_dependencies(em)
+    known_init_vr = known_vr + [lay.off_p + i for i in range(lay.n_p)]
     records = []
     units: set[str] = {"s"} if fmi_version == 3 else set()
     for vr, v, kind in variables(em):
@@ -165,6 +167,14 @@ def model_description(em: ExplicitModel, fmi_version: int, token: str, tool: str
             return [known_vr[c] for c in z_deps[vr - lay.off_z]]
         return []
 
+    def initial_deps_of(vr: int) -> list[int]:
+        """The knowns of initialisation (states, inputs, parameters) ``vr`` depends on."""
+        for off, n, rows in ((lay.off_dx, lay.n_x, init_dx), (lay.off_z, lay.n_z, init_z),
+                             (lay.off_cp, lay.n_cp, init_cp)):
+            if off <= vr < off + n:
+                return [known_init_vr[c] for c in rows[vr - off]]
+        return deps_of(vr)
+
     outputs = [r for r in records if r[5]["causality"] == "output"]
     derivs = [r for r in records if r[6] == "derivative"]
     initial = [r for r in records if r[5].get("initial") == "calculated"
@@ -174,18 +184,15 @@ def model_description(em: ExplicitModel, fmi_version: int, token: str, tool: str
         def ref(r):
             return str(index_of[r[0]])
 
-        def deplist(vr):
-            return " ".join(str(index_of[d]) for d in deps_of(vr))
-
-        groups = (("Outputs", outputs, True), ("Derivatives", derivs, True), ("InitialUnknowns", initial, False))
-        for tag, recs, with_deps in groups:
+        groups = (("Outputs", outputs, deps_of), ("Derivatives", derivs, deps_of),
+                  ("InitialUnknowns", initial, initial_deps_of))
+        for tag, recs, deps in groups:
             if not recs:
                 continue
             g = ET.SubElement(ms, tag)
             for r in sorted(recs, key=lambda r: index_of[r[0]]):
                 u = ET.SubElement(g, "Unknown", index=ref(r))
-                if with_deps:
-                    u.set("dependencies", deplist(r[0]))
+                u.set("dependencies", " ".join(str(i) for i in sorted(index_of[d] for d in deps(r[0]))))
     else:
         for r in outputs:
             ET.SubElement(ms, "Output", valueReference=str(r[0]),
@@ -194,7 +201,8 @@ def model_description(em: ExplicitModel, fmi_version: int, token: str, tool: str
             ET.SubElement(ms, "ContinuousStateDerivative", valueReference=str(r[0]),
                           dependencies=" ".join(str(d) for d in deps_of(r[0])))
         for r in initial:
-            ET.SubElement(ms, "InitialUnknown", valueReference=str(r[0]))
+            ET.SubElement(ms, "InitialUnknown", valueReference=str(r[0]),
+                          dependencies=" ".join(str(d) for d in initial_deps_of(r[0])))
     ET.indent(root)
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
 
