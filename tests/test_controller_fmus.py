@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.base.errors import ScenarioError
+from harness.base.errors import BuildError, ScenarioError
 from harness.fmi.fmu import FMU
 from harness.spec import registry as systems
 from harness.spec.registry import load_scenario
@@ -116,6 +116,53 @@ def test_controller_fmu_validates_and_ships_sources(system_name, spec, version, 
         assert not f.supports("ME") and f.supports("CS")
         assert {p.name for p in spec.parameters} <= set(f.parameters)
         assert all(f.variables[p.name].description for p in spec.parameters)
+
+
+def _outputs_without_inputs(path: Path, version: int) -> dict[str, float]:
+    """The FMU's outputs after initialisation with no input set, read through FMPy (as a master
+    that reads outputs before its first exchange, e.g. OMSimulator's initialisation)."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi3 import FMU3Slave
+
+    md = read_model_description(str(path))
+    where = extract(str(path))
+    outs = [v for v in md.modelVariables if v.causality == "output"]
+    if version == 2:
+        f = FMU2Slave(guid=md.guid, unzipDirectory=where, modelIdentifier=md.coSimulation.modelIdentifier)
+        f.instantiate()
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        vals = f.getReal([v.valueReference for v in outs])
+    else:
+        f = FMU3Slave(guid=md.guid, unzipDirectory=where, modelIdentifier=md.coSimulation.modelIdentifier)
+        f.instantiate()
+        f.enterInitializationMode(startTime=0.0)
+        f.exitInitializationMode()
+        vals = f.getFloat64([v.valueReference for v in outs])
+    f.terminate()
+    f.freeInstance()
+    return {v.name: x for v, x in zip(outs, vals)}
+
+
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("system_name,spec", SPECS, ids=[s.name for _, s in SPECS])
+def test_controller_fmu_is_finite_at_its_start_values(system_name, spec, version, fmu_dir, planar_ctl_dir):
+    # issue 27 item 12: the adaptive law's FMU gave NaN at all-zero inputs (P_φ of eq 37 is 0/0
+    # where J_φ vanishes), 604 "getReal returned NAN" in OMSimulator
+    out = _outputs_without_inputs(controller_fmu_path(_fmu_dir(system_name, fmu_dir, planar_ctl_dir),
+                                                      spec.name, version), version)
+    assert out and all(np.isfinite(v) for v in out.values()), out
+    assert any(v != 0.0 for v in out.values())            # the law acted on the start values
+
+
+def test_a_law_undefined_at_its_start_values_is_refused_at_build(tmp_path):
+    adaptive = next(spec for _, spec in SPECS if spec.name == "HandwritingAdaptive")
+    zeros = replace(adaptive, name="AdaptiveAtZero", inputs=tuple(replace(s, start=0.0) for s in adaptive.inputs))
+    with pytest.raises(BuildError, match=r"AdaptiveAtZero: output\(s\) u\[2\], .*not finite at the inputs' start"):
+        build_controller(zeros, tmp_path)
+    assert not list(tmp_path.rglob("*.fmu"))
 
 
 @pytest.mark.parametrize("scenario,name", [("handwriting_eq5.toml", "HandwritingEq5"),

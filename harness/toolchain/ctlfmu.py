@@ -34,7 +34,7 @@ from typing import Callable
 import numpy as np
 
 from harness.base.controller import Controller
-from harness.base.errors import BindingError, FMUError, ScenarioError
+from harness.base.errors import BindingError, BuildError, FMUError, ScenarioError
 from harness.fmi.fmu import FMU
 from harness.toolchain.build import __version__, package_fmus
 from harness.toolchain.frontend import FlatModel, Variable
@@ -43,7 +43,8 @@ from harness.toolchain.symbolic import ExplicitModel
 log = logging.getLogger(__name__)
 
 __all__ = ["Signal", "Parameter", "ControllerFMU", "explicit_model", "build_controller", "FMUController",
-           "controller_fmu_path", "build_system_controllers", "resolve", "parameters_for", "controller_for"]
+           "controller_fmu_path", "build_system_controllers", "outputs_at_start", "resolve", "parameters_for",
+           "controller_for"]
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,9 @@ class Signal:
     name: str
     unit: str = ""
     description: str = ""
+    #: start value of an input (the plant's output at its initial state), so that the law's
+    #: outputs are defined before a master's first exchange (FMI 2.0 §2.2.7, ``start``)
+    start: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -159,7 +163,7 @@ def explicit_model(spec: ControllerFMU):
         states=(),
         algebraics=tuple(Variable(s.name, "algebraic", unit=s.unit, description=s.description, is_output=True)
                          for s in outs),
-        inputs=tuple(Variable(s.name, "input", unit=s.unit, description=s.description, start=0.0)
+        inputs=tuple(Variable(s.name, "input", unit=s.unit, description=s.description, start=float(s.start))
                      for s in spec.inputs),
         parameters=tuple(Variable(q.name, "parameter", unit=q.unit, description=q.description, start=q.value)
                          for q in spec.parameters),
@@ -171,13 +175,41 @@ def explicit_model(spec: ControllerFMU):
                          d_start=(0.0,) * (2 * nI + 2))
 
 
-def build_controller(spec: ControllerFMU, out_dir: Path, fmi_versions: tuple[int, ...] = (2, 3)) -> dict[int, Path]:
-    """Write ``out_dir/fmi<N>/<spec.name>.fmu`` (Co-Simulation, C sources, x86_64-linux binary)."""
+def outputs_at_start(em: ExplicitModel) -> dict[str, float]:
+    """The controller FMU's outputs at its inputs' and parameters' start values, as a master
+    that reads them before its first exchange sees them."""
     import casadi as ca
 
+    f = em.flat
+    fn = ca.Function("z0", [f.t, f.u, f.p, em.d, em.h_step], [em.z])
+    u0 = ca.DM([float(v.start or 0.0) for v in f.inputs])
+    p0 = ca.DM([float(v.start or 0.0) for v in f.parameters])
+    z0 = np.asarray(fn(0.0, u0, p0, ca.DM(list(em.d_start)), 0.0), dtype=float).ravel()
+    return {v.name: float(x) for v, x in zip(f.algebraics, z0)}
+
+
+def build_controller(spec: ControllerFMU, out_dir: Path, fmi_versions: tuple[int, ...] = (2, 3)) -> dict[int, Path]:
+    """Write ``out_dir/fmi<N>/<spec.name>.fmu`` (Co-Simulation, C sources, x86_64-linux binary).
+
+    Raises
+    ------
+    BuildError
+        The law's outputs are not finite at the inputs' start values (a master may read them
+        before its first exchange): the message names them and asks for start values at which
+        the law is defined (:attr:`Signal.start`).
+    """
+    import casadi as ca
+
+    em = explicit_model(spec)
+    bad = {n: v for n, v in outputs_at_start(em).items() if not np.isfinite(v)}
+    if bad:
+        starts = ", ".join(f"{s.name} = {s.start:g}" for s in spec.inputs)
+        raise BuildError(f"controller FMU {spec.name}: output(s) {', '.join(bad)} are not finite at the inputs' "
+                         f"start values ({starts}); give the inputs start values at which the law is defined "
+                         "(Signal(..., start=...), e.g. the plant's initial outputs)")
     tool = (f"manifold-stability bench {__version__} (controller FMU generated with CasADi "
             f"{getattr(ca, '__version__', '?')})")
-    return package_fmus(explicit_model(spec), out_dir, tool,
+    return package_fmus(em, out_dir, tool,
                         f"Generated from the bench's Python law by {tool}.", fmi_versions=fmi_versions,
                         model_exchange=False)
 

@@ -22,10 +22,11 @@ from harness.systems.finger.controllers import (
 _D = FingerModel()
 _G = FingerGains()
 
-INPUTS = tuple(Signal(n, "rad", f"measured joint angle {n}") for n in Q3) + \
+_Y0 = float(fr.constraints(np.r_[fr.Q0, 0.0])[1])   # the contact at the initial posture (θ = 0)
+INPUTS = tuple(Signal(n, "rad", f"measured joint angle {n}", float(v)) for n, v in zip(Q3, fr.Q0)) + \
     tuple(Signal(n, "rad/s", f"measured joint rate {n}") for n in QD3) + \
     (Signal("theta", "rad", "measured object angle θ (the vision sensor)"),
-     Signal("Y", "m", "measured contact position Y on the object (eq 17)"))
+     Signal("Y", "m", "measured contact position Y on the object (eq 17)", _Y0))
 OUTPUTS = tuple(Signal(n, "N.m", f"joint torque {n}") for n in U3)
 W_C = Signal("W_c", "J", "∫ q̇ᵀ C q̇ dt, energy the damping feedback took out (trapezoid per step)")
 

@@ -16,9 +16,11 @@ from harness.systems.handwriting.kinematics import ArmModel, adaptive_rate_scala
 _D = ArmModel()
 _G = HandwritingGains()
 
-INPUTS = tuple(Signal(n, "rad", f"measured joint angle {n}") for n in Q) + \
+_X0 = hw.tip(hw.Q0)      # the pen at the initial posture: the inputs' start values are the plant's there
+INPUTS = tuple(Signal(n, "rad", f"measured joint angle {n}", float(v)) for n, v in zip(Q, hw.Q0)) + \
     tuple(Signal(n, "rad/s", f"measured joint rate {n}") for n in QD) + \
-    (Signal("x", "m", "measured pen position x"), Signal("y", "m", "measured pen position y"))
+    (Signal("x", "m", "measured pen position x", float(_X0[0])),
+     Signal("y", "m", "measured pen position y", float(_X0[1])))
 OUTPUTS = tuple(Signal(n, "N.m", f"joint torque {n}") for n in U)
 W_C = Signal("W_c", "J", "∫ q̇ᵀ C1 q̇ dt, energy the damping feedback took out (trapezoid per step)")
 THETA_HAT = tuple(Signal(f"theta_hat[{i}]", "kg.m", f"estimate Θ̂_{i} of eq (37)") for i in (1, 2, 3))
