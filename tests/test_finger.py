@@ -375,3 +375,23 @@ def test_finger_report_explains_v0(fmu_dir, tmp_path):
         "run", "energy_balance", "lyapunov", "rest", "constraint", "rolling", "contact", "friction", "stability"]
     rest = next(c for c in rep.runs[0].checks if c.name == "rest")
     assert not rep.runs[0].passed and rest.verdict != "pass"      # 0.2 s: the object has not stopped yet
+
+
+@pytest.mark.parametrize("law", ["eq24", "eq29"])
+@pytest.mark.parametrize("ctl", ["python", "fmu"])
+def test_jacobi_records_nothing_before_the_first_exchange(law, ctl, finger_fmus):
+    # issue 27 item 11: under master = "jacobi" the t = 0 row was read before the initial
+    # exchange, with the plant's input start values (u = 0): f = -5.961e-06 N failed `contact`
+    path = EQ24 if law == "eq24" else EQ29
+    s = replace(load_scenario(path).expand()[0], horizon=0.2, record_every=1)
+    if ctl == "fmu":
+        s = replace(s, controller_fmu="FingerEq24" if law == "eq24" else "FingerEq29")
+    with Runner(finger_fmus[2].parent.parent) as runner:
+        jac = runner.run(replace(s, master="jacobi"))
+        sah = runner.run(s)
+    assert jac.ok and sah.ok
+    # at t_0 both masters have applied law(y_0): the rows are the same plant evaluation
+    assert jac["f"][0] == sah["f"][0] and jac["lambda"][0] == sah["lambda"][0]
+    assert jac["f"][0] > 0.4
+    c = {ch.name: ch for ch in run_checks(jac, replace(s, master="jacobi"), thresholds_for(s))}
+    assert not c["contact"].fails, c["contact"].message

@@ -8,7 +8,10 @@ t_k = (k · h_ns) / 1e9 and doStep's step h_ns / 1e9. A controller FMU
 (:class:`~harness.toolchain.ctlfmu.FMUController`) steps with the plant; a Python law sees
 y_k at t_k, its output delayed by one step. Outputs are recorded as libcosim's observers see
 them: after the step, before the exchange (an output with direct feedthrough of u, like λ,
-still with the inputs of the step before).
+still with the inputs of the step before). At t_0 they are observed after the initial
+exchange, as libcosim's observers first see a system once it is initialised: the t_0 row
+never holds the plant's input start values (which once gave the finger a contact force
+f < 0 at t = 0 under this master, where OMSimulator and sample-and-hold give f = 0.48 N).
 """
 from __future__ import annotations
 
@@ -34,6 +37,8 @@ def run(loop: Loop, options: Mapping[str, Any]) -> None:
         held = loop.input_at(u, t)
         if held is None:
             break
+        if k == 0:
+            loop.set_u(held)                              # the initial exchange precedes the first observation
         if loop.sample(k, t, held) or k == loop.n:      # sampled before the exchange, as libcosim observes
             break
         loop.set_u(held)
