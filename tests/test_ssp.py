@@ -8,6 +8,7 @@ sample-and-hold.
 """
 from __future__ import annotations
 
+import io
 import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import replace
@@ -18,7 +19,7 @@ import pytest
 
 from harness.spec.registry import load_scenario
 from harness.studies.runner import Runner
-from harness.toolchain.ssp import OSP, SSD, SSV, SSPError, export_ssp, validate_ssd
+from harness.toolchain.ssp import OMS, OSP, SSC, SSD, SSV, SSPError, export_ssp, validate_ssd
 
 ROOT = Path(__file__).resolve().parents[1]
 SIGNALS = ("x", "y", "lambda")
@@ -62,6 +63,60 @@ def test_ssd_holds_the_closed_loop_and_validates(version, default_scenario, fmu_
     de = root.find("ssd:DefaultExperiment", ns)
     assert float(de.get("stopTime")) == default_scenario.horizon
     assert float(root.find(".//osp:FixedStepAlgorithm", ns).get("baseStepSize")) == default_scenario.step
+    # issue 27 item 9: OMSimulator reads its step and tolerance from its own System annotation
+    oms = root.find("ssd:System/ssd:Annotations/ssc:Annotation[@type='org.openmodelica']/"
+                    "oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster", {**ns, "ssc": SSC, "oms": OMS})
+    assert oms is not None and float(oms.get("stepSize")) == default_scenario.step
+    assert float(oms.get("relativeTolerance")) == default_scenario.tolerance
+
+
+# SI base-unit exponents of the units the plants and laws use, written out by hand here
+# (kg, m, s, rad) so that the SSD's ssd:Units are held to an independent table
+_SI = {"rad": {"rad": 1}, "rad/s": {"s": -1, "rad": 1}, "N.m": {"kg": 1, "m": 2, "s": -2},
+       "J": {"kg": 1, "m": 2, "s": -2}, "m": {"m": 1}, "N": {"kg": 1, "m": 1, "s": -2},
+       "N/m": {"kg": 1, "s": -2}, "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+       "kg": {"kg": 1}, "kg.m": {"kg": 1, "m": 1}, "m/s2": {"m": 1, "s": -2}, "m/s": {"m": 1, "s": -1},
+       "W": {"kg": 1, "m": 2, "s": -3}, "rad/s2": {"s": -2, "rad": 1}, "N/rad": {"kg": 1, "m": 1, "s": -2, "rad": -1},
+       "rad2": {"rad": 2}, "rad2/s": {"s": -1, "rad": 2}, "kg.m2": {"kg": 1, "m": 2}}
+
+
+@pytest.mark.parametrize("version", ["1.0", "2.0"])
+@pytest.mark.parametrize("scenario", ["handwriting_eq5.toml", "finger_eq24.toml"])
+def test_every_output_is_a_connector_with_a_declared_unit(scenario, version, fmu_dir, tmp_path):
+    # issue 27 item 9: λ and f were not connectors, and no ssd:Units declared N.m, rad, m, J
+    from fmpy import read_model_description
+
+    s = load_scenario(ROOT / "scenarios" / scenario).expand()[0]
+    exp = export_ssp(s, fmu_dir, tmp_path / "x.ssp", version=version)
+    with zipfile.ZipFile(exp.path) as z:
+        root = ET.fromstring(z.read("SystemStructure.ssd"))
+        md = {c: read_model_description(io.BytesIO(z.read(f"resources/{f}")))
+              for c, f in (("plant", exp.plant_fmu), ("controller", exp.controller_fmu))}
+    ns = {"ssd": SSD, "ssc": SSC, "ssv": SSV}
+    declared = {}
+    for u in root.iterfind("ssd:Units/ssc:Unit", ns):
+        b = u.find("ssc:BaseUnit", ns)
+        declared[u.get("name")] = {k: int(v) for k, v in b.attrib.items() if k != "factor"}
+    assert declared, "no ssd:Units"
+    for name, exps in declared.items():
+        assert exps == _SI[name], name
+    for comp in root.iterfind(".//ssd:Component", ns):
+        fmu_vars = {v.name: v for v in md[comp.get("name")].modelVariables}
+        conns = {c.get("name"): c for c in comp.iterfind("ssd:Connectors/ssd:Connector", ns)}
+        outputs = {n for n, v in fmu_vars.items() if v.causality == "output"}
+        assert outputs <= set(conns), sorted(outputs - set(conns))
+        for n, c in conns.items():
+            unit = next(iter(c)).get("unit")
+            assert unit == (fmu_vars[n].unit or None), n
+            assert unit is None or unit in declared
+        pset = comp.find(".//ssv:ParameterSet", ns)
+        local = {u.get("name") for u in pset.iterfind("ssv:Units/ssc:Unit", ns)}
+        for p in pset.iterfind("ssv:Parameters/ssv:Parameter", ns):
+            unit = next(iter(p)).get("unit")
+            assert unit == (fmu_vars[p.get("name")].unit or None), p.get("name")
+            assert unit is None or (unit in declared and unit in local)
+    plant_conns = {c.get("name") for c in root.iterfind(".//ssd:Component[@name='plant']//ssd:Connector", ns)}
+    assert {"lambda", "W_in"} <= plant_conns and ("f" in plant_conns or s.model != "FingerObject")
 
 
 def test_a_broken_ssd_is_refused():
@@ -116,3 +171,5 @@ def test_libcosim_would_lose_a_changed_initial_state(default_scenario, fmu_dir, 
     s = replace(default_scenario, qd0=(0.1, 0.0, 0.0, 0.0))
     exp = export_ssp(s, fmu_dir, tmp_path / "moved.ssp")
     assert exp.warnings and "qd[1]" in exp.warnings[0]
+    # the warning is libcosim's: OMSimulator applies the SSP's values of q and qd
+    assert exp.warnings[0].startswith("libcosim") and "OMSimulator applies them" in exp.warnings[0]

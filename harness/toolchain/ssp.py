@@ -8,10 +8,24 @@ The archive (SSP 1.0, which libcosim reads; 2.0 with ``version="2.0"``)::
     resources/<Controller>.fmu the law as a controller FMU (:mod:`harness.toolchain.ctlfmu`)
 
 Parameter values are inline ``ssv:ParameterSet`` bindings: the plant's initial state and
-``[plant]`` overrides, the controller's gains, targets and nominal model. The default
-experiment carries start and stop time and, as an Open Simulation Platform annotation,
-the fixed step of libcosim's master (the scenario's communication step). Every SSD written
-is validated against the standard's XSD schemas (as shipped by ``pyssp-standard``).
+``[plant]`` overrides, the controller's gains, targets and nominal model. Every output of
+both FMUs is a connector (a master that records connectors only records λ, f and the work
+integrals too), and every connector and parameter value names its unit, each declared once
+in ``ssd:Units`` (and in the parameter set's ``ssv:Units``) with its SI base-unit exponents.
+
+The SSP standard's ``DefaultExperiment`` holds start and stop time only (SSP 1.0 and 2.0
+§ DefaultExperiment); the step and the tolerance go where the masters read them:
+
+=================  =====================================================================
+libcosim (OSP)     ``DefaultExperiment`` annotation ``com.opensimulationplatform``:
+                   ``osp:FixedStepAlgorithm baseStepSize`` (the scenario's step)
+OMSimulator        ``System`` annotation ``org.openmodelica``: ``oms:FixedStepMaster``
+                   with ``stepSize`` and ``relativeTolerance``/``absoluteTolerance`` (the
+                   scenario's tolerance); without it OMSimulator steps at its default 1e-3 s
+=================  =====================================================================
+
+Every SSD written is validated against the standard's XSD schemas (as shipped by
+``pyssp-standard``).
 """
 from __future__ import annotations
 
@@ -23,14 +37,16 @@ from pathlib import Path
 from harness.base.atomic import replace_file
 from harness.base.errors import BenchError
 from harness.fmi.fmu import FMU
+from harness.fmi.units import BASE, base_units
 from harness.toolchain.ctlfmu import parameters_for, resolve
 
-__all__ = ["SSPError", "SSPExport", "export_ssp", "validate_ssd", "SSD", "SSC", "SSV", "OSP"]
+__all__ = ["SSPError", "SSPExport", "export_ssp", "validate_ssd", "SSD", "SSC", "SSV", "OSP", "OMS"]
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+OMS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
 PLANT, CONTROLLER = "plant", "controller"
 
 
@@ -62,26 +78,54 @@ def _real(version: str) -> str:
     return "Real" if version == "1.0" else "Float64"
 
 
-def _connectors(parent, fmu, names_kinds, version):
+def _units(parent, ns: str, units) -> None:
+    """``<ns>:Units`` declaring each unit by its SI base-unit exponents (SSP ``ssc:TUnit``)."""
+    if not units:
+        return
+    el = ET.SubElement(parent, _q(ns, "Units"))
+    for u in sorted(units):
+        exps, factor = base_units(u)
+        unit = ET.SubElement(el, _q(SSC, "Unit"), name=u)
+        attrs = {b: str(e) for b, e in zip(BASE, exps) if e}
+        if factor != 1.0:
+            attrs["factor"] = repr(float(factor))
+        ET.SubElement(unit, _q(SSC, "BaseUnit"), attrs)
+
+
+def _connectors(parent, fmu, names_kinds, version, used: set):
     cons = ET.SubElement(parent, _q(SSD, "Connectors"))
     for name, kind in names_kinds:
         c = ET.SubElement(cons, _q(SSD, "Connector"), name=name, kind=kind)
         unit = fmu.variables[name].unit
         el = ET.SubElement(c, _q(SSC, _real(version)))
-        if unit and version == "2.0":
+        if unit:
             el.set("unit", unit)
+            used.add(unit)
     return cons
 
 
-def _parameter_binding(parent, name: str, values: dict, version: str):
+def _parameter_binding(parent, fmu, name: str, values: dict, version: str, used: set):
     pbs = ET.SubElement(parent, _q(SSD, "ParameterBindings"))
     pb = ET.SubElement(pbs, _q(SSD, "ParameterBinding"))
     pv = ET.SubElement(pb, _q(SSD, "ParameterValues"))
     ps = ET.SubElement(pv, _q(SSV, "ParameterSet"), version=version, name=name)
     params = ET.SubElement(ps, _q(SSV, "Parameters"))
+    here: set[str] = set()
     for n, v in values.items():
         p = ET.SubElement(params, _q(SSV, "Parameter"), name=n)
-        ET.SubElement(p, _q(SSV, _real(version)), value=repr(float(v)))
+        el = ET.SubElement(p, _q(SSV, _real(version)), value=repr(float(v)))
+        unit = fmu.variables[n].unit
+        if unit:
+            el.set("unit", unit)
+            here.add(unit)
+    _units(ps, SSV, here)             # "must reference one of the unit definitions ... of the enclosing file"
+    used |= here
+
+
+def _outputs(fmu, first: list[str]) -> list[str]:
+    """``first`` then every other output of ``fmu``, in its modelDescription's order."""
+    rest = [n for n, v in fmu.variables.items() if v.causality == "output" and n not in first]
+    return list(first) + rest
 
 
 def connections(controller) -> tuple[tuple[str, str, str, str], ...]:
@@ -99,24 +143,36 @@ def ssd_document(scenario, plant_fmu, controller_fmu, controller_params: dict, v
     ET.register_namespace("ssc", SSC)
     ET.register_namespace("ssv", SSV)
     ET.register_namespace("osp", OSP)
+    ET.register_namespace("oms", OMS)
     py = scenario.make_controller()
+    used: set[str] = set()
     root = ET.Element(_q(SSD, "SystemStructureDescription"), version=version, name=scenario.name)
     system = ET.SubElement(root, _q(SSD, "System"), name=scenario.name,
                            description=(scenario.description or f"closed loop of {scenario.name}")[:500])
     elements = ET.SubElement(system, _q(SSD, "Elements"))
     pl = ET.SubElement(elements, _q(SSD, "Component"), name=PLANT, type="application/x-fmu-sharedlibrary",
                        source=f"resources/{plant_fmu.path.name}")
-    _connectors(pl, plant_fmu, [(n, "input") for n in py.writes] + [(n, "output") for n in py.reads], version)
-    _parameter_binding(pl, "initial state and plant parameters", scenario.start_values(), version)
+    _connectors(pl, plant_fmu, [(n, "input") for n in py.writes]
+                + [(n, "output") for n in _outputs(plant_fmu, list(py.reads))], version, used)
+    _parameter_binding(pl, plant_fmu, "initial state and plant parameters", scenario.start_values(), version, used)
     ct = ET.SubElement(elements, _q(SSD, "Component"), name=CONTROLLER, type="application/x-fmu-sharedlibrary",
                        source=f"resources/{controller_fmu.path.name}")
-    _connectors(ct, controller_fmu, [(n, "input") for n in py.reads] + [(n, "output") for n in py.writes]
-                + [(n, "output") for n in py.signal_names], version)
+    _connectors(ct, controller_fmu, [(n, "input") for n in py.reads]
+                + [(n, "output") for n in _outputs(controller_fmu, list(py.writes) + list(py.signal_names))],
+                version, used)
     if controller_params:
-        _parameter_binding(ct, "gains, targets and nominal model", controller_params, version)
+        _parameter_binding(ct, controller_fmu, "gains, targets and nominal model", controller_params, version, used)
     conns = ET.SubElement(system, _q(SSD, "Connections"))
     for a, ca, b, cb in connections(py):
         ET.SubElement(conns, _q(SSD, "Connection"), startElement=a, startConnector=ca, endElement=b, endConnector=cb)
+    # OMSimulator reads its master's step and tolerance from its own System annotation
+    sys_anns = ET.SubElement(system, _q(SSD, "Annotations"))
+    oms = ET.SubElement(ET.SubElement(sys_anns, _q(SSC, "Annotation"), type="org.openmodelica"), _q(OMS, "Annotations"))
+    master = {"description": "oms-ma", "stepSize": repr(float(scenario.step))}
+    if scenario.tolerance is not None:        # else the FMUs' own default tolerance, as in the bench
+        master["absoluteTolerance"] = master["relativeTolerance"] = repr(float(scenario.tolerance))
+    ET.SubElement(ET.SubElement(oms, _q(OMS, "SimulationInformation")), _q(OMS, "FixedStepMaster"), master)
+    _units(root, SSD, used)
     de = ET.SubElement(root, _q(SSD, "DefaultExperiment"), startTime="0.0", stopTime=repr(float(scenario.horizon)))
     anns = ET.SubElement(de, _q(SSD, "Annotations"))
     ann = ET.SubElement(anns, _q(SSC, "Annotation"), type="com.opensimulationplatform")
@@ -188,9 +244,9 @@ def export_ssp(scenario, fmu_dir: Path, out: Path, version: str = "1.0") -> SSPE
         skipped = [n for n, v in scenario.start_values().items()
                    if pf.variables[n].causality not in ("input", "parameter")
                    and pf.variables[n].start is not None and float(pf.variables[n].start or 0.0) != float(v)]
-    warnings = (f"libcosim ignores SSP values of non-parameters: it will start {', '.join(skipped)} from the "
-                "plant FMU's start values, not this scenario's (set them with its initial-value API, or use "
-                "another SSP importer)",) if skipped else ()
+    warnings = (f"libcosim ignores SSP values of non-parameters: under libcosim the run starts {', '.join(skipped)} "
+                "from the plant FMU's start values, not this scenario's (set them with its initial-value API); "
+                "OMSimulator applies them",) if skipped else ()
     validate_ssd(doc, version)
     out = Path(out)
 
