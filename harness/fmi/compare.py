@@ -6,6 +6,16 @@ t + time_shift]`` and the half-width ``w = max(abs, rel · range(y_ref))`` (``re
 to the reference's range, csv-compare's convention; ``abs`` a floor for flat signals). The
 result is linearly interpolated to the reference times. NRMSE is the root-mean-square error
 divided by the reference's range (or by ``max(|y_ref|, abs)`` for a flat signal).
+
+The FMI Cross-Check rules accept a result by a much wider band (:func:`compare_band`, the
+validation the cross-check repository runs, FMPy's ``validate_signal``): the reference is
+resampled to 1,000 points over its span, the band is its moving min and max over 20 of them
+(2 % of the horizon) widened by 10 % of the reference's range (10 % of |y| for a constant
+signal, 0.5 for a zero one), and a signal passes when at most 10 % of the result's samples
+inside the span lie outside it. The bench's default tube (``rel = 1e-4``, no time shift, at
+every reference point) is 1,000 times narrower and admits no outlier: it is meant for the
+bench's own FMUs against their independent references, and fails a foreign result that is
+right to 0.3 %; ``python -m harness crosscheck --criterion rules`` applies the rules'.
 """
 from __future__ import annotations
 
@@ -13,7 +23,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Tolerance", "SignalComparison", "compare_signal", "compare_table"]
+__all__ = ["Tolerance", "SignalComparison", "compare_signal", "compare_band", "compare_table", "CRITERIA",
+           "RULES_BAND"]
+
+#: how a result is accepted: the bench's tube, or the FMI Cross-Check rules' band
+CRITERIA = ("tube", "rules")
+#: the cross-check rules' band: samples of the resampled reference, band width along time in
+#: samples, half-width as a fraction of the range, the largest fraction of samples outside
+RULES_BAND = {"num": 1000, "dx": 20, "dy": 0.1, "max_outside": 0.1}
 
 
 @dataclass(frozen=True)
@@ -93,9 +110,41 @@ def compare_signal(name: str, t_ref, y_ref, t, y, tol: Tolerance = Tolerance(),
                             n_out, first, nrmse, width, msg)
 
 
+def compare_band(name: str, t_ref, y_ref, t, y, time_resolution: float = 0.0) -> SignalComparison:
+    """Accept ``y(t)`` by the FMI Cross-Check rules' band around ``y_ref(t_ref)`` (module docstring).
+
+    The coverage of the reference's span and the max error are those of :func:`compare_signal`;
+    ``n_outside`` counts the result's samples outside the band and ``width`` is its half-width."""
+    from fmpy.util import validate_signal
+
+    tube = compare_signal(name, t_ref, y_ref, t, y, Tolerance(), time_resolution)
+    if tube.max_violation == np.inf and tube.first_outside is not None or tube.message == "no samples":
+        return tube                                   # the result does not cover the reference
+    t_ref, y_ref = np.array(t_ref, float), np.asarray(y_ref, float)
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    b = RULES_BAND
+    if not np.all(np.isfinite(y)):
+        return SignalComparison(name, False, np.inf, np.inf, int(np.sum(~np.isfinite(y))), None, np.inf, 0.0,
+                                "non-finite values in the result")
+    _, lo, hi, out = validate_signal(t, y, t_ref.copy(), y_ref, num=b["num"], dx=b["dx"], dy=b["dy"])
+    n_out = int(np.sum(out))
+    frac = n_out / float(len(out))
+    lo_r, hi_r = float(np.min(y_ref)), float(np.max(y_ref))
+    width = (0.5 if lo_r == 0 else abs(lo_r) * b["dy"]) if lo_r == hi_r else (hi_r - lo_r) * b["dy"]
+    passed = frac <= b["max_outside"]
+    first = float(t[np.argmax(out)]) if n_out else None
+    msg = (f"{100 * frac:.3g} % of {len(out)} samples outside the cross-check rules' band (w = {width:.3g}, "
+           f"at most {100 * b['max_outside']:g} %); max error {tube.max_abs_error:.3g}")
+    return SignalComparison(name, passed, tube.max_abs_error, 0.0 if passed else frac, n_out, first, tube.nrmse,
+                            width, msg)
+
+
 def compare_table(t_ref, ref: dict, t, res, names, tol: Tolerance = Tolerance(),
-                  time_resolution: float = 0.0) -> list[SignalComparison]:
-    """Every signal of ``names``: ``ref[name]`` on ``t_ref`` against ``res[name]`` on ``t``."""
+                  time_resolution: float = 0.0, criterion: str = "tube") -> list[SignalComparison]:
+    """Every signal of ``names``: ``ref[name]`` on ``t_ref`` against ``res[name]`` on ``t``, by the
+    bench's tube ``tol`` or (``criterion="rules"``) by the cross-check rules' band."""
+    if criterion not in CRITERIA:
+        raise ValueError(f"unknown comparison criterion {criterion!r} ({' or '.join(CRITERIA)})")
     out = []
     for n in names:
         try:
@@ -104,5 +153,6 @@ def compare_table(t_ref, ref: dict, t, res, names, tol: Tolerance = Tolerance(),
             out.append(SignalComparison(n, False, np.inf, np.inf, len(t_ref), None, np.inf, 0.0,
                                         "missing in the result"))
             continue
-        out.append(compare_signal(n, t_ref, ref[n], t, y, tol, time_resolution))
+        out.append(compare_signal(n, t_ref, ref[n], t, y, tol, time_resolution) if criterion == "tube"
+                   else compare_band(n, t_ref, ref[n], t, y, time_resolution))
     return out

@@ -28,7 +28,7 @@ import numpy as np
 
 from harness.base.atomic import replace_file
 from harness.base.errors import BenchError
-from harness.fmi.compare import SignalComparison, Tolerance, compare_table
+from harness.fmi.compare import RULES_BAND, SignalComparison, Tolerance, compare_table
 from harness.fmi.fmu import FMU
 from harness.fmi.simulation import read_input_csv, simulate_fmu
 from harness.toolchain.build import __version__
@@ -125,10 +125,6 @@ def _resolution(text: str) -> float:
     if "e" in s or "." not in s:
         return 0.0
     return 0.5 * 10.0 ** -len(s.split(".", 1)[1])
-
-
-def _read_csv(path: Path) -> dict:
-    return _read_reference(path).columns
 
 
 def _read_reference(path: Path) -> Reference:
@@ -253,14 +249,15 @@ def _columns(ref: dict, fmu: FMU) -> tuple[dict, list[str]]:
     return cols, record
 
 
-def check_case(folder: Path, tol: Tolerance = Tolerance()) -> CrossCheckResult:
+def check_case(folder: Path, tol: Tolerance = Tolerance(), criterion: str = "tube") -> CrossCheckResult:
     """Simulate the FMU of one cross-check folder and compare it with its reference.
 
     A folder with a ``.nofmu`` marker is SKIPPED; one whose files cannot be read raises
     :class:`CrossCheckError` (:func:`check_tree` makes it an ERROR). Times given twice in the
     reference (an event: the values before and after it) are compared on neither side: the
     result holds one value there. The reference's last time counts as reached within half a
-    unit of its last printed digit."""
+    unit of its last printed digit. ``criterion``: the bench's tube ``tol`` (default) or the
+    cross-check rules' band (``"rules"``, :func:`harness.fmi.compare.compare_band`)."""
     folder = Path(folder)
     if (folder / ".nofmu").exists():
         return CrossCheckResult(folder, folder.name, _interface(folder), False, (),
@@ -292,15 +289,17 @@ def check_case(folder: Path, tol: Tolerance = Tolerance()) -> CrossCheckResult:
     keep = ~np.isin(t_ref, ref.events)
     names = list(cols)
     cmp = compare_table(t_ref[keep], {n: cols[n][keep] for n in names}, res.t, res, names, tol,
-                        time_resolution=ref.time_resolution)
+                        time_resolution=ref.time_resolution, criterion=criterion)
     _write_csv(folder / f"{model}_out.csv", {"time": res.t, **{n: res[n] for n in names if n in res.columns}})
     ok = all(c.passed for c in cmp)
     ev = (f"; {len(ref.events)} event instant(s) in the reference compared on neither side" if ref.events else "")
     return CrossCheckResult(folder, model, interface, ok, tuple(cmp),
-                            f"{sum(c.passed for c in cmp)}/{len(cmp)} signals inside the tube{ev}")
+                            f"{sum(c.passed for c in cmp)}/{len(cmp)} signals inside the "
+                            f"{'tube' if criterion == 'tube' else 'rules band'}{ev}")
 
 
-def check_tree(root: Path, tol: Tolerance = Tolerance(), report: Path | None = None) -> list[CrossCheckResult]:
+def check_tree(root: Path, tol: Tolerance = Tolerance(), report: Path | None = None,
+               criterion: str = "tube") -> list[CrossCheckResult]:
     """Every cross-check folder under ``root`` (those holding a ``*_ref.csv`` or a ``.nofmu``),
     each with a verdict: one that cannot be checked is an ERROR with its reason, and the others
     go on. The verdicts go to ``report/crosscheck.json`` and to each folder's ``passed`` or
@@ -314,14 +313,16 @@ def check_tree(root: Path, tol: Tolerance = Tolerance(), report: Path | None = N
     results = []
     for folder in folders:
         try:
-            results.append(check_case(folder, tol))
+            results.append(check_case(folder, tol, criterion))
         except (CrossCheckError, BenchError, OSError, ValueError) as exc:
             msg = " ".join(str(exc).split())
             results.append(CrossCheckResult(folder, folder.name, _interface(folder), False, (), msg,
                                             verdict="ERROR"))
     if report is not None:
         with replace_file(Path(report) / "crosscheck.json", "write the cross-check verdicts") as tmp:
-            tmp.write_text(json.dumps({"tolerance": tol.__dict__, "passed": not any(r.fails for r in results),
+            tmp.write_text(json.dumps({"criterion": criterion,
+                                       "tolerance": tol.__dict__ if criterion == "tube" else RULES_BAND,
+                                       "passed": not any(r.fails for r in results),
                                        "counts": {v: sum(r.verdict == v for r in results) for v in VERDICTS},
                                        "cases": [r.to_dict() for r in results]}, indent=1, default=str))
     for r in results:        # the cross-check rules' marker files
