@@ -93,7 +93,9 @@ def test_verbosity_flags_set_what_is_logged(fmu_dir, tmp_path):
                 "contact.min_lambda=10", *([flag] if flag else []))
         assert p.returncode == 1, p.stderr            # lambda ≈ 0.5 N < 10 N: the verdict is FAIL
         out[flag] = [ln for ln in p.stderr.splitlines() if ln.strip()]
-    assert len(out["-q"]) == 1 and out["-q"][0].startswith("default: FAIL (0 pass, 1 fail: contact 1")
-    assert any(ln.startswith("progress: default: 1/1 runs") for ln in out[None]) and len(out[None]) == 2
+    # the study is named after the one scenario file (its name), so its report is reports/handwriting_eq5
+    assert len(out["-q"]) == 1 and out["-q"][0].startswith("handwriting_eq5: FAIL (0 pass, 1 fail: contact 1")
+    assert any(ln.startswith("progress: handwriting_eq5: 1/1 runs") for ln in out[None]) and len(out[None]) == 2
+    assert (tmp_path / "r" / "handwriting_eq5" / "summary.json").is_file() and not (tmp_path / "r" / "default").exists()
     debug = [ln for ln in out["-v"] if ln.startswith("harness.sim.cosim: debug: HandwritingRobot with Eq5Controller")]
     assert debug and "Python loop" in debug[0] and set(out[None]) - {out[None][0]} <= set(out["-v"])

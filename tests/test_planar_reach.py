@@ -31,9 +31,10 @@ EXAMPLE = ROOT / "examples" / "planar_reach"
 
 
 def test_the_core_names_no_planar_system():
+    # the core knows nothing of the example (new-system writes a planar arm of its own, by template)
     hits = [str(p.relative_to(ROOT)) for p in (ROOT / "harness").rglob("*")
             if p.is_file() and p.suffix in (".py", ".toml", ".c", ".h")
-            and "planar" in p.read_text(errors="replace").lower()]
+            and any(w in p.read_text(errors="replace").lower() for w in ("planar_reach", "planarreach", "reach3"))]
     assert hits == []
 
 
@@ -107,9 +108,9 @@ def test_plant_matches_the_independent_numpy_model(reach_fmus, version):
     assert np.abs(O[:, 2] - ekin).max() < 1e-6 * max(1.0, ekin.max())
 
 
-def _verify(*args, cwd=ROOT):
+def _verify(*args, cwd=ROOT, timeout=600):
     return subprocess.run([sys.executable, "-m", "harness", "verify", *map(str, args)], capture_output=True,
-                          text=True, cwd=cwd, timeout=600)
+                          text=True, cwd=cwd, timeout=timeout)
 
 
 def test_verify_builds_and_passes(tmp_path):
@@ -159,3 +160,46 @@ def test_monte_carlo_local_and_dask(reach_fmus, dask_cluster, tmp_path):
     pd.testing.assert_frame_equal(a[cols], b[cols])
     assert b["pid"].nunique() == 2                     # both Dask workers ran a sandbox
     assert (local.folder / "index.html").is_file() and "reach" in (local.folder / "index.html").read_text()
+
+
+def _variant(tmp_path, name, *, horizon: float | None = None, controller: str = "") -> Path:
+    """reach.toml with another horizon (never continued) and more [controller] lines, its
+    system named by path."""
+    text = (EXAMPLE / "reach.toml").read_text().replace('system = "."', f'system = "{EXAMPLE}"')
+    text = text.replace('name = "planar_reach"', f'name = "{name}"')
+    if horizon is not None:
+        text = text.replace("horizon = 10.0", f"horizon = {horizon}\nmax_horizon = {horizon}")
+    text = text.replace("[controller]\n", f"[controller]\n{controller}\n")
+    out = tmp_path / f"{name}.toml"
+    out.write_text(text)
+    return out
+
+
+def test_an_unstable_law_ends_at_the_default_divergence_bound(reach_fmus, tmp_path):
+    # issue 29: an unstable variant printed nothing for 906 s; now the states' default bound
+    # (±1e6, SI) stops it with the reason, and the report goes under the scenario's name
+    sc = _variant(tmp_path, "unstable", horizon=2000.0, controller='fault = "flip_damping"')
+    p = _verify(sc, "--no-build", "--out", reach_fmus, "--reports", tmp_path / "r", timeout=120)
+    assert p.returncode == 1, p.stderr
+    run = json.loads((tmp_path / "r" / "unstable" / "summary.json").read_text())["runs"][0]
+    assert run["status"] == "failed" and "diverged (divergence_bound = 1e+06)" in run["reason"], run["reason"]
+    assert float(run["reason"].split("at t = ")[1].split(" s")[0]) < 1.0
+
+
+def test_a_long_run_shows_progress_and_ends_at_its_timeout(reach_fmus, tmp_path):
+    sc = _variant(tmp_path, "long", horizon=1000.0)
+    p = _verify(sc, "--no-build", "--out", reach_fmus, "--reports", tmp_path / "r", "--timeout", "7", timeout=120)
+    assert p.returncode == 1, p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if ln.startswith("progress: long: t = ")]
+    assert lines and "of 1000 s" in lines[0]                      # simulated time, at 5 s and every 5 s
+    run = json.loads((tmp_path / "r" / "long" / "summary.json").read_text())["runs"][0]
+    assert run["status"] == "failed" and run["reason"].startswith("wall-clock limit of 7 s reached at t = ")
+    assert 0 < float(run["reason"].split("at t = ")[1].split(" s")[0]) < 1000
+
+
+def test_an_unreachable_target_is_refused_in_one_line(tmp_path):
+    sc = _variant(tmp_path, "far", controller="x_d = [0.9, 0.1]")
+    p = _verify(sc, "--no-build", "--reports", tmp_path / "r", timeout=120)
+    assert p.returncode == 2 and p.stderr.count("\n") == 1, p.stderr
+    assert "out of reach: |x_d| = 0.9055 m > l1 + l2 + l3 = 0.7 m" in p.stderr and str(sc) in p.stderr
+    assert not (tmp_path / "r").exists()

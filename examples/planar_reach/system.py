@@ -32,6 +32,7 @@ from harness.plugin import (
     Parameter,
     Positive,
     ScenarioBase,
+    ScenarioError,
     Signal,
     System,
     Vec2,
@@ -244,6 +245,13 @@ class ReachScenario(ScenarioBase):
 
     def state_names(self) -> tuple[str, ...]:
         return Q + QD
+
+    def validate(self) -> None:
+        """Refuse, in one line, a target the arm cannot reach: farther from its base than its links."""
+        x_d, reach = self.target(), sum(self.arm().l)
+        if math.hypot(*x_d) > reach:
+            raise ScenarioError(f"{self.source or self.name}: x_d = ({x_d[0]:.4g}, {x_d[1]:.4g}) m is out of reach: "
+                                f"|x_d| = {math.hypot(*x_d):.4g} m > l1 + l2 + l3 = {reach:.4g} m")
 
 
 # ---- checks: the bench's generic checks with this system's signals ----------------------------

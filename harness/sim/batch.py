@@ -98,7 +98,7 @@ def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list,
         raise ValueError("a batch needs one horizon, step, tolerance and recording interval")
     B = len(scenarios)
     h, n, every = s0.step, int(round(s0.horizon / s0.step)), max(1, s0.record_every)
-    bounds = bound_index(binding, s0.bounds)
+    bounds = bound_index(binding, s0.run_bounds(binding.record_names))
     wall = _time.perf_counter()
     nrec = n // every + 1
     T = np.arange(nrec) * every * h

@@ -34,13 +34,17 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
              start_values: dict[str, float] | None = None, tolerance: float | None = None,
              record_every: int = 1, bounds: dict[str, tuple[float, float]] | None = None,
              start_time: float = 0.0, master: str = "sample-and-hold",
-             master_options: Mapping[str, Any] | None = None) -> RunResult:
+             master_options: Mapping[str, Any] | None = None,
+             watch: Callable[[float], str] | None = None) -> RunResult:
     """One closed-loop run from ``start_time`` over ``horizon`` with communication step ``h``.
 
     The instance is reset and initialised with ``start_values`` first, so one instance
     serves many runs. ``master`` names the algorithm, a row of
     :data:`harness.sim.masters.MASTERS` (``"sample-and-hold"``, ``"jacobi"``, ...; each
-    module there says what it does), ``master_options`` its options.
+    module there says what it does), ``master_options`` its options. ``watch(t)``, if given,
+    is called every few hundred steps with the simulated time: a non-empty reason it returns
+    ends the run as failed with that reason (a wall-clock limit; it may also show progress).
+    The whole-run C loop (a controller FMU) is not watched: it runs at the plant's C speed.
     """
     if not (h > 0 and horizon > 0):
         raise ValueError(f"horizon and communication step must be positive (got {horizon}, {h})")
@@ -78,7 +82,7 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
         loop = Loop(controller, binding, n, h, start_time, record_every, bound_idx,
                     get_y=instance.getter(binding.read_vrs), get_rec=instance.getter(binding.record_vrs),
                     get_trk=instance.getter(binding.track_vrs) if binding.track_vrs else None,
-                    set_u=set_u, step=step, T=T, Y=Y, Ui=Ui, S=S, Tt=Tt, D=D)
+                    set_u=set_u, step=step, T=T, Y=Y, Ui=Ui, S=S, Tt=Tt, D=D, watch=watch)
         fast = algo.compiled and compiled.applies(instance, controller, master)
         log.debug("%s with %s: %d steps of %g s, %s master, %s loop", instance.fmu.name, type(controller).__name__, n,
                   h, master, "compiled" if fast else "Python")

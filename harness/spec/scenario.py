@@ -93,7 +93,12 @@ class ScenarioBase:
     record_every: PosInt = 10
     controller: Any = None
     plant: dict[str, Finite] = field(default_factory=dict)
+    #: ``[bounds]``: ``name = [low, high]`` on a recorded variable; leaving it ends the run with
+    #: the reason (a failed run), e.g. ``"qd[1]" = [-50.0, 50.0]``
     bounds: dict[str, Interval] = field(default_factory=dict)
+    #: every recorded state beyond ± this size (SI units) ends the run as diverged, with the
+    #: reason, unless ``[bounds]`` bounds that state itself (a divergence bound by default)
+    divergence_bound: Positive = 1e6
     thresholds: dict[str, Finite] = field(default_factory=dict)
     #: dotted key -> the values it takes (non-empty)
     sweep: dict[str, Annotated[tuple[Any, ...], Field(min_length=1)]] = field(default_factory=dict)
@@ -121,6 +126,18 @@ class ScenarioBase:
     def state_names(self) -> tuple[str, ...]:
         """The plant's state variables, in the order the linearisation uses."""
         raise NotImplementedError(f"{type(self).__name__} does not define state_names()")
+
+    def run_bounds(self, recorded: tuple[str, ...] | list[str]) -> dict[str, tuple[float, float]]:
+        """The bounds a run of this scenario is held to: ``[bounds]``, and ± ``divergence_bound``
+        on each of the :meth:`state_names` among ``recorded`` that ``[bounds]`` leaves free."""
+        d = float(self.divergence_bound)
+        try:
+            states = self.state_names()
+        except NotImplementedError:
+            states = ()
+        out = {n: (-d, d) for n in states if n in recorded and n not in self.bounds}
+        out.update(self.bounds)
+        return out
 
     def joint_start_values(self) -> dict[str, float]:
         """``q[i]``, ``qd[i]`` start values from the system's ``q0`` and ``qd0`` fields."""

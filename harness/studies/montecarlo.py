@@ -612,11 +612,13 @@ def run_study(spec: MonteCarloSpec, fmu_dir: Path, reports_dir: Path, *, workers
 
 
 def _base_key(base: ScenarioBase) -> dict:
-    """The stored identity of a study's scenario: its fields, without empty master options (so
-    that stores written before masters had options keep their identity)."""
+    """The stored identity of a study's scenario: its fields, without empty master options and
+    the default divergence bound (so that stores written before those keys keep their identity)."""
     key = asdict(base)
     if not key.get("master_options"):
         key.pop("master_options", None)
+    if key.get("divergence_bound") == 1e6:      # the default bound, older than the key
+        key.pop("divergence_bound", None)
     return key
 
 

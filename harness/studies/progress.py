@@ -10,7 +10,7 @@ import math
 import sys
 import time
 
-__all__ = ["Progress"]
+__all__ = ["Progress", "RunWatch"]
 
 
 def _duration(s: float) -> str:
@@ -82,3 +82,58 @@ class Progress:
         else:
             self.stream.write(f"progress: {msg}\n")
         self.stream.flush()
+
+
+class RunWatch:
+    """The watch over one run in progress: its wall-clock limit and its progress in simulated time.
+
+    Called by the master's loop with the simulated time ``t`` every few hundred steps
+    (:class:`harness.sim.masters.base.Loop`); returns the reason that ends the run (its
+    wall-clock limit reached) or ``""``. A run that lasts longer than ``after_s`` shows where
+    it is every ``every_s`` seconds (simulated time of the horizon, wall time, ETA), so no run
+    is silent for longer than that.
+
+    Parameters
+    ----------
+    label : str
+        The run's name.
+    start, stop : float
+        Simulated start and stop time of the run [s].
+    timeout_s : float
+        Wall-clock limit of the run [s] (``inf``: none).
+    stream : file, optional
+        Where progress goes (default ``sys.stderr``); nothing under ``-q``.
+    after_s, every_s : float
+        First line after this many seconds, then one every ``every_s``.
+    what : str
+        How the limit is set, for the reason (``"verify --timeout"``).
+    """
+
+    def __init__(self, label: str, start: float, stop: float, timeout_s: float = math.inf, stream=None,
+                 after_s: float = 5.0, every_s: float = 5.0, what: str = "--timeout"):
+        self.label, self.start, self.stop = label, float(start), float(stop)
+        self.timeout_s, self.after_s, self.every_s, self.what = float(timeout_s), after_s, every_s, what
+        self.stream = sys.stderr if stream is None else stream
+        self.t0 = time.monotonic()
+        self.next = self.t0 + after_s
+        level = logging.getLogger("harness").level
+        self.enabled = level == logging.NOTSET or level <= logging.INFO
+        self.lines = 0                         #: progress lines written
+
+    def __call__(self, t: float) -> str:
+        now = time.monotonic()
+        el = now - self.t0
+        span = max(self.stop - self.start, 1e-300)
+        if el > self.timeout_s:
+            return (f"wall-clock limit of {self.timeout_s:g} s reached at t = {t:.6g} s of {self.stop:g} s "
+                    f"({100 * (t - self.start) / span:.0f} % simulated; {self.what} sets the limit)")
+        if now >= self.next:
+            self.next = now + self.every_s
+            if self.enabled:
+                frac = (t - self.start) / span
+                left = el * (1 - frac) / frac if frac > 0 else math.inf
+                self.stream.write(f"progress: {self.label}: t = {t:.4g} of {self.stop:g} s ({100 * frac:.0f} %), "
+                                  f"{_duration(el)} elapsed, {_duration(left)} left\n")
+                self.stream.flush()
+                self.lines += 1
+        return ""

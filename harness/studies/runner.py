@@ -43,10 +43,14 @@ class Run:
 class Runner:
     """Keeps one FMU instance per (model, FMI version, interface) and reuses it."""
 
-    def __init__(self, fmu_dir: Path, on_run: Callable[[ScenarioBase, RunResult], None] | None = None) -> None:
-        """``on_run(scenario, result)``, if given, is called after every run (progress)."""
+    def __init__(self, fmu_dir: Path, on_run: Callable[[ScenarioBase, RunResult], None] | None = None,
+                 watch: Callable[[ScenarioBase], Callable[[float], str]] | None = None) -> None:
+        """``on_run(scenario, result)``, if given, is called after every run (progress);
+        ``watch(scenario)``, if given, makes the watch of each run (its wall-clock limit and
+        progress: :class:`~harness.studies.progress.RunWatch`)."""
         self.fmu_dir = Path(fmu_dir)
         self.on_run = on_run
+        self.watch = watch
         self._fmus: dict[tuple, FMU] = {}
         self._instances: dict[tuple, Instance] = {}
         self._controllers: dict[tuple, FMUController] = {}
@@ -98,10 +102,15 @@ class Runner:
         controller = self.controller(s)
         fmu = self.fmu_of(s)
         binding: Binding = bind(fmu, controller, record, track=systems.of(s).every_step)
+        bounds = s.run_bounds(binding.record_names)
         r = simulate(self.instance(s), controller, binding, horizon=s.horizon, h=s.step,
                      start_values=s.start_values(), tolerance=s.tolerance,
-                     record_every=s.record_every, bounds=s.bounds, master=s.master,
-                     master_options=s.master_options)
+                     record_every=s.record_every, bounds=bounds, master=s.master,
+                     master_options=s.master_options, watch=self.watch(s) if self.watch is not None else None)
+        diverged = [n for n in bounds if n not in s.bounds and r.reason.startswith(f"{n} = ")
+                    and "left its bound" in r.reason]
+        if diverged:                      # the default bound: say which it is
+            r = replace(r, reason=f"{r.reason}: diverged (divergence_bound = {s.divergence_bound:g})")
         if self.on_run is not None:
             self.on_run(s, r)
         return r

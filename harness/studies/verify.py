@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import os
 import typing
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import TextIO
 
 if typing.TYPE_CHECKING:
@@ -22,11 +22,14 @@ from harness.spec.registry import load_scenario
 from harness.spec.scenario import ScenarioBase
 from harness.studies import regression
 from harness.studies.lock import StudyLock
-from harness.studies.progress import Progress
+from harness.studies.progress import Progress, RunWatch
 from harness.studies.runner import Run, Runner
 from harness.studies.sandbox import Box, Sandbox
 
-__all__ = ["check_runs", "verify", "load_all"]
+__all__ = ["check_runs", "verify", "load_all", "TIMEOUT_S"]
+
+#: wall-clock limit of one run of ``verify`` [s] (``--timeout``), as a Monte-Carlo run's
+TIMEOUT_S = 300.0
 
 
 def check_runs(runs: list[Run], runner: Runner, overrides: dict | None = None,
@@ -41,7 +44,13 @@ def check_runs(runs: list[Run], runner: Runner, overrides: dict | None = None,
     return out
 
 
-def _isolated(runner: Runner, s: ScenarioBase, overrides: dict | None) -> RunRecord:
+def _watch(timeout_s: float, stream: TextIO | None) -> Callable[[ScenarioBase], RunWatch]:
+    """The watch of each run: its wall-clock limit and its progress in simulated time."""
+    return lambda s: RunWatch(s.name, 0.0, s.horizon, timeout_s, stream, what="verify --timeout")
+
+
+def _isolated(runner: Runner, s: ScenarioBase, overrides: dict | None, timeout_s: float = TIMEOUT_S) -> RunRecord:
+    runner.watch = _watch(timeout_s, None)
     return check_runs([Run(s, runner.run(s))], runner, overrides)[0]
 
 
@@ -55,7 +64,7 @@ def _crashed(s: ScenarioBase, reason: str, overrides: dict | None) -> RunRecord:
 
 def verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, out_dir: Path,
            overrides: dict | None = None, description: str = "", isolate: bool | Box = False,
-           timeout_s: float = 3600.0, baseline: Path | None = None, accept: bool = False,
+           timeout_s: float = TIMEOUT_S, baseline: Path | None = None, accept: bool = False,
            stream: TextIO | None = None) -> StudyReport:
     """Run every scenario (sweeps expanded), check each run and write ``out_dir/name``.
 
@@ -68,8 +77,13 @@ def verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, out_dir: Pat
     an FMU that crashes, hangs, or reaches past its limits fails its run only, and its
     native code never runs inside this process.
 
+    Each run has a wall-clock limit of ``timeout_s``: a run still going then ends as failed
+    with that reason, and the others go on. Under ``isolate`` the worker process of a run is
+    killed after ``2 timeout_s + 60`` s (its checks and a continued horizon included).
+
     Progress (runs done of the total, elapsed, ETA) goes to ``stream`` (default ``sys.stderr``;
-    :class:`~harness.studies.progress.Progress`).
+    :class:`~harness.studies.progress.Progress`), and a run longer than 5 s shows its simulated
+    time every 5 s (:class:`~harness.studies.progress.RunWatch`).
     """
 
     folder = Path(out_dir) / check_name(name, "--study")
@@ -90,13 +104,13 @@ def _verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, folder: Pat
         box = Sandbox(fmu_dir, box=isolate if isinstance(isolate, Box) else Box())
         try:
             for s in expanded:
-                out = box.call(_isolated, (s, overrides), timeout_s)
+                out = box.call(_isolated, (s, overrides, timeout_s), 2 * timeout_s + 60.0)
                 records.append(typing.cast(RunRecord, out.value) if out.ok else _crashed(s, out.reason, overrides))
                 progress.update(records[-1].passed)
         finally:
             box.close()
     else:
-        with Runner(fmu_dir) as runner:
+        with Runner(fmu_dir, watch=_watch(timeout_s, stream)) as runner:
             for s in expanded:                        # checked run by run, so that progress can say
                 records.extend(check_runs([Run(s, runner.run(s))], runner, overrides))
                 progress.update(records[-1].passed)

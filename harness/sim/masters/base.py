@@ -17,7 +17,10 @@ import numpy as np
 from harness.base.controller import Controller
 from harness.sim.binding import Binding, finite, sample_problem
 
-__all__ = ["Master", "Loop"]
+__all__ = ["Master", "Loop", "WATCH_EVERY"]
+
+#: steps between two calls of a run's watch (its wall-clock limit and progress)
+WATCH_EVERY = 256
 
 
 @dataclass(frozen=True)
@@ -70,6 +73,9 @@ class Loop:
     k_trk: int = 0
     status: str = "ok"
     reason: str = ""
+    #: ``watch(t) -> reason``, called every :data:`WATCH_EVERY` steps: a non-empty reason ends
+    #: the run (a wall-clock limit); it may show progress (:class:`harness.studies.progress.RunWatch`)
+    watch: Callable[[float], str] | None = None
 
     def measured_problem(self, y: np.ndarray, t: float) -> str:
         """Why the measurements ``y`` at ``t`` end the run (a non-finite value), or ``""``."""
@@ -97,6 +103,11 @@ class Loop:
 
     def sample(self, k: int, t: float, u: np.ndarray) -> bool:
         """Track step ``k`` and record it when it is a recorded one; True when the run must stop."""
+        if self.watch is not None and k % WATCH_EVERY == 0 and k:
+            why = self.watch(t)
+            if why:
+                self.status, self.reason = "failed", why
+                return True
         if self.get_trk is not None:           # every step, where the recorder would read them
             self.Tt[self.k_trk], self.D[self.k_trk] = t, self.get_trk()
             self.k_trk += 1
