@@ -198,8 +198,10 @@ def _cmd_verify(args) -> int:
                     bind(f, s.make_controller())
     if args.accept and not args.baseline:
         raise UsageError("--accept writes the baseline: give --baseline DIR too")
-    rep = verify(args.study, scen, Path(args.out), Path(args.reports), overrides, isolate=_box(args),
-                 baseline=Path(args.baseline) if args.baseline else None, accept=args.accept)
+    study = args.study if args.study is not None else (scen[0].name if len(scen) == 1 else "verify")
+    rep = verify(study, scen, Path(args.out), Path(args.reports), overrides, isolate=_box(args),
+                 timeout_s=args.timeout, baseline=Path(args.baseline) if args.baseline else None,
+                 accept=args.accept)
     if args.accept:
         log.info("accepted %d run(s) as the baseline in %s", len(rep.runs), args.baseline)
     return _verdict(rep, args.reports)
@@ -365,12 +367,21 @@ def _cmd_schemas(args) -> int:
     return 0
 
 
+def _cmd_new_system(args) -> int:
+    from harness.studies.newsystem import new_system
+
+    folder = new_system(args.name, args.joints, Path(args.dir))
+    print(f"wrote {folder}/: {', '.join(sorted(p.name for p in folder.iterdir()))}", file=sys.stderr)
+    print(f"next: python -m harness verify {folder.as_posix()}/{args.name}.toml", file=sys.stderr)
+    return 0
+
+
 def _cmd_crosscheck(args) -> int:
     from harness.fmi.compare import Tolerance
     from harness.toolchain.crosscheck import check_tree
 
     tol = Tolerance(abs=args.abs, rel=args.rel, time_shift=args.time_shift)
-    results = check_tree(Path(args.dir), tol, report=Path(args.report))
+    results = check_tree(Path(args.dir), tol, report=Path(args.report), criterion=args.criterion)
     for r in results:
         if r.signals:
             worst = max(c.max_abs_error for c in r.signals)
@@ -402,10 +413,11 @@ def _prog() -> str:
     return "python -m harness" if arg0 in ("__main__.py", "-c", "") else arg0
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    """The command line's parser (the CLI reference of the docs is generated from it)."""
     from harness._version import __version__
 
-    p = _Parser(prog=_prog(), description="Command line of the manifold-stability verification bench.")
+    p = _Parser(prog=prog or _prog(), description="Command line of the manifold-stability verification bench.")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = p.add_subparsers(dest="cmd", required=True)
     for name, fn, help_ in (("build", _cmd_build, "build FMUs from models/"),
@@ -421,13 +433,17 @@ def main(argv: list[str] | None = None) -> int:
         if name == "verify":
             sp.add_argument("scenario", nargs="*",
                             help="scenario files (default: the one a system names: handwriting_eq5.toml)")
-            sp.add_argument("--study", default="default", help="study name: the report goes to reports/<study>")
+            sp.add_argument("--study", help="study name: the report goes to reports/<study> (default: the scenario's "
+                                             "name for one scenario file, 'verify' for several)")
             sp.add_argument("--no-build", action="store_true", help="use the FMUs already in --out")
             sp.add_argument("--fmu", help="a plant FMU exported by another tool, used instead of building the model")
             _isolate_options(sp)
             sp.add_argument("--baseline", metavar="DIR",
                             help="also compare every run's trajectories with the baseline stored in DIR")
             sp.add_argument("--accept", action="store_true", help="write the runs as the baseline in --baseline DIR")
+            sp.add_argument("--timeout", type=_positive, default=300.0, metavar="S",
+                            help="wall-clock limit of one run [s]: a run still going then fails with that reason "
+                                 "and the others go on (default 300, as a Monte-Carlo run's)")
         sp.add_argument("--models", default="models", help="folder of .mo files (default: models)")
         sp.add_argument("--out", default="fmus", help="folder for the FMUs (default: fmus)")
         sp.add_argument("--reports", default="reports", help="folder for reports (default: reports)")
@@ -474,6 +490,12 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--out", default="fmus", help="folder of the FMUs (default: fmus)")
     sp.add_argument("--no-build", action="store_true", help="use the FMUs already in --out")
     sp.set_defaults(func=_cmd_export_ssp)
+    sp = sub.add_parser("new-system", help="write a working system folder to edit: a Modelica plant, system.py, "
+                                           "a scenario, a small Monte-Carlo study, a README")
+    sp.add_argument("name", help="the system's name (lower case, e.g. my_arm): the folder NAME/ and its files")
+    sp.add_argument("--joints", type=int, default=3, help="joints of the planar arm (2 to 8; default 3)")
+    sp.add_argument("--dir", default=".", help="the folder to write NAME/ into (default: the current one)")
+    sp.set_defaults(func=_cmd_new_system)
     sp = sub.add_parser("schemas", help="write the JSON Schemas of scenario and study files (editors validate TOML "
                         "with a '#:schema PATH' line)")
     sp.add_argument("--out", default="schemas", help="folder to write them to (default: schemas)")
@@ -483,6 +505,11 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--rel", type=float, default=1e-4, help="tube half-width relative to each signal's range (1e-4)")
     sp.add_argument("--abs", type=float, default=1e-9, help="tube half-width floor (1e-9)")
     sp.add_argument("--time-shift", type=float, default=0.0, help="tube widening along time [s] (0)")
+    sp.add_argument("--criterion", choices=("tube", "rules"), default="tube",
+                    help="tube (default): every reference point within max(--abs, --rel x range), 1,000 times "
+                         "narrower than the FMI Cross-Check rules, for the bench's own FMUs; rules: the rules' "
+                         "band (10 %% of the range, 2 %% of the horizon, at most 10 %% of the samples outside), "
+                         "for FMUs of other tools")
     sp.add_argument("--report", default="reports/crosscheck", help="folder for crosscheck.json (reports/crosscheck)")
     sp.set_defaults(func=_cmd_crosscheck)
     sp = sub.add_parser("simulate",
@@ -505,7 +532,11 @@ def main(argv: list[str] | None = None) -> int:
                          help="log more: debug messages, each naming its module (FMUs' own messages among them)")
         sp_.add_argument("-q", "--quiet", action="count", default=0,
                          help="log less: no progress or FMUs built, only warnings and errors (-qq: errors only)")
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     from harness.base.log import configure
 
     configure(args.verbose, args.quiet)

@@ -68,3 +68,30 @@ def test_a_scenario_that_cannot_be_read_is_a_collection_error_naming_the_key(tmp
     bad.write_text(EQ5.read_text().replace("k = 15.0", "k = -1.0"))
     p = _pytest(tmp_path, "--bench", str(bad))
     assert p.returncode != 0 and "controller.k" in p.stdout and "Traceback" not in p.stdout, p.stdout
+
+
+def test_a_study_is_one_item_per_run_and_check_and_its_gate(fmu_dir, tmp_path):
+    # issue 29 item 4: studies too, beside a scenario, under pytest-xdist: each worker simulates the
+    # runs its items need; a study's second worker waits for the first's lock and resumes the
+    # stored study instead of running it again
+    study = tmp_path / "mc_tiny.toml"
+    study.write_text((ROOT / "studies" / "mc_eq5.toml").read_text()
+                     .replace('name = "mc_eq5"', 'name = "mc_tiny"')
+                     .replace('"../scenarios/handwriting_eq5.toml"', f'"{EQ5}"')
+                     .replace("runs = 1000", "runs = 3"))
+    p = _pytest(tmp_path, "-n", "2", "--bench", str(EQ5), str(study), "--bench-fmus", str(fmu_dir),
+                "--bench-reports", "r", "--bench-workers", "1", f"--junitxml={tmp_path / 'j.xml'}")
+    names = check_names(load_scenario(EQ5))
+    assert p.returncode == 0 and f"{4 * len(names) + 1} passed" in p.stdout, p.stdout + p.stderr
+    assert "bringing up nodes" in p.stdout                      # xdist's workers ran them
+    cases = {(c.classname.rsplit(".", 1)[-1], c.name) for s in junitparser.JUnitXml.fromfile(str(tmp_path / "j.xml"))
+             for c in s}
+    assert {("mc_tiny#0", names[0]), ("mc_tiny#2", names[-1]), ("mc_tiny", "gate"),
+            ("handwriting_eq5", names[0])} <= cases and len(cases) == 4 * len(names) + 1
+    assert (tmp_path / "r" / "mc_tiny" / "results.sqlite").is_file()
+    # a threshold no run meets: every run fails that check, and the gate (max_fail_fraction 0) fails
+    p = _pytest(tmp_path, "--bench", str(study), "--bench-fmus", str(fmu_dir), "--bench-reports", "r2",
+                "--bench-workers", "1", "--bench-threshold", "energy.balance_tol_factor=1e-12", "-k",
+                "energy_balance or gate")
+    assert p.returncode == 1 and "4 failed" in p.stdout and "gate failed: 3 of 3 runs fail" in p.stdout, p.stdout
+
