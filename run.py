@@ -6,8 +6,10 @@
 
 Both create ``.venv/`` on first use, with the newest supported Python found (3.11 to 3.13:
 this interpreter, ``python3.13`` ... on PATH, pyenv's versions) and the exact versions of
-``constraints.txt``, and reuse it. ``test`` runs tox: the lint (ruff, mypy), the full suite
-on the newest supported Python and a build-and-verify smoke test (the main job) on the others.
+``constraints.txt``, and reuse it. ``test`` runs tox: the full suite on the newest supported Python and, beside
+it (two environments at a time, ``BENCH_TOX_PARALLEL=1`` for one), the lint (ruff, mypy), the
+docs build, the main job on 3.11 and the gating studies as pytest items (the bench's plugin) on
+3.12.
 ``BENCH_TOX_ENVS=py313,lint python3 run.py test`` runs only some of them.
 """
 from __future__ import annotations
@@ -23,8 +25,10 @@ PY = VENV / "bin" / "python"
 STAMP = VENV / ".installed"
 #: the Python versions the bench supports (pyproject.toml: requires-python >= 3.11)
 SUPPORTED = ((3, 11), (3, 12), (3, 13))
-#: tox environments of `run.py test`: the lint, the full suite on the newest, smoke on the others
-TOX_ENVS = "lint,py313,py311,py312"
+#: tox environments of `run.py test`: the lint, the docs, the full suite on the newest, smoke runs on the others
+TOX_ENVS = "py313,lint,docs,py311,py312"
+#: tox environments run at once (BENCH_TOX_PARALLEL): the suite on one, the others after each other beside it
+TOX_PARALLEL = "2"
 
 
 def sh(*cmd: str | os.PathLike) -> None:
@@ -151,7 +155,9 @@ def main(argv: list[str]) -> int:
         print(f"error: no Python {', '.join(missing)} found for the tox environments {envs} "
               f"(BENCH_TOX_ENVS selects fewer)", file=sys.stderr)
         return 2
-    return subprocess.run([str(PY), "-m", "tox", "-e", envs, "--", *argv[1:]], cwd=ROOT, env=env).returncode
+    par = os.environ.get("BENCH_TOX_PARALLEL", TOX_PARALLEL)
+    cmd = [str(PY), "-m", "tox", *(["-p", par, "--parallel-live"] if par not in ("", "0", "1") else []), "-e", envs]
+    return subprocess.run([*cmd, "--", *argv[1:]], cwd=ROOT, env=env).returncode
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""The library API: the README's example runs as written, and every public name resolves."""
+"""The library API: the documentation's example runs as written, and every public name resolves."""
 from __future__ import annotations
 
 import re
@@ -10,7 +10,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _example() -> str:
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / "reference" / "api.md").read_text()
     section = text.split("## Use as a library", 1)[1]
     return re.search(r"```python\n(.*?)```", section, re.S).group(1)
 
