@@ -32,7 +32,7 @@ import typing
 from pathlib import Path
 
 from harness.report.exporters import TABLE_FORMATS
-from harness.toolchain.build import INTEGRATORS
+from harness.toolchain import INTEGRATORS
 
 log = logging.getLogger("harness.cli")
 

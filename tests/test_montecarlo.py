@@ -276,3 +276,23 @@ def test_mc_exports_parquet(fmu_dir, tmp_path):
                 assert np.array_equal(z[col], pd.to_numeric(want_res[col]).to_numpy(dtype=float), equal_nan=True), col
             else:
                 assert list(z[col]) == list(want_res[col].astype(str)), col
+
+
+def test_a_study_of_long_runs_is_never_silent(fmu_dir):
+    # issue 29: no command silent for more than 10 s; the local pool polls every 2 s and a study
+    # with no run finished says where it is (Progress.tick prints after 8 s without a line)
+    import io
+
+    from harness.studies.montecarlo import _run_local
+    from harness.studies.progress import Progress
+
+    spec = small_spec(runs=1, horizon=3.0, name="long")
+    beats, got = [], []
+    _run_local(spec, [0], fmu_dir, 1, None, lambda smp, res: got.append(res), heartbeat=lambda: beats.append(1))
+    assert len(got) == 1 and beats                      # the run took more than one poll, and it was heard
+    out = io.StringIO()
+    p = Progress(3, stream=out, label="long")
+    p.tick(quiet_s=60.0)
+    assert out.getvalue() == ""                         # not yet quiet long enough
+    p.tick(quiet_s=0.0)
+    assert out.getvalue().startswith("progress: long: 0/3 runs")

@@ -56,7 +56,7 @@ from harness.spec.registry import load_scenario, parse_scenario
 from harness.spec.scenario import ScenarioBase
 from harness.studies.lock import StudyLock
 from harness.studies.mcreport import write_mc_report
-from harness.studies.progress import Progress
+from harness.studies.progress import Progress, RunWatch
 from harness.studies.runner import Runner
 from harness.studies.sandbox import Box, Sandbox
 from harness.studies.store import BatchWriter, ResultStore, checks_of, export
@@ -374,7 +374,7 @@ def _call_chunk(box: Sandbox, spec: MonteCarloSpec, ids: list[int], overrides: d
 
 
 def _run_local(spec: MonteCarloSpec, ids: list[int], fmu_dir: Path, workers: int, overrides: dict | None,
-               on_result: Callable[[dict | None, dict], None]) -> None:
+               on_result: Callable[[dict | None, dict], None], heartbeat: Callable[[], None] = lambda: None) -> None:
 
     todo: _queue.Queue = _queue.Queue()
     for chunk in _chunks(spec, ids):
@@ -399,8 +399,15 @@ def _run_local(spec: MonteCarloSpec, ids: list[int], fmu_dir: Path, workers: int
     for t in threads:
         t.start()
     try:
-        for _ in range(len(ids)):
-            on_result(*results.get())
+        left = len(ids)
+        while left:
+            try:
+                res = results.get(timeout=2.0)
+            except _queue.Empty:
+                heartbeat()                # no run finished for a while: the study says where it is
+                continue
+            on_result(*res)
+            left -= 1
     finally:
         stop.set()
         for t in threads:
@@ -467,7 +474,7 @@ def connect(scheduler: str, timeout_s: float = CONNECT_TIMEOUT_S) -> Any:
 
 def _run_dask(spec: MonteCarloSpec, ids: list[int], fmu_dir: Path, scheduler: str, overrides: dict | None,
               on_result: Callable[[dict | None, dict], None], no_worker_timeout_s: float = NO_WORKER_TIMEOUT_S,
-              connect_timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+              connect_timeout_s: float = CONNECT_TIMEOUT_S, heartbeat: Callable[[], None] = lambda: None) -> None:
     """Runs on a Dask cluster, a task per chunk of run ids.
 
     Tasks carry the study and the ids; the workers sample, simulate and check. At most
@@ -513,10 +520,11 @@ def _run_dask(spec: MonteCarloSpec, ids: list[int], fmu_dir: Path, scheduler: st
                 i = retry.pop(0)
                 futures[submit([i], 1)] = ([i], 1)
             try:
-                done, _ = wait(list(futures), timeout=5.0, return_when="FIRST_COMPLETED")
+                done, _ = wait(list(futures), timeout=2.0, return_when="FIRST_COMPLETED")
             except TimeoutError:
                 done = ()
             if not done:                              # the watchdog: a cluster without workers
+                heartbeat()
                 if client.scheduler_info().get("workers"):
                     no_workers_since = None
                 elif no_workers_since is None:
@@ -653,9 +661,10 @@ def _run_locked(spec: MonteCarloSpec, folder: Path, fmu_dir: Path, workers: int 
             if ids:
                 if scheduler:
                     _run_dask(spec, ids, fmu_dir, scheduler, overrides, on_result,
-                              connect_timeout_s=connect_timeout_s)
+                              connect_timeout_s=connect_timeout_s, heartbeat=progress.tick)
                 else:
-                    _run_local(spec, ids, fmu_dir, workers or os.cpu_count() or 1, overrides, on_result)
+                    _run_local(spec, ids, fmu_dir, workers or os.cpu_count() or 1, overrides, on_result,
+                               heartbeat=progress.tick)
         finally:
             writer.flush()
         n, nf = store.counts()
@@ -677,6 +686,8 @@ def replay(folder: Path, run_id: int, fmu_dir: Path, spec: MonteCarloSpec
     sel = rows[rows["run_id"] == run_id]
     row = sel.iloc[0].to_dict() if len(sel) else sample(spec, run_id)
     s = scenario_of(spec, row)
-    with Runner(fmu_dir) as runner:
+    # one run, maybe long: its progress in simulated time, and the study's wall-clock limit
+    with Runner(fmu_dir, watch=lambda sc: RunWatch(sc.name, 0.0, sc.horizon, spec.timeout_s,
+                                                   what="the study's [execution] timeout_s")) as runner:
         r, checks = runner.run_checked(s, thresholds_for(s))
     return s, r, checks

@@ -61,6 +61,14 @@ class Progress:
             self.last = now
             self._print(now)
 
+    def tick(self, quiet_s: float = 8.0) -> None:
+        """No run finished since the last call: say where the study is when nothing was written
+        for ``quiet_s`` seconds (so that a study of long runs is never silent for long)."""
+        now = time.monotonic()
+        if self.enabled and now - max(self.last, self.t0) >= quiet_s:
+            self.last = now
+            self._print(now)
+
     def message(self, now: float | None = None) -> str:
         el = (time.monotonic() if now is None else now) - self.t0
         new = self.done - self.start_done

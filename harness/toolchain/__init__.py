@@ -3,4 +3,8 @@ the build (the C ``runtime/`` inside every FMU), controller FMUs, and the SSP an
 cross-check writers.
 """
 
-__all__: list[str] = []
+__all__ = ["INTEGRATORS"]
+
+#: doStep's integrators a build may link (``build --integrator``): here, not in ``build``, so that
+#: the command line lists them without importing CasADi
+INTEGRATORS = ("limex", "limex-dense", "cvode")

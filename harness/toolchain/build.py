@@ -30,7 +30,7 @@ from typing import Any
 from harness._version import __version__  # re-exported: the FMUs' generation tool names it
 from harness.base.errors import BuildError, CompilerNotFoundError
 from harness.base.pages import render
-from harness.toolchain import codegen
+from harness.toolchain import INTEGRATORS, codegen
 from harness.toolchain.frontend import ModelicaFrontend, get_frontend
 from harness.toolchain.modeldesc import build_description, model_description
 from harness.toolchain.symbolic import ExplicitModel, causalize
@@ -141,9 +141,6 @@ def runtime_helper(name: str) -> Any:
                 os.unlink(tmp)
     _HELPERS[name] = ctypes.CDLL(str(lib))
     return _HELPERS[name]
-
-
-INTEGRATORS = ("limex", "limex-dense", "cvode")
 
 
 def find_sundials() -> tuple[Path, Path]:

@@ -26,12 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
+from harness._version import __version__
 from harness.base.atomic import replace_file
 from harness.base.errors import BenchError
 from harness.fmi.compare import RULES_BAND, SignalComparison, Tolerance, compare_table
 from harness.fmi.fmu import FMU
 from harness.fmi.simulation import read_input_csv, simulate_fmu
-from harness.toolchain.build import __version__
 
 log = logging.getLogger(__name__)
 
