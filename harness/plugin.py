@@ -39,7 +39,7 @@ from harness.studies.progress import Progress
 from harness.studies.runner import Run, Runner
 from harness.studies.verify import check_runs, load_all, verify
 from harness.toolchain.crosscheck import CrossCheckCase, constant_inputs
-from harness.toolchain.ctlfmu import ControllerFMU, Parameter, Signal
+from harness.toolchain.ctlspec import ControllerFMU, Parameter, Signal
 
 __all__ = ["System", "ScenarioBase", "Check", "Controller", "DampingWork", "RunResult", "FORBID", "Finite", "NonNeg",
            "Positive", "PosVec3", "PosVec4", "Vec2", "Vec3", "Vec4", "ControllerFMU", "Parameter", "Signal",

@@ -42,7 +42,6 @@ from harness.studies.progress import RunWatch
 from harness.studies.runner import Runner
 from harness.studies.store import ResultStore, checks_of
 from harness.studies.verify import TIMEOUT_S
-from harness.toolchain.build import build_model
 
 __all__ = ["pytest_addoption", "pytest_collect_file", "BenchFile", "BenchItem", "BenchCheckFailed"]
 
@@ -105,6 +104,8 @@ class _Runs:
         if not s.fmu and not fmu.exists():
             if sys_.model_file is None:
                 raise BenchError(f"{s.source}: no FMU {fmu} and system {sys_.name!r} has no model to build")
+            from harness.toolchain.build import build_model  # the Modelica tool chain, only to build
+
             build_model(Path(sys_.model_file), self.fmu_dir)
 
     def close(self) -> None:

@@ -101,11 +101,15 @@ def test_verbosity_flags_set_what_is_logged(fmu_dir, tmp_path):
     assert debug and "Python loop" in debug[0] and set(out[None]) - {out[None][0]} <= set(out["-v"])
 
 
-@pytest.mark.parametrize("argv", [["--version"], ["--help"], ["verify", "--help"], ["nope"], ["crosscheck", "no-such-dir"],
-                                  ["simulate", "no-such.fmu"]])
+@pytest.mark.parametrize("argv", [
+    ["--version"], ["--help"], ["verify", "--help"], ["nope"], ["crosscheck", "no-such-dir"],
+    ["simulate", "no-such.fmu"],
+    ["verify", "--no-build", "--out", "no-such-dir", "--reports", "no-such-dir", "scenarios/handwriting_eq5.toml"],
+    ["mc", "--no-build", "--out", "no-such-dir", "--reports", "no-such-dir", "studies/mc_eq5.toml", "--runs", "1"]])
 def test_the_command_line_starts_without_casadi_or_pymoca(argv):
     # issue 30 item 3: --version imported CasADi (0.35-0.55 s) through the build module's table of
-    # integrators; a command that builds nothing need not load the Modelica tool chain to start
+    # integrators, verify and mc through the controller FMUs' builder; a command that builds
+    # nothing does not load the Modelica tool chain (here each ends at a missing file: exit 2)
     code = ("import sys\nfrom harness.cli import main\ntry:\n    main(sys.argv[1:])\nexcept SystemExit:\n    pass\n"
             "print('heavy:', sorted(m for m in ('casadi', 'pymoca') if m in sys.modules))")
     p = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True, cwd=ROOT, timeout=120)

@@ -22,6 +22,7 @@ LAZY = {
     "harness.cli": "each command imports the layer it calls, so that `--help` and a usage error are quick",
     "harness.studies.sandbox": "the child imports the bench only after it has confined itself (one thread)",
     "harness.report.exporters": "the formats' libraries load when a file is written: the command line lists them",
+    "harness.pytest_plugin": "every pytest session loads the plugin: the Modelica tool chain only when it builds",
 }
 
 

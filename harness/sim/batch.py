@@ -22,7 +22,7 @@ from harness.fmi.fmu import Instance
 from harness.sim.binding import Binding, bound_index, sample_problem
 from harness.sim.compiled import call_name
 from harness.sim.result import RunResult
-from harness.toolchain.build import runtime_helper
+from harness.toolchain.compiler import runtime_helper
 
 __all__ = ["simulate_batch"]
 

@@ -1,6 +1,6 @@
 """The compiled closed loop: a plant FMU and a controller FMU stepped from C.
 
-With a controller FMU (:class:`~harness.toolchain.ctlfmu.FMUController`) under the sample-and-hold
+With a controller FMU (:class:`~harness.toolchain.ctlspec.FMUController`) under the sample-and-hold
 master, :func:`harness.sim.cosim.simulate` hands the whole run to ``runtime/closed_loop.c``:
 one C call makes every FMI call of the run (set the plant's inputs, read the signals
 tracked at every step, record every ``record_every`` step, doStep the plant, measure,
@@ -21,8 +21,8 @@ import numpy as np
 from harness.base.errors import FMUError
 from harness.fmi.fmu import FLOAT_CALLS
 from harness.sim.binding import sample_problem
-from harness.toolchain.build import runtime_helper
-from harness.toolchain.ctlfmu import FMUController
+from harness.toolchain.compiler import runtime_helper
+from harness.toolchain.ctlspec import FMUController
 
 __all__ = ["applies", "run_compiled", "call_name"]
 

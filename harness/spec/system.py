@@ -118,7 +118,7 @@ class System:
         (:func:`harness.sim.batch.simulate_batch`), or None.
     batchable : callable
         ``batchable(spec) -> bool``: whether a study's runs may go in lockstep.
-    controller_fmus : tuple of harness.toolchain.ctlfmu.ControllerFMU
+    controller_fmus : tuple of harness.toolchain.ctlspec.ControllerFMU
         The system's laws as Co-Simulation FMUs (``build`` writes them next to the plant's;
         a scenario's ``controller_fmu`` runs one in the loop).
     crosscheck : callable, optional

@@ -17,11 +17,11 @@ from harness.sim.cosim import Binding, RunResult, bind, simulate
 from harness.sim.linearize import linearize, linearize_cs, needs_cs_probing
 from harness.spec import registry as systems
 from harness.spec.scenario import ScenarioBase
-from harness.toolchain.ctlfmu import controller_for, parameters_for, resolve
+from harness.toolchain.ctlspec import controller_for, parameters_for, resolve
 
 if TYPE_CHECKING:
     from harness.checks import CheckResult
-    from harness.toolchain.ctlfmu import FMUController
+    from harness.toolchain.ctlspec import FMUController
 
 
 def _unsettled(checks: list[CheckResult]) -> bool:

@@ -13,7 +13,6 @@ failing build leaves no partial file in the output folder.
 """
 from __future__ import annotations
 
-import ctypes
 import hashlib
 import logging
 import os
@@ -25,19 +24,18 @@ import uuid
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from harness._version import __version__  # re-exported: the FMUs' generation tool names it
 from harness.base.errors import BuildError, CompilerNotFoundError
 from harness.base.pages import render
 from harness.toolchain import INTEGRATORS, codegen
+from harness.toolchain.compiler import RUNTIME, find_compiler, runtime_helper
 from harness.toolchain.frontend import ModelicaFrontend, get_frontend
 from harness.toolchain.modeldesc import build_description, model_description
 from harness.toolchain.symbolic import ExplicitModel, causalize
 
 log = logging.getLogger(__name__)
 
-RUNTIME = Path(__file__).with_name("runtime")
 PLATFORM_DIR = {2: "linux64", 3: "x86_64-linux"}
 CFLAGS = ["-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-std=c99", "-D_POSIX_C_SOURCE=200809L"]
 
@@ -55,18 +53,6 @@ class BuildResult:
     source: Path
     fmus: dict[int, Path]  #: FMI version -> FMU path
     token: str
-
-
-def find_compiler() -> str:
-    """The C compiler: ``$CC`` or ``gcc`` or ``cc`` on the PATH."""
-    candidates = [os.environ["CC"]] if os.environ.get("CC") else ["gcc", "cc"]
-    for c in candidates:
-        path = shutil.which(c)
-        if path:
-            return path
-    raise CompilerNotFoundError(
-        f"no C compiler found (looked for {', '.join(candidates)} on PATH); install gcc "
-        "(e.g. 'apt-get install gcc') or set CC to the compiler's path")
 
 
 def fmi_headers(version: int) -> list[Path]:
@@ -107,40 +93,6 @@ def _compile(cc: str, sources: list[Path], include: Path, out: Path, extra: tupl
         raise CompilerNotFoundError(f"the C compiler {cc!r} could not be run") from None
     if proc.returncode != 0:
         raise BuildError(f"C compilation failed ({' '.join(cmd)}):\n{proc.stderr[-4000:]}")
-
-
-_HELPERS: dict = {}
-
-
-def runtime_helper(name: str) -> Any:
-    """``harness/runtime/<name>`` (a C loop the master calls) as a loaded shared library.
-
-    Compiled with the C compiler on first use and cached by content (the file and the runtime's
-    headers) under
-    ``$XDG_CACHE_HOME/manifold-bench`` (``~/.cache``), so every process after the first loads it.
-    """
-
-    if name in _HELPERS:
-        return _HELPERS[name]
-    src = RUNTIME / name
-    digest = hashlib.sha256(b"".join(p.read_bytes() for p in [src, *sorted(RUNTIME.glob("*.h"))])).hexdigest()[:16]
-    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "manifold-bench"
-    cache.mkdir(parents=True, exist_ok=True)
-    lib = cache / f"{src.stem}-{digest}.so"
-    if not lib.exists():
-        fd, tmp = tempfile.mkstemp(dir=cache, suffix=".so")
-        os.close(fd)
-        try:
-            proc = subprocess.run([find_compiler(), "-O2", "-shared", "-fPIC", str(src), "-o", tmp, "-lm"],
-                                  capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise BuildError(f"compiling {src} failed:\n{proc.stderr[-4000:]}")
-            os.replace(tmp, lib)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-    _HELPERS[name] = ctypes.CDLL(str(lib))
-    return _HELPERS[name]
 
 
 def find_sundials() -> tuple[Path, Path]:

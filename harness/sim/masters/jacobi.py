@@ -5,7 +5,7 @@ The inputs over [t_k+1, t_k+2) are what the controller output at t_k+1 before it
 y_k+1: a direct-feedthrough law acts one step later (u = law(y_k) over [t_k+1, t_k+2); at
 t_0 the initial exchange gives law(y_0)). Time as libcosim counts it: integer nanoseconds,
 t_k = (k · h_ns) / 1e9 and doStep's step h_ns / 1e9. A controller FMU
-(:class:`~harness.toolchain.ctlfmu.FMUController`) steps with the plant; a Python law sees
+(:class:`~harness.toolchain.ctlspec.FMUController`) steps with the plant; a Python law sees
 y_k at t_k, its output delayed by one step. Outputs are recorded as libcosim's observers see
 them: after the step, before the exchange (an output with direct feedthrough of u, like λ,
 still with the inputs of the step before). At t_0 they are observed after the initial
