@@ -230,7 +230,8 @@ def test_finger_lyapunov_fails_on_a_rise_alone(fmu_dir):
     from harness.systems.finger import checks as fc
 
     s = load_scenario(EQ24).expand()[2]
-    s = replace(s, horizon=1.0, step=1e-3, record_every=1, controller=replace(s.controller, fault="flip_damping"))
+    # 0.2 s: V has risen by 3e7 V(0) by then; at 1 s the FMU ground for 75 s and stopped at t = 0.46 s
+    s = replace(s, horizon=0.2, step=1e-3, record_every=1, controller=replace(s.controller, fault="flip_damping"))
     with FMU(fmu_dir / "fmi2" / "FingerObject.fmu") as fmu:
         r = _finger(fmu, s)
     c = fc.lyapunov(r, s, thresholds_for(s))

@@ -267,7 +267,8 @@ def test_a_rolling_constant_off_by_0_1_mm_makes_the_contact_slip(finger_fmus):
 
 def test_flipped_damping_fails_lyapunov(finger_fmus):
     s = load_scenario(EQ24).expand()[2]
-    s = replace(s, horizon=1.0, step=1e-3, record_every=1, controller=replace(s.controller, fault="flip_damping"))
+    # 0.2 s: V has risen by 3e7 V(0) by then; at 1 s the FMU ground for 75 s and stopped at t = 0.46 s
+    s = replace(s, horizon=0.2, step=1e-3, record_every=1, controller=replace(s.controller, fault="flip_damping"))
     with Runner(finger_fmus[2].parent.parent) as runner:
         r = runner.run(s)
     c = {ch.name: ch for ch in run_checks(r, s, thresholds_for(s))}

@@ -33,7 +33,8 @@ def test_the_tutorial_runs_as_written(tmp_path):
         assert p.returncode == 0, (c, p.stdout[-2000:], p.stderr[-2000:])
         out.append(p.stdout + p.stderr)
     # what the page says each step does
-    assert {q.name for q in (tmp_path / "my_arm").iterdir()} == {"MyArm.mo", "system.py", "my_arm.toml",
+    written = {q.name for q in (tmp_path / "my_arm").iterdir()} - {"__pycache__"}
+    assert written == {"MyArm.mo", "system.py", "my_arm.toml",
                                                                  "mc_my_arm.toml", "README.md"}
     assert "my_arm: PASS (1 pass, 0 fail; 0 inconclusive)" in out[1]
     assert (tmp_path / "fmus" / "fmi2" / "MyArm.fmu").is_file() and (tmp_path / "reports" / "my_arm" /
