@@ -196,10 +196,16 @@ def _cmd_verify(args) -> int:
             if s.fmu:
                 with FMU(s.fmu) as f:
                     bind(f, s.make_controller())
+    box = _box(args)
+    for s in scen:                          # every run would fail on a missing plant: a usage error, before any run
+        plant = Path(args.out) / f"fmi{s.fmi_version}" / f"{s.model}.fmu"
+        if not s.fmu and not plant.is_file():
+            raise UsageError(f"{plant}: no such FMU file" + (" (drop --no-build to build it, or give --out)"
+                                                             if args.no_build else ""))
     if args.accept and not args.baseline:
         raise UsageError("--accept writes the baseline: give --baseline DIR too")
     study = args.study if args.study is not None else (scen[0].name if len(scen) == 1 else "verify")
-    rep = verify(study, scen, Path(args.out), Path(args.reports), overrides, isolate=_box(args),
+    rep = verify(study, scen, Path(args.out), Path(args.reports), overrides, isolate=box,
                  timeout_s=args.timeout, baseline=Path(args.baseline) if args.baseline else None,
                  accept=args.accept)
     if args.accept:
@@ -269,6 +275,13 @@ def _cmd_mc(args) -> int:
     overrides = _parse_thresholds(args.threshold)
     if not args.no_build and not spec.base.fmu:
         _build_systems([spec.base], Path(args.out))
+    # a plant FMU that is missing fails every local run: a usage error before any (a cluster's workers
+    # may see another file system: not checked here)
+    plant = Path(spec.base.fmu) if spec.base.fmu else Path(args.out) / f"fmi{spec.base.fmi_version}" / \
+        f"{spec.base.model}.fmu"
+    if not plant.is_file() and not args.scheduler:
+        raise UsageError(f"{plant}: no such FMU file" + (" (drop --no-build to build it, or give --out)"
+                                                         if args.no_build else ""))
     out = run_study(spec, Path(args.out), Path(args.reports), workers=args.workers, scheduler=args.scheduler,
                     overrides=overrides, write_html=not args.no_report, connect_timeout_s=args.scheduler_timeout)
     for fmt in args.export or ():

@@ -104,13 +104,16 @@ def test_verbosity_flags_set_what_is_logged(fmu_dir, tmp_path):
 @pytest.mark.parametrize("argv", [
     ["--version"], ["--help"], ["verify", "--help"], ["nope"], ["crosscheck", "no-such-dir"],
     ["simulate", "no-such.fmu"],
-    ["verify", "--no-build", "--out", "no-such-dir", "--reports", "no-such-dir", "scenarios/handwriting_eq5.toml"],
-    ["mc", "--no-build", "--out", "no-such-dir", "--reports", "no-such-dir", "studies/mc_eq5.toml", "--runs", "1"]])
-def test_the_command_line_starts_without_casadi_or_pymoca(argv):
+    ["verify", "--no-build", "--out", "no-fmus", "--reports", "r", str(ROOT / "scenarios" / "handwriting_eq5.toml")],
+    ["mc", "--no-build", "--out", "no-fmus", "--reports", "r", str(ROOT / "studies" / "mc_eq5.toml"), "--runs", "1"]])
+def test_the_command_line_starts_without_casadi_or_pymoca(argv, tmp_path):
     # issue 30 item 3: --version imported CasADi (0.35-0.55 s) through the build module's table of
     # integrators, verify and mc through the controller FMUs' builder; a command that builds
     # nothing does not load the Modelica tool chain (here each ends at a missing file: exit 2)
     code = ("import sys\nfrom harness.cli import main\ntry:\n    main(sys.argv[1:])\nexcept SystemExit:\n    pass\n"
             "print('heavy:', sorted(m for m in ('casadi', 'pymoca') if m in sys.modules))")
-    p = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    p = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True, cwd=tmp_path, timeout=120)
     assert "heavy: []" in p.stdout, p.stdout + p.stderr
+    if "--no-build" in argv:                    # the plant FMU is missing: one line, exit 2, nothing written
+        assert "no-fmus/fmi2/HandwritingRobot.fmu: no such FMU file" in p.stderr and p.stderr.count("\n") == 1
+        assert list(tmp_path.iterdir()) == []
