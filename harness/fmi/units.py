@@ -21,7 +21,7 @@ _FACTORS = {"g": 1e-3}
 _TOKEN = re.compile(r"^([A-Za-z]+)(-?\d+)?$")
 
 
-__all__ = ["BASE", "base_units", "same_dimension"]
+__all__ = ["BASE", "base_units", "base_unit_attributes", "same_dimension"]
 
 
 @lru_cache(maxsize=None)
@@ -51,6 +51,17 @@ def base_units(unit: str) -> tuple[tuple[int, ...], float]:
                 exps[b] += e * power
             factor *= _FACTORS.get(mt.group(1), 1.0) ** power
     return tuple(exps.values()), factor
+
+
+def base_unit_attributes(unit: str) -> dict[str, str]:
+    """The attributes of a ``BaseUnit`` element for ``unit``: each non-zero exponent of
+    :data:`BASE`, and ``factor`` when it is not 1 (FMI's ``UnitDefinitions`` and SSP's
+    ``ssc:Unit`` write the same)."""
+    exps, factor = base_units(unit)
+    attrs = {b: str(e) for b, e in zip(BASE, exps) if e}
+    if factor != 1.0:
+        attrs["factor"] = repr(float(factor))
+    return attrs
 
 
 def same_dimension(a: str, b: str, ignore_rad: bool = False) -> bool:

@@ -206,15 +206,21 @@ def quadrature_split(em: ExplicitModel) -> tuple[list[int], list[int]]:
     return [j for j in range(nx) if j in used], [j for j in range(nx) if j not in used]
 
 
-def dependencies(em: ExplicitModel) -> tuple[list[list[int]], list[list[int]]]:
-    """Structural dependencies of ``der(x)`` and ``z`` on ``(x, u)`` (0-based indices)."""
-    f = em.flat
-    sp = ca.jacobian(ca.vertcat(em.xdot, em.z), ca.vertcat(f.x, f.u)).sparsity()
+def _structure(expr: ca.SX, wrt: ca.SX) -> list[list[int]]:
+    """For each element of ``expr``, the sorted indices of ``wrt`` it structurally depends on."""
+    sp = ca.jacobian(expr, wrt).sparsity()
     rows: list[list[int]] = [[] for _ in range(sp.size1())]
     for r, c in zip(*sp.get_triplet()):
         rows[r].append(c)
+    return [sorted(r) for r in rows]
+
+
+def dependencies(em: ExplicitModel) -> tuple[list[list[int]], list[list[int]]]:
+    """Structural dependencies of ``der(x)`` and ``z`` on ``(x, u)`` (0-based indices)."""
+    f = em.flat
+    rows = _structure(ca.vertcat(em.xdot, em.z), ca.vertcat(f.x, f.u))
     nx = f.x.numel()
-    return [sorted(r) for r in rows[:nx]], [sorted(r) for r in rows[nx:]]
+    return rows[:nx], rows[nx:]
 
 
 def initial_dependencies(em: ExplicitModel) -> tuple[list[list[int]], list[list[int]], list[list[int]]]:
@@ -228,10 +234,6 @@ def initial_dependencies(em: ExplicitModel) -> tuple[list[list[int]], list[list[
     """
     f = em.flat
     cp = f.calculated if f.calculated.numel() else ca.SX(0, 1)
-    sp = ca.jacobian(ca.vertcat(em.xdot, em.z, cp), ca.vertcat(f.x, f.u, f.p)).sparsity()
-    rows: list[list[int]] = [[] for _ in range(sp.size1())]
-    for r, c in zip(*sp.get_triplet()):
-        rows[r].append(c)
+    rows = _structure(ca.vertcat(em.xdot, em.z, cp), ca.vertcat(f.x, f.u, f.p))
     nx, nz = f.x.numel(), em.z.numel()
-    rows = [sorted(r) for r in rows]
     return rows[:nx], rows[nx:nx + nz], rows[nx + nz:]

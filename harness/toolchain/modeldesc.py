@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
-from harness.fmi.units import BASE, base_units
+from harness.fmi.units import base_unit_attributes
 from harness.toolchain.codegen import Layout, dependencies, initial_dependencies, layout_of, variables
 from harness.toolchain.symbolic import ExplicitModel
 
@@ -19,12 +19,7 @@ def _units_element(units: set[str]) -> ET.Element | None:
         return None
     ud = ET.Element("UnitDefinitions")
     for u in sorted(units):
-        exps, factor = base_units(u)
-        el = ET.SubElement(ud, "Unit", name=u)
-        attrs = {b: str(e) for b, e in zip(BASE, exps) if e}
-        if factor != 1.0:
-            attrs["factor"] = _fmt(factor)
-        ET.SubElement(el, "BaseUnit", attrs)
+        ET.SubElement(ET.SubElement(ud, "Unit", name=u), "BaseUnit", base_unit_attributes(u))
     return ud
 
 

@@ -37,7 +37,7 @@ from pathlib import Path
 from harness.base.atomic import replace_file
 from harness.base.errors import BenchError
 from harness.fmi.fmu import FMU
-from harness.fmi.units import BASE, base_units
+from harness.fmi.units import base_unit_attributes
 from harness.toolchain.ctlfmu import parameters_for, resolve
 
 __all__ = ["SSPError", "SSPExport", "export_ssp", "validate_ssd", "SSD", "SSC", "SSV", "OSP", "OMS"]
@@ -84,12 +84,7 @@ def _units(parent, ns: str, units) -> None:
         return
     el = ET.SubElement(parent, _q(ns, "Units"))
     for u in sorted(units):
-        exps, factor = base_units(u)
-        unit = ET.SubElement(el, _q(SSC, "Unit"), name=u)
-        attrs = {b: str(e) for b, e in zip(BASE, exps) if e}
-        if factor != 1.0:
-            attrs["factor"] = repr(float(factor))
-        ET.SubElement(unit, _q(SSC, "BaseUnit"), attrs)
+        ET.SubElement(ET.SubElement(el, _q(SSC, "Unit"), name=u), _q(SSC, "BaseUnit"), base_unit_attributes(u))
 
 
 def _connectors(parent, fmu, names_kinds, version, used: set):
