@@ -159,7 +159,7 @@ def simulate_batch(instances: list[Instance], binding: Binding, scenarios: list,
                 D[ok, k_trk[ok]] = lock.Trec[ok, :nt]
                 k_trk[ok] += 1
             good = np.isfinite(R).all(1)
-            for col, _, lo, hi in bounds:
+            for col, _, lo, hi, _ in bounds:
                 good &= (lo <= R[:, col]) & (R[:, col] <= hi)
             for i, row in zip(ok[~good], R[~good]):
                 fail(i, sample_problem(binding, row, bounds, t))

@@ -95,13 +95,18 @@ def finite(v: np.ndarray) -> bool:
     return math.isfinite(sum(v.tolist())) or bool(np.all(np.isfinite(v)))
 
 
-def bound_index(binding: Binding, bounds: dict[str, tuple[float, float]] | None) -> list[tuple]:
-    """``(column, name, low, high)`` of each bound; a bound must be on a recorded variable."""
+#: a bound on a recorded variable: ``(low, high)``, or ``(low, high, note)`` with what leaving it
+#: means, added to the run's reason (``"diverged (divergence_bound = 1e+06)"``)
+Bound = tuple[float, float] | tuple[float, float, str]
+
+
+def bound_index(binding: Binding, bounds: dict[str, Bound] | None) -> list[tuple]:
+    """``(column, name, low, high, note)`` of each bound; a bound must be on a recorded variable."""
     out = []
-    for name, (lo, hi) in (bounds or {}).items():
+    for name, (lo, hi, *note) in (bounds or {}).items():
         if name not in binding.record_names:
             raise BindingError(f"bound on {name!r}, which is not recorded")
-        out.append((binding.record_names.index(name), name, lo, hi))
+        out.append((binding.record_names.index(name), name, lo, hi, note[0] if note else ""))
     return out
 
 
@@ -110,7 +115,8 @@ def sample_problem(binding: Binding, vals: np.ndarray, bounds: list[tuple], t: f
     if not finite(vals):
         bad = [nm for nm, v in zip(binding.record_names, vals) if not np.isfinite(v)]
         return f"non-finite value of {', '.join(bad)} at t = {t:.6g} s"
-    for col, nm, lo, hi in bounds:
+    for col, nm, lo, hi, note in bounds:
         if not lo <= vals[col] <= hi:
-            return f"{nm} = {vals[col]:.6g} left its bound [{lo:g}, {hi:g}] at t = {t:.6g} s"
+            return f"{nm} = {vals[col]:.6g} left its bound [{lo:g}, {hi:g}] at t = {t:.6g} s" + (f": {note}" if note
+                                                                                               else "")
     return ""

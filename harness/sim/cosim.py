@@ -20,7 +20,7 @@ from harness.base.errors import FMUError
 from harness.base.limits import check_run_size
 from harness.fmi.fmu import Instance
 from harness.sim import compiled, masters
-from harness.sim.binding import Binding, bind, bound_index, sample_problem
+from harness.sim.binding import Binding, Bound, bind, bound_index, sample_problem
 from harness.sim.masters.base import Loop
 from harness.sim.model_exchange import MEStepper
 from harness.sim.result import RunResult
@@ -32,7 +32,7 @@ __all__ = ["Binding", "bind", "RunResult", "bound_index", "sample_problem", "sim
 
 def simulate(instance: Instance, controller: Controller, binding: Binding, *, horizon: float, h: float,
              start_values: dict[str, float] | None = None, tolerance: float | None = None,
-             record_every: int = 1, bounds: dict[str, tuple[float, float]] | None = None,
+             record_every: int = 1, bounds: dict[str, Bound] | None = None,
              start_time: float = 0.0, master: str = "sample-and-hold",
              master_options: Mapping[str, Any] | None = None,
              watch: Callable[[float], str] | None = None) -> RunResult:

@@ -127,15 +127,17 @@ class ScenarioBase:
         """The plant's state variables, in the order the linearisation uses."""
         raise NotImplementedError(f"{type(self).__name__} does not define state_names()")
 
-    def run_bounds(self, recorded: tuple[str, ...] | list[str]) -> dict[str, tuple[float, float]]:
+    def run_bounds(self, recorded: tuple[str, ...] | list[str]) -> dict[str, tuple]:
         """The bounds a run of this scenario is held to: ``[bounds]``, and ± ``divergence_bound``
-        on each of the :meth:`state_names` among ``recorded`` that ``[bounds]`` leaves free."""
+        on each of the :meth:`state_names` among ``recorded`` that ``[bounds]`` leaves free (its
+        note says, in the run's reason, that the run diverged)."""
         d = float(self.divergence_bound)
         try:
             states = self.state_names()
         except NotImplementedError:
             states = ()
-        out = {n: (-d, d) for n in states if n in recorded and n not in self.bounds}
+        out: dict[str, tuple] = {n: (-d, d, f"diverged (divergence_bound = {d:g})") for n in states
+                                 if n in recorded and n not in self.bounds}
         out.update(self.bounds)
         return out
 

@@ -102,15 +102,10 @@ class Runner:
         controller = self.controller(s)
         fmu = self.fmu_of(s)
         binding: Binding = bind(fmu, controller, record, track=systems.of(s).every_step)
-        bounds = s.run_bounds(binding.record_names)
         r = simulate(self.instance(s), controller, binding, horizon=s.horizon, h=s.step,
                      start_values=s.start_values(), tolerance=s.tolerance,
-                     record_every=s.record_every, bounds=bounds, master=s.master,
+                     record_every=s.record_every, bounds=s.run_bounds(binding.record_names), master=s.master,
                      master_options=s.master_options, watch=self.watch(s) if self.watch is not None else None)
-        diverged = [n for n in bounds if n not in s.bounds and r.reason.startswith(f"{n} = ")
-                    and "left its bound" in r.reason]
-        if diverged:                      # the default bound: say which it is
-            r = replace(r, reason=f"{r.reason}: diverged (divergence_bound = {s.divergence_bound:g})")
         if self.on_run is not None:
             self.on_run(s, r)
         return r
