@@ -32,6 +32,7 @@ import typing
 from pathlib import Path
 
 from harness.report.exporters import TABLE_FORMATS
+from harness.studies.progress import TIMEOUT_S
 from harness.toolchain import INTEGRATORS
 
 log = logging.getLogger("harness.cli")
@@ -197,11 +198,8 @@ def _cmd_verify(args) -> int:
                 with FMU(s.fmu) as f:
                     bind(f, s.make_controller())
     box = _box(args)
-    for s in scen:                          # every run would fail on a missing plant: a usage error, before any run
-        plant = Path(args.out) / f"fmi{s.fmi_version}" / f"{s.model}.fmu"
-        if not s.fmu and not plant.is_file():
-            raise UsageError(f"{plant}: no such FMU file" + (" (drop --no-build to build it, or give --out)"
-                                                             if args.no_build else ""))
+    for s in scen:
+        _require_plant(s, args)
     if args.accept and not args.baseline:
         raise UsageError("--accept writes the baseline: give --baseline DIR too")
     study = args.study if args.study is not None else (scen[0].name if len(scen) == 1 else "verify")
@@ -211,6 +209,14 @@ def _cmd_verify(args) -> int:
     if args.accept:
         log.info("accepted %d run(s) as the baseline in %s", len(rep.runs), args.baseline)
     return _verdict(rep, args.reports)
+
+
+def _require_plant(s, args) -> None:
+    """A plant FMU that is missing fails every run: a usage error, before any run is started."""
+    plant = s.plant_fmu(args.out)
+    if not plant.is_file():
+        raise UsageError(f"{plant}: no such FMU file" + (" (drop --no-build to build it, or give --out)"
+                                                         if args.no_build else ""))
 
 
 def _default_scenarios(folder: str) -> list[str]:
@@ -275,13 +281,8 @@ def _cmd_mc(args) -> int:
     overrides = _parse_thresholds(args.threshold)
     if not args.no_build and not spec.base.fmu:
         _build_systems([spec.base], Path(args.out))
-    # a plant FMU that is missing fails every local run: a usage error before any (a cluster's workers
-    # may see another file system: not checked here)
-    plant = Path(spec.base.fmu) if spec.base.fmu else Path(args.out) / f"fmi{spec.base.fmi_version}" / \
-        f"{spec.base.model}.fmu"
-    if not plant.is_file() and not args.scheduler:
-        raise UsageError(f"{plant}: no such FMU file" + (" (drop --no-build to build it, or give --out)"
-                                                         if args.no_build else ""))
+    if not args.scheduler:                  # a cluster's workers may see another file system
+        _require_plant(spec.base, args)
     out = run_study(spec, Path(args.out), Path(args.reports), workers=args.workers, scheduler=args.scheduler,
                     overrides=overrides, write_html=not args.no_report, connect_timeout_s=args.scheduler_timeout)
     for fmt in args.export or ():
@@ -454,9 +455,9 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
             sp.add_argument("--baseline", metavar="DIR",
                             help="also compare every run's trajectories with the baseline stored in DIR")
             sp.add_argument("--accept", action="store_true", help="write the runs as the baseline in --baseline DIR")
-            sp.add_argument("--timeout", type=_positive, default=300.0, metavar="S",
+            sp.add_argument("--timeout", type=_positive, default=TIMEOUT_S, metavar="S",
                             help="wall-clock limit of one run [s]: a run still going then fails with that reason "
-                                 "and the others go on (default 300, as a Monte-Carlo run's)")
+                                 f"and the others go on (default {TIMEOUT_S:g}, as a Monte-Carlo run's)")
         sp.add_argument("--models", default="models", help="folder of .mo files (default: models)")
         sp.add_argument("--out", default="fmus", help="folder for the FMUs (default: fmus)")
         sp.add_argument("--reports", default="reports", help="folder for reports (default: reports)")

@@ -38,10 +38,9 @@ from harness.spec import registry
 from harness.spec.registry import load_scenario
 from harness.spec.scenario import ScenarioBase
 from harness.studies.montecarlo import load_study, run_study
-from harness.studies.progress import RunWatch
+from harness.studies.progress import TIMEOUT_S, RunWatch
 from harness.studies.runner import Runner
 from harness.studies.store import ResultStore, checks_of
-from harness.studies.verify import TIMEOUT_S
 
 __all__ = ["pytest_addoption", "pytest_collect_file", "BenchFile", "BenchItem", "BenchCheckFailed"]
 
@@ -80,6 +79,18 @@ def _overrides(config: Any) -> dict[str, float]:
     return out
 
 
+def _build(s: ScenarioBase, fmu_dir: Path) -> None:
+    """Build the plant of ``s`` into ``fmu_dir`` when it is not there (a foreign ``fmu`` is never built)."""
+    fmu = s.plant_fmu(fmu_dir)
+    if not s.fmu and not fmu.exists():
+        sys_ = registry.of(s)
+        if sys_.model_file is None:
+            raise BenchError(f"{s.source}: no FMU {fmu} and system {sys_.name!r} has no model to build")
+        from harness.toolchain.build import build_model  # the Modelica tool chain, only to build
+
+        build_model(Path(sys_.model_file), fmu_dir)
+
+
 class _Runs:
     """The runs of one scenario file, each simulated and checked once, on first use."""
 
@@ -90,7 +101,7 @@ class _Runs:
 
     def checks(self, s: ScenarioBase) -> dict[str, Any]:
         if s.name not in self.done:
-            self._build(s)
+            _build(s, self.fmu_dir)
             if self.runner is None:
                 self.runner = Runner(self.fmu_dir, watch=lambda s: RunWatch(
                     s.name, 0.0, s.horizon, self.timeout_s, what="--bench-timeout"))
@@ -98,15 +109,6 @@ class _Runs:
             self.done[s.name] = {c.name: c for c in checks}
         return self.done[s.name]
 
-    def _build(self, s: ScenarioBase) -> None:
-        sys_ = registry.of(s)
-        fmu = self.fmu_dir / f"fmi{s.fmi_version}" / f"{sys_.model}.fmu"
-        if not s.fmu and not fmu.exists():
-            if sys_.model_file is None:
-                raise BenchError(f"{s.source}: no FMU {fmu} and system {sys_.name!r} has no model to build")
-            from harness.toolchain.build import build_model  # the Modelica tool chain, only to build
-
-            build_model(Path(sys_.model_file), self.fmu_dir)
 
     def close(self) -> None:
         if self.runner is not None:
@@ -125,7 +127,7 @@ class _Study:
 
     def row(self, run_id: int) -> dict[str, Any]:
         if self.outcome is None:
-            _Runs(self.fmu_dir, self.overrides)._build(self.spec.base)
+            _build(self.spec.base, self.fmu_dir)
             # under pytest-xdist another worker may be running this study: wait for its lock, then
             # resume (every run is stored by then), for at most the study's own time limit
             deadline = time.monotonic() + self.spec.timeout_s * max(1, self.spec.runs) + 60.0
@@ -182,17 +184,24 @@ def _is_study(path: Path) -> bool:
     return "scenario" in data and ("runs" in data or "sampling" in data)
 
 
-def _verdict(check: str, verdict: str | None, message: str, where: str) -> None:
-    """Pass, fail (raise) or skip an item by a check's verdict."""
+def _verdict(check: str, verdict: str | None, message: str, where: str, numbers: str = "") -> None:
+    """Pass, fail (raise, the message and ``numbers``) or skip an item by a check's verdict."""
     if verdict is None:
         pytest.skip(f"{check}: not run for {where}")
     elif verdict == "inconclusive":
         pytest.skip(f"inconclusive: {message}")
     elif verdict == "fail":
-        raise BenchCheckFailed(f"{check} failed: {message}")
+        raise BenchCheckFailed(f"{check} failed: {message}{numbers}")
 
 
-class StudyItem(pytest.Item):
+class _Item(pytest.Item):
+    """An item of a bench file: a failing check is reported by its message, without a traceback."""
+
+    def repr_failure(self, excinfo: Any, style: Any = None) -> Any:
+        return str(excinfo.value) if isinstance(excinfo.value, BenchCheckFailed) else super().repr_failure(excinfo)
+
+
+class StudyItem(_Item):
     """One check of one run of a Monte-Carlo study."""
 
     def __init__(self, *, study: _Study, run_id: int, check: str, **kw: Any) -> None:
@@ -207,14 +216,11 @@ class StudyItem(pytest.Item):
         _verdict(self.check, outcome if isinstance(outcome, str) else None,
                  str(row.get(f"{self.check}.message") or row.get("reason") or ""), f"run {self.run_id}")
 
-    def repr_failure(self, excinfo: Any, style: Any = None) -> Any:
-        return str(excinfo.value) if isinstance(excinfo.value, BenchCheckFailed) else super().repr_failure(excinfo)
-
     def reportinfo(self) -> tuple[Path, int | None, str]:
         return self.path, None, f"{self.study.spec.name}#{self.run_id}::{self.check}"
 
 
-class GateItem(pytest.Item):
+class GateItem(_Item):
     """The study's gate: its failure fraction against ``[gate] max_fail_fraction``."""
 
     def __init__(self, *, study: _Study, **kw: Any) -> None:
@@ -229,14 +235,11 @@ class GateItem(pytest.Item):
                                    f"(fraction {o.fail_fraction:.3g} > max_fail_fraction "
                                    f"{o.spec.max_fail_fraction:g}), {o.n_inconclusive} inconclusive")
 
-    def repr_failure(self, excinfo: Any, style: Any = None) -> Any:
-        return str(excinfo.value) if isinstance(excinfo.value, BenchCheckFailed) else super().repr_failure(excinfo)
-
     def reportinfo(self) -> tuple[Path, int | None, str]:
         return self.path, None, f"{self.study.spec.name}::gate"
 
 
-class BenchItem(pytest.Item):
+class BenchItem(_Item):
     """One check of one run."""
 
     def __init__(self, *, scenario: ScenarioBase, check: str, runs: _Runs, **kw: Any) -> None:
@@ -246,19 +249,10 @@ class BenchItem(pytest.Item):
     def runtest(self) -> None:
         c = self.runs.checks(self.scenario).get(self.check)
         if c is None:
-            pytest.skip(f"{self.check}: not run for this scenario")
-            return
-        if c.verdict == "inconclusive":
-            pytest.skip(f"inconclusive: {c.message}")
-            return
-        if c.verdict == "fail":
-            raise BenchCheckFailed(f"{self.check} failed: {c.message} (metric {c.metric:.6g}, threshold "
-                                   f"{c.threshold:.6g})")
-
-    def repr_failure(self, excinfo: Any, style: Any = None) -> Any:
-        if isinstance(excinfo.value, BenchCheckFailed):
-            return str(excinfo.value)
-        return super().repr_failure(excinfo)
+            _verdict(self.check, None, "", "this scenario")
+        else:
+            _verdict(self.check, c.verdict, c.message, "this scenario",
+                     f" (metric {c.metric:.6g}, threshold {c.threshold:.6g})")
 
     def reportinfo(self) -> tuple[Path, int | None, str]:
         return self.path, None, f"{self.scenario.name}::{self.check}"

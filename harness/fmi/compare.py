@@ -69,15 +69,9 @@ def _windowed(t: np.ndarray, y: np.ndarray, shift: float, fn) -> np.ndarray:
     return np.array([fn(y[a:b]) for a, b in zip(lo, hi)])
 
 
-def compare_signal(name: str, t_ref, y_ref, t, y, tol: Tolerance = Tolerance(),
-                   time_resolution: float = 0.0) -> SignalComparison:
-    """Compare ``y(t)`` with the reference ``y_ref(t_ref)`` (see the module docstring).
-
-    ``time_resolution``: how far a reference time may lie from the true one because it was
-    printed with few digits (half a unit of the last digit); the result covers the reference
-    when it reaches its ends within it."""
-    t_ref, y_ref = np.asarray(t_ref, float), np.asarray(y_ref, float)
-    t, y = np.asarray(t, float), np.asarray(y, float)
+def _uncovered(name: str, t_ref: np.ndarray, t: np.ndarray, time_resolution: float) -> SignalComparison | None:
+    """The failed comparison of a result that does not cover the reference's span (or has no
+    samples), or None."""
     if len(t_ref) == 0 or len(t) == 0:
         return SignalComparison(name, False, np.inf, np.inf, len(t_ref), None, np.inf, 0.0, "no samples")
     slack0 = max(1e-12 * max(1, abs(t_ref[0])), time_resolution)
@@ -87,6 +81,21 @@ def compare_signal(name: str, t_ref, y_ref, t, y, tol: Tolerance = Tolerance(),
                                 f"the result covers [{t[0]:.12g}, {t[-1]:.12g}] s, "
                                 f"the reference [{t_ref[0]:.12g}, {t_ref[-1]:.12g}] s"
                                 + (f" (its times to ±{time_resolution:.3g} s)" if time_resolution else ""))
+    return None
+
+
+def compare_signal(name: str, t_ref, y_ref, t, y, tol: Tolerance = Tolerance(),
+                   time_resolution: float = 0.0) -> SignalComparison:
+    """Compare ``y(t)`` with the reference ``y_ref(t_ref)`` (see the module docstring).
+
+    ``time_resolution``: how far a reference time may lie from the true one because it was
+    printed with few digits (half a unit of the last digit); the result covers the reference
+    when it reaches its ends within it."""
+    t_ref, y_ref = np.asarray(t_ref, float), np.asarray(y_ref, float)
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    uncovered = _uncovered(name, t_ref, t, time_resolution)
+    if uncovered is not None:
+        return uncovered
     yi = y if (len(t) == len(t_ref) and np.array_equal(t, t_ref)) else np.interp(t_ref, t, y)
     span = float(np.max(y_ref) - np.min(y_ref))
     width = max(tol.abs, tol.rel * span)
@@ -117,11 +126,12 @@ def compare_band(name: str, t_ref, y_ref, t, y, time_resolution: float = 0.0) ->
     ``n_outside`` counts the result's samples outside the band and ``width`` is its half-width."""
     from fmpy.util import validate_signal
 
-    tube = compare_signal(name, t_ref, y_ref, t, y, Tolerance(), time_resolution)
-    if tube.max_violation == np.inf and tube.first_outside is not None or tube.message == "no samples":
-        return tube                                   # the result does not cover the reference
     t_ref, y_ref = np.array(t_ref, float), np.asarray(y_ref, float)
     t, y = np.asarray(t, float), np.asarray(y, float)
+    uncovered = _uncovered(name, t_ref, t, time_resolution)
+    if uncovered is not None:
+        return uncovered
+    tube = compare_signal(name, t_ref, y_ref, t, y, Tolerance(), time_resolution)    # its max error, NRMSE
     b = RULES_BAND
     if not np.all(np.isfinite(y)):
         return SignalComparison(name, False, np.inf, np.inf, int(np.sum(~np.isfinite(y))), None, np.inf, 0.0,

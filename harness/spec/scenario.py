@@ -10,8 +10,10 @@ and the key.
 from __future__ import annotations
 
 import itertools
+import os
 import typing
 from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import Field, with_config
@@ -126,6 +128,10 @@ class ScenarioBase:
     def state_names(self) -> tuple[str, ...]:
         """The plant's state variables, in the order the linearisation uses."""
         raise NotImplementedError(f"{type(self).__name__} does not define state_names()")
+
+    def plant_fmu(self, fmu_dir: str | os.PathLike[str]) -> Path:
+        """The plant FMU a run of this scenario opens: its ``fmu``, else ``fmu_dir/fmi<N>/<model>.fmu``."""
+        return Path(self.fmu) if self.fmu else Path(fmu_dir) / f"fmi{self.fmi_version}" / f"{self.model}.fmu"
 
     def run_bounds(self, recorded: tuple[str, ...] | list[str]) -> dict[str, tuple]:
         """The bounds a run of this scenario is held to: ``[bounds]``, and ± ``divergence_bound``

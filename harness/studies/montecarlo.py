@@ -56,7 +56,7 @@ from harness.spec.registry import load_scenario, parse_scenario
 from harness.spec.scenario import ScenarioBase
 from harness.studies.lock import StudyLock
 from harness.studies.mcreport import write_mc_report
-from harness.studies.progress import Progress, RunWatch
+from harness.studies.progress import TIMEOUT_S, Progress, RunWatch
 from harness.studies.runner import Runner
 from harness.studies.sandbox import Box, Sandbox
 from harness.studies.store import BatchWriter, ResultStore, checks_of, export
@@ -89,7 +89,7 @@ class MonteCarloSpec:
     model_mass_rel: float = 0.0      #: controller's nominal masses × (1 + U(−a, a))
     gain_rel: float = 0.0            #: the law's gains × (1 + U(−a, a))
     step_range: tuple[float, float] | None = None   #: communication step, log-uniform [s]
-    timeout_s: float = 300.0         #: wall-clock limit of one run
+    timeout_s: float = TIMEOUT_S     #: wall-clock limit of one run
     batch_size: int = 1              #: runs simulated in lockstep per task, where the system allows (harness.sim.batch)
     max_fail_fraction: float = 0.0   #: the study fails when more runs than this fail
     max_inconclusive_fraction: float = 1.0   #: ... or when more runs than this are inconclusive

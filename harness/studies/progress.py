@@ -10,7 +10,11 @@ import math
 import sys
 import time
 
-__all__ = ["Progress", "RunWatch"]
+__all__ = ["Progress", "RunWatch", "TIMEOUT_S"]
+
+#: the wall-clock limit of one run by default [s]: ``verify --timeout``, a study's
+#: ``[execution] timeout_s``, the pytest plugin's ``--bench-timeout``
+TIMEOUT_S = 300.0
 
 
 def _duration(s: float) -> str:

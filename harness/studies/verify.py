@@ -22,14 +22,11 @@ from harness.spec.registry import load_scenario
 from harness.spec.scenario import ScenarioBase
 from harness.studies import regression
 from harness.studies.lock import StudyLock
-from harness.studies.progress import Progress, RunWatch
+from harness.studies.progress import TIMEOUT_S, Progress, RunWatch
 from harness.studies.runner import Run, Runner
 from harness.studies.sandbox import Box, Sandbox
 
 __all__ = ["check_runs", "verify", "load_all", "TIMEOUT_S"]
-
-#: wall-clock limit of one run of ``verify`` [s] (``--timeout``), as a Monte-Carlo run's
-TIMEOUT_S = 300.0
 
 
 def check_runs(runs: list[Run], runner: Runner, overrides: dict | None = None,

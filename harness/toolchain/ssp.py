@@ -224,7 +224,7 @@ def export_ssp(scenario, fmu_dir: Path, out: Path, version: str = "1.0") -> SSPE
         raise SSPError(f"{scenario.source or scenario.name}: a sweep is many runs; export one run (no [sweep])")
     scenario = replace(scenario, fmi_version=2)
     spec, ctl_path = resolve(scenario, fmu_dir)
-    plant_path = Path(scenario.fmu) if scenario.fmu else Path(fmu_dir) / "fmi2" / f"{scenario.model}.fmu"
+    plant_path = scenario.plant_fmu(fmu_dir)
     for p in (plant_path, ctl_path):
         if not p.exists():
             raise SSPError(f"FMU {p} does not exist (python -m harness build writes it)")
