@@ -181,7 +181,7 @@ def _cmd_verify(args) -> int:
 
     from harness.studies.verify import load_all, verify
 
-    scen = load_all(args.scenario or _default_scenarios(args.scenarios))
+    scen = [_with_law_mode(s, args) for s in load_all(args.scenario or _default_scenarios(args.scenarios))]
     if args.fmu:                           # a plant exported by another tool: nothing to build
         if not Path(args.fmu).is_file():
             raise UsageError(f"--fmu {args.fmu}: no such FMU file")
@@ -278,6 +278,7 @@ def _cmd_mc(args) -> int:
     box = _box(args)
     if box:
         spec = replace(spec, box=box)
+    spec = replace(spec, base=_with_law_mode(spec.base, args))
     overrides = _parse_thresholds(args.threshold)
     if not args.no_build and not spec.base.fmu:
         _build_systems([spec.base], Path(args.out))
@@ -427,6 +428,24 @@ def _prog() -> str:
     return "python -m harness" if arg0 in ("__main__.py", "-c", "") else arg0
 
 
+#: the scenario key law_mode's values (harness.toolchain.lawcache.LAW_MODES; written out so that
+#: --help does not load the runtime)
+LAW_MODES = ("auto", "interpreted")
+
+
+def _law_mode_option(sp) -> None:
+    sp.add_argument("--law-mode", choices=LAW_MODES,
+                    help="how a Python law runs, for every scenario (default: each scenario's law_mode, 'auto': "
+                         "compiled into C where it can be, bit-identical; 'interpreted': in Python)")
+
+
+def _with_law_mode(s, args):
+    """The scenario with ``--law-mode`` applied (unchanged without it)."""
+    from dataclasses import replace
+
+    return replace(s, law_mode=args.law_mode) if getattr(args, "law_mode", None) else s
+
+
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """The command line's parser (the CLI reference of the docs is generated from it)."""
     from harness._version import __version__
@@ -452,6 +471,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
             sp.add_argument("--no-build", action="store_true", help="use the FMUs already in --out")
             sp.add_argument("--fmu", help="a plant FMU exported by another tool, used instead of building the model")
             _isolate_options(sp)
+            _law_mode_option(sp)
             sp.add_argument("--baseline", metavar="DIR",
                             help="also compare every run's trajectories with the baseline stored in DIR")
             sp.add_argument("--accept", action="store_true", help="write the runs as the baseline in --baseline DIR")
@@ -474,6 +494,7 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     sp.add_argument("--export", action="append", choices=TABLE_FORMATS,
                     help="also write the samples and results tables as samples.parquet and results.parquet")
     _isolate_options(sp)
+    _law_mode_option(sp)
     sp.set_defaults(func=_cmd_mc)
     sp3 = sub.add_parser("region", help="estimate the largest delta (and r) on which every gated check holds, by "
                                         "bisection with Clopper-Pearson bounds (a study file with a [region] table)")

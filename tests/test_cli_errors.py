@@ -97,8 +97,14 @@ def test_verbosity_flags_set_what_is_logged(fmu_dir, tmp_path):
     assert len(out["-q"]) == 1 and out["-q"][0].startswith("handwriting_eq5: FAIL (0 pass, 1 fail: contact 1")
     assert any(ln.startswith("progress: handwriting_eq5: 1/1 runs") for ln in out[None]) and len(out[None]) == 2
     assert (tmp_path / "r" / "handwriting_eq5" / "summary.json").is_file() and not (tmp_path / "r" / "default").exists()
-    debug = [ln for ln in out["-v"] if ln.startswith("harness.sim.cosim: debug: HandwritingRobot with Eq5Controller")]
-    assert debug and "Python loop" in debug[0] and set(out[None]) - {out[None][0]} <= set(out["-v"])
+    debug = [ln for ln in out["-v"] if ln.startswith("harness.sim.cosim: debug: HandwritingRobot with FMUController")]
+    assert debug and "compiled loop" in debug[0] and set(out[None]) - {out[None][0]} <= set(out["-v"])
+    # --law-mode interpreted: the Python law in the Python loop (issue 30: the law is compiled by default)
+    p = run("verify", "--no-build", "--out", fmu_dir, "--reports", tmp_path / "r", sc, "--study", "i", "-v",
+            "--law-mode", "interpreted")
+    assert p.returncode == 1 and "i: FAIL (0 pass, 1 fail: m1 1" in p.stderr, p.stderr      # 0.05 s: m1 unsettled
+    assert any(ln.startswith("harness.sim.cosim: debug: HandwritingRobot with Eq5Controller") and "Python loop" in ln
+               for ln in p.stderr.splitlines()), p.stderr
 
 
 @pytest.mark.parametrize("argv", [

@@ -1,7 +1,7 @@
 """Controller FMUs: each law of the bench as FMI 2.0 and 3.0 Co-Simulation, against the Python law.
 
 The FMU's C is generated from the function the Python law calls (harness.toolchain.ctlfmu); these tests
-hold the compiled FMU to the Python law at 50 random states in sequence (the integrals
+hold the compiled FMU to the Python law, to the bit, at 50 random states in sequence (the integrals
 W_c and Θ̂ carry over from one state to the next), at random parameters and random
 communication steps, and run closed loops with the FMU in place of the Python law.
 """
@@ -96,7 +96,7 @@ def test_fmu_equals_python_law_at_50_random_states(system_name, spec, version, f
             worst_s = max(worst_s, float(np.max(np.abs(s_py - s_fmu))))
             scale = max(scale, float(np.max(np.abs(u_py))))
         assert scale > 1e-3                       # the law did something
-        assert worst_u <= 1e-12 and worst_s <= 1e-12, (worst_u, worst_s)
+        assert worst_u == 0.0 and worst_s == 0.0, (worst_u, worst_s)     # the trace is exact (issue 30)
     finally:
         ctl.close()
         fmu.close()
@@ -195,6 +195,8 @@ def test_a_study_with_a_controller_fmu_never_runs_the_python_batch_law():
     from harness.studies.montecarlo import batchable, load_study
 
     spec = load_study(ROOT / "studies" / "mc_eq5.toml")
-    assert batchable(spec)
-    assert not batchable(replace(spec, base=replace(spec.base, controller_fmu="HandwritingEq5")))
-    assert not batchable(replace(spec, base=replace(spec.base, master="jacobi")))
+    interpreted = replace(spec, base=replace(spec.base, law_mode="interpreted"))
+    assert batchable(interpreted)
+    assert not batchable(spec)          # the law compiled: one run after the other in C (issue 30)
+    assert not batchable(replace(interpreted, base=replace(interpreted.base, controller_fmu="HandwritingEq5")))
+    assert not batchable(replace(interpreted, base=replace(interpreted.base, master="jacobi")))

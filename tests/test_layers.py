@@ -23,6 +23,7 @@ LAZY = {
     "harness.studies.sandbox": "the child imports the bench only after it has confined itself (one thread)",
     "harness.report.exporters": "the formats' libraries load when a file is written: the command line lists them",
     "harness.pytest_plugin": "every pytest session loads the plugin: the Modelica tool chain only when it builds",
+    "harness.toolchain.lawcache": "CasADi loads only to compile a law, not to run one the cache holds",
 }
 
 

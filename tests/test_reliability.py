@@ -194,7 +194,8 @@ def _rss_mb() -> float:
 
 def test_soak_10000_runs_without_leaks(fmu_dir, tmp_path):
     """10,000 short runs: worker memory and file handles flat, no temp folders left, and
-    each worker instantiates the FMU twice (CS + ME for the linearisation), not per run."""
+    each worker instantiates the plant twice (CS + ME for the linearisation) and the law's
+    compiled FMU once, not per run."""
     import tempfile
 
     tmp_root = Path(tempfile.gettempdir())
@@ -206,7 +207,7 @@ def test_soak_10000_runs_without_leaks(fmu_dir, tmp_path):
     df = _results(res)
     assert len(df) == 10_000 and df["run_id"].is_unique
     assert set(df["status"]) == {"ok"}, df.loc[df["status"] != "ok", "reason"].head().tolist()
-    assert df["instantiations"].max() <= 2
+    assert df["instantiations"].max() <= 3
     for pid, g in df.sort_values("run_id").groupby("pid"):
         g = g.reset_index(drop=True)
         n = len(g) // 10

@@ -84,6 +84,10 @@ class ScenarioBase:
     #: step: every unit steps, then values are exchanged, so a direct-feedthrough controller acts
     #: one step later), ...
     master: Master = "sample-and-hold"
+    #: how a Python law runs: "auto" compiles it into C where it can (a law the system declares
+    #: with the math interface, a Co-Simulation plant, sample-and-hold; results bit-identical,
+    #: :mod:`harness.toolchain.lawcache`), "interpreted" keeps it in Python
+    law_mode: Literal["auto", "interpreted"] = "auto"
     #: the master's own options (``[master_options]``; each master says which it takes)
     master_options: dict[str, Any] = field(default_factory=dict)
     horizon: Positive = 1.0

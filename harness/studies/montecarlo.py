@@ -60,6 +60,7 @@ from harness.studies.progress import TIMEOUT_S, Progress, RunWatch
 from harness.studies.runner import Runner
 from harness.studies.sandbox import Box, Sandbox
 from harness.studies.store import BatchWriter, ResultStore, checks_of, export
+from harness.toolchain import lawcache
 
 log = logging.getLogger(__name__)
 
@@ -250,13 +251,17 @@ def batchable(spec: MonteCarloSpec) -> bool:
     """Whether the study's runs go in lockstep batches (the system says when its law allows it).
 
     Never with a controller FMU or libcosim's master: a lockstep batch runs the system's
-    vectorised Python law under sample-and-hold, which would not be what the study names.
+    vectorised Python law under sample-and-hold, which would not be what the study names. Nor
+    when the law is compiled (:mod:`harness.toolchain.lawcache`): the C loop, one run after the
+    other, is faster than a lockstep batch and bit-identical to the interpreted law.
     """
 
     sys_ = systems.of(spec.base)
     if spec.base.controller_fmu or spec.base.master != "sample-and-hold":
         return False
-    return spec.batch_size > 1 and sys_.batch is not None and bool(sys_.batchable(spec))
+    if not (spec.batch_size > 1 and sys_.batch is not None and bool(sys_.batchable(spec))):
+        return False
+    return lawcache.compiled_law(spec.base)[0] is None     # a compiled law runs faster one run at a time
 
 
 def run_ids(runner: Runner, spec: MonteCarloSpec, ids: list[int], overrides: dict | None = None) -> list[tuple]:
@@ -620,13 +625,16 @@ def run_study(spec: MonteCarloSpec, fmu_dir: Path, reports_dir: Path, *, workers
 
 
 def _base_key(base: ScenarioBase) -> dict:
-    """The stored identity of a study's scenario: its fields, without empty master options and
-    the default divergence bound (so that stores written before those keys keep their identity)."""
+    """The stored identity of a study's scenario: its fields, without empty master options, the
+    default divergence bound and law mode (so that stores written before those keys keep their
+    identity)."""
     key = asdict(base)
     if not key.get("master_options"):
         key.pop("master_options", None)
     if key.get("divergence_bound") == 1e6:      # the default bound, older than the key
         key.pop("divergence_bound", None)
+    if key.get("law_mode") == "auto":           # the default, older than the key
+        key.pop("law_mode", None)
     return key
 
 
@@ -659,6 +667,7 @@ def _run_locked(spec: MonteCarloSpec, folder: Path, fmu_dir: Path, workers: int 
 
         try:
             if ids:
+                lawcache.compiled_law(spec.base)      # compiled once here, before the workers look
                 if scheduler:
                     _run_dask(spec, ids, fmu_dir, scheduler, overrides, on_result,
                               connect_timeout_s=connect_timeout_s, heartbeat=progress.tick)

@@ -1,6 +1,7 @@
 """Running scenarios: FMU instances are created once and reset between runs."""
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -10,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from harness.base.controller import Controller
+from harness.base.errors import BindingError, FMUError
 from harness.checks import run_checks
 from harness.fmi.fmu import FMU, Instance
 from harness.sim.batch import simulate_batch
@@ -17,11 +19,15 @@ from harness.sim.cosim import Binding, RunResult, bind, simulate
 from harness.sim.linearize import linearize, linearize_cs, needs_cs_probing
 from harness.spec import registry as systems
 from harness.spec.scenario import ScenarioBase
-from harness.toolchain.ctlspec import controller_for, parameters_for, resolve
+from harness.toolchain import lawcache
+from harness.toolchain.ctlspec import FMUController, controller_for, parameters_for, resolve
 
 if TYPE_CHECKING:
     from harness.checks import CheckResult
-    from harness.toolchain.ctlspec import FMUController
+
+log = logging.getLogger(__name__)
+#: the reasons for an interpreted law already logged by this process (each is logged once)
+_SAID: set[str] = set()
 
 
 def _unsettled(checks: list[CheckResult]) -> bool:
@@ -54,6 +60,7 @@ class Runner:
         self._fmus: dict[tuple, FMU] = {}
         self._instances: dict[tuple, Instance] = {}
         self._controllers: dict[tuple, FMUController] = {}
+        self._agreed: dict[tuple, str] = {}     #: (law FMU, parameters, law, step) -> "" or what differs
         self.instantiations = 0     #: FMU instances created so far (reused across runs)
 
     def fmu(self, model: str, version: int) -> FMU:
@@ -83,9 +90,12 @@ class Runner:
         return self._instances[key]
 
     def controller(self, s: ScenarioBase) -> Controller:
-        """The scenario's Python law, or its controller FMU (one instance per FMU, parameters per run)."""
+        """The scenario's controller FMU, or its Python law: compiled into C where it can be
+        (:mod:`harness.toolchain.lawcache`, bit-identical), else interpreted (one instance per
+        FMU, parameters per run)."""
         if not s.controller_fmu:
-            return s.make_controller()
+            ctl = self.compiled_controller(s)
+            return ctl if ctl is not None else s.make_controller()
 
         spec, path = resolve(s, self.fmu_dir)
         key = (str(Path(path).resolve()),)
@@ -95,6 +105,39 @@ class Runner:
             self.instantiations += 1
         else:
             ctl.parameters = parameters_for(spec, s)
+        return ctl
+
+    def compiled_controller(self, s: ScenarioBase) -> FMUController | None:
+        """The Python law of ``s`` compiled into a controller FMU and checked against the
+        interpreted law to the bit, or None (the reason logged once per process)."""
+        law, why = lawcache.compiled_law(s)
+        ctl = None
+        if law is not None:
+            key = (str(law.path),)
+            ctl = self._controllers.get(key)
+            if ctl is None:
+                py = s.make_controller()
+                try:
+                    ctl = FMUController(FMU(law.path), py.reads, py.writes, py.signal_names,
+                                        parameters_for(law.spec, s), units=py.units)
+                except (BindingError, FMUError) as exc:
+                    why = f"the compiled law {law.spec.name} does not fit the Python law ({exc})"
+                else:
+                    self._controllers[key] = ctl
+                    self.instantiations += 1
+            if ctl is not None:
+                params = parameters_for(law.spec, s)
+                check = (key, repr(sorted(params.items())), repr(s.controller), s.step)
+                if check not in self._agreed:
+                    self._agreed[check] = lawcache.agreement(law, s, ctl)
+                why = self._agreed[check]
+                ctl.parameters = params
+        if why:
+            if why not in _SAID:
+                _SAID.add(why)
+                log.log(logging.DEBUG if why == lawcache.ASKED else logging.INFO,
+                        "%s: the Python law runs interpreted: %s", s.name, why)
+            return None
         return ctl
 
     def run(self, s: ScenarioBase, record: tuple[str, ...] | None = None) -> RunResult:

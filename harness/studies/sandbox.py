@@ -198,6 +198,9 @@ class Sandbox:
             # the child must find the harness package from its private working directory
             root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
             env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+            from harness.toolchain.lawcache import cache_root
+
+            env["MANIFOLD_BENCH_LAW_CACHE"] = str(cache_root())   # the compiled laws, to read
             cmd.append(json.dumps(dict(asdict(self.box), tmp=self.tmp)))
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, cwd=cwd,
                                      start_new_session=True)

@@ -25,6 +25,7 @@ from harness.studies.lock import StudyLock
 from harness.studies.progress import TIMEOUT_S, Progress, RunWatch
 from harness.studies.runner import Run, Runner
 from harness.studies.sandbox import Box, Sandbox
+from harness.toolchain.lawcache import compiled_law
 
 __all__ = ["check_runs", "verify", "load_all", "TIMEOUT_S"]
 
@@ -98,6 +99,8 @@ def _verify(name: str, scenarios: list[ScenarioBase], fmu_dir: Path, folder: Pat
     records: list[RunRecord] = []
     if isolate:
 
+        for s in expanded:                           # the boxed children may read the law cache, not write it
+            compiled_law(s)
         box = Sandbox(fmu_dir, box=isolate if isinstance(isolate, Box) else Box())
         try:
             for s in expanded:

@@ -5,7 +5,8 @@ from the *same Python function* that the bench's Python law calls. That function
 evaluated once on CasADi symbols (``mt=casadi`` in place of :mod:`math`), and CasADi writes
 the expression graph as C, which the bench's runtime (``harness/runtime``) wraps in FMI 2.0
 and FMI 3.0 Co-Simulation. So the FMU and the Python law do the same floating-point
-operations in the same order, and the tests hold them to 1e-12.
+operations in the same order (:mod:`harness.toolchain.trace`): the closed loops are
+bit-identical.
 
 Why not Modelica? The law's integrators (Θ̂ of eq 37, the damping work W_c) are
 discrete-time: trapezoid per communication step, as on a real controller and as the Python
@@ -21,7 +22,7 @@ Semantics of a sampled controller FMU (direct feedthrough):
 - ``doStep(t_k, h)`` commits I_k and r(y_k); the next point's inputs give I_{k+1}.
 
 This is the Python law's ``__call__``/``observe`` sequence under the bench's sample-and-hold
-master, hence the 1e-10 m agreement of the closed loops (:class:`FMUController`).
+master, hence closed loops bit-identical to the Python law's (:class:`FMUController`).
 """
 from __future__ import annotations
 
@@ -45,6 +46,7 @@ from harness.toolchain.ctlspec import (
 )
 from harness.toolchain.frontend import FlatModel, Variable
 from harness.toolchain.symbolic import ExplicitModel
+from harness.toolchain.trace import exact_trace
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +62,11 @@ def explicit_model(spec: ControllerFMU):
     ``d = (S, r_prev, h_last, started)`` with ``S`` the integrals at the last communication
     point and ``r_prev`` their integrands there.
     """
+    with exact_trace():     # the C does each operation as the interpreted law does (bit-identical)
+        return _explicit_model(spec)
+
+
+def _explicit_model(spec: ControllerFMU):
     import casadi as ca
 
     y = {s.name: ca.SX.sym(s.name) for s in spec.inputs}
