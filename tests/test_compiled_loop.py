@@ -96,3 +96,28 @@ def test_a_python_law_keeps_the_python_loop(fmu_dir):
         assert not compiled.applies(R.instance(s), s.make_controller(), "sample-and-hold")
         assert not compiled.applies(R.instance(s), R.controller(replace(s, controller_fmu="HandwritingEq5")),
                                     "jacobi")
+
+
+def test_a_watched_run_goes_in_pieces_and_is_the_same_to_the_bit(fmu_dir):
+    """With a watch (verify's wall-clock limit and progress) the C loop runs in pieces of
+    compiled.PIECE steps and the watch sees each piece's end; the run is the unwatched one, bit
+    for bit, and a watch that says stop ends it there with its reason (issue 30: a compiled law
+    must keep verify --timeout)."""
+    from harness.sim.cosim import bind, simulate
+
+    s = replace(load_scenario(ROOT / "scenarios" / "handwriting_eq5.toml"), controller_fmu="HandwritingEq5",
+                horizon=1.0)
+    seen: list[float] = []
+    with Runner(fmu_dir) as R:
+        ctl, inst = R.controller(s), R.instance(s)
+        b = bind(R.fmu_of(s), ctl)
+        kw = dict(horizon=s.horizon, h=s.step, start_values=s.start_values(), tolerance=s.tolerance,
+                  record_every=s.record_every)
+        plain = simulate(inst, ctl, b, **kw)
+        watched = simulate(inst, ctl, b, watch=lambda t: seen.append(t) or "", **kw)
+        stopped = simulate(inst, ctl, b, watch=lambda t: "over the limit" if t > 0.5 else "", **kw)
+    _same(plain, watched)
+    n = int(round(s.horizon / s.step))
+    assert seen == pytest.approx([k * compiled.PIECE * s.step for k in range(1, n // compiled.PIECE + 1)])
+    assert stopped.status == "failed" and stopped.reason == "over the limit"
+    assert 0.5 < stopped.t[-1] < 0.5 + compiled.PIECE * s.step + 1e-9

@@ -17,12 +17,12 @@ from typing import Any
 
 import numpy as np
 
+from harness.base.compiler import runtime_helper
 from harness.base.errors import FMUError
 from harness.fmi.fmu import Instance
 from harness.sim.binding import Binding, bound_index, sample_problem
 from harness.sim.compiled import call_name
 from harness.sim.result import RunResult
-from harness.toolchain.compiler import runtime_helper
 
 __all__ = ["simulate_batch"]
 

@@ -44,7 +44,8 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
     module there says what it does), ``master_options`` its options. ``watch(t)``, if given,
     is called every few hundred steps with the simulated time: a non-empty reason it returns
     ends the run as failed with that reason (a wall-clock limit; it may also show progress).
-    The whole-run C loop (a controller FMU) is not watched: it runs at the plant's C speed.
+    The C loop (a controller FMU, or a Python law compiled into one) is watched between
+    pieces of :data:`harness.sim.compiled.PIECE` steps.
     """
     if not (h > 0 and horizon > 0):
         raise ValueError(f"horizon and communication step must be positive (got {horizon}, {h})")
@@ -89,7 +90,7 @@ def simulate(instance: Instance, controller: Controller, binding: Binding, *, ho
         if fast:      # the whole run in C (issue 14)
             loop.k_rec, loop.k_trk, loop.status, loop.reason = compiled.run_compiled(
                 instance, controller, binding, n=n, h=h, start_time=start_time, record_every=record_every,
-                bound_idx=bound_idx, T=T, Y=Y, Ui=Ui, S=S, Tt=Tt, D=D)
+                bound_idx=bound_idx, T=T, Y=Y, Ui=Ui, S=S, Tt=Tt, D=D, watch=watch)
         else:
             algo.run(loop, options)
         status, reason, k_rec, k_trk = loop.status, loop.reason, loop.k_rec, loop.k_trk

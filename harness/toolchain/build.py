@@ -26,10 +26,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from harness._version import __version__  # re-exported: the FMUs' generation tool names it
+from harness.base.compiler import RUNTIME, find_compiler, runtime_helper
 from harness.base.errors import BuildError, CompilerNotFoundError
 from harness.base.pages import render
 from harness.toolchain import INTEGRATORS, codegen
-from harness.toolchain.compiler import RUNTIME, find_compiler, runtime_helper
 from harness.toolchain.frontend import ModelicaFrontend, get_frontend
 from harness.toolchain.modeldesc import build_description, model_description
 from harness.toolchain.symbolic import ExplicitModel, causalize

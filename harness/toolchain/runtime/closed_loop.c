@@ -10,7 +10,7 @@
 
 /* what ended the run (out[3]) */
 enum { END_OK = 0, END_MEASUREMENT = 1, END_INPUT = 2, END_SAMPLE = 3, END_PLANT = 4, END_CONTROLLER = 5,
-       END_TERMINATE = 6, END_TERMINATE_CONTROLLER = 7 };
+       END_TERMINATE = 6, END_TERMINATE_CONTROLLER = 7, END_PAUSE = 8 };
 
 static int all_finite(const double *v, int n) {
     int i;
@@ -20,26 +20,35 @@ static int all_finite(const double *v, int n) {
 }
 
 /* out: [records written, tracked steps written, step index where it ended, END_*, CALL_* (fmi_calls.h),
- *       FMI status] */
-void closed_loop(const Unit *P, const Unit *C, long n, double t0, double h, long record_every, long nrec,
+ *       FMI status, measurement not finite]
+ * The run is made in pieces [k_begin, k_end): a piece ends with END_PAUSE at the top of step k_end (the
+ * caller's watch then looks at the wall clock), and the next piece goes on from there with the state
+ * kept in y, u and out. */
+void closed_loop(const Unit *P, const Unit *C, long k_begin, long k_end, long n, double t0, double h,
+                 long record_every, long nrec,
                  const unsigned *p_read, const unsigned *c_in, int n_y,
                  const unsigned *c_out, const unsigned *p_write, int n_u,
                  const unsigned *c_sig, int n_sig, const unsigned *p_rec, int n_rec,
                  const unsigned *p_trk, int n_trk, const int *b_col, const double *b_lo, const double *b_hi, int n_b,
                  double *T, double *Y, double *Ui, double *S, double *Tt, double *D,
                  double *y, double *u, long *out) {
-    long k = 0, k_rec = 0, k_trk = 0;
+    long k = k_begin, k_rec = 0, k_trk = 0;
     int st, end = END_OK, call = 0, bad_y = 0, i;
 #define FAIL(E, CALL, ST) do { end = (E); call = (CALL); st = (ST); goto done; } while (0)
     st = 0;
-    if ((st = get_(P, p_read, n_y, y)) > 1) FAIL(END_PLANT, CALL_GET, st);
-    bad_y = !all_finite(y, n_y);
-    if (!bad_y) {
-        if ((st = set_(C, c_in, n_y, y)) > 1) FAIL(END_CONTROLLER, CALL_SET, st);
-        if ((st = get_(C, c_out, n_u, u)) > 1) FAIL(END_CONTROLLER, CALL_GET, st);
+    if (k_begin == 0) {
+        if ((st = get_(P, p_read, n_y, y)) > 1) FAIL(END_PLANT, CALL_GET, st);
+        bad_y = !all_finite(y, n_y);
+        if (!bad_y) {
+            if ((st = set_(C, c_in, n_y, y)) > 1) FAIL(END_CONTROLLER, CALL_SET, st);
+            if ((st = get_(C, c_out, n_u, u)) > 1) FAIL(END_CONTROLLER, CALL_GET, st);
+        }
+    } else {
+        k_rec = out[0]; k_trk = out[1]; bad_y = (int)out[6];
     }
-    for (k = 0; k <= n; k++) {
+    for (k = k_begin; k <= n; k++) {
         double t = t0 + k * h, tn;
+        if (k == k_end) FAIL(END_PAUSE, 0, 0);
         if (bad_y) FAIL(END_MEASUREMENT, 0, 0);
         if (!all_finite(u, n_u)) FAIL(END_INPUT, 0, 0);
         if ((st = set_(P, p_write, n_u, u)) > 1) FAIL(END_PLANT, CALL_SET, st);
@@ -74,6 +83,6 @@ void closed_loop(const Unit *P, const Unit *C, long n, double t0, double h, long
     }
     st = 0;
 done:
-    out[0] = k_rec; out[1] = k_trk; out[2] = k; out[3] = end; out[4] = call; out[5] = st;
+    out[0] = k_rec; out[1] = k_trk; out[2] = k; out[3] = end; out[4] = call; out[5] = st; out[6] = bad_y;
 #undef FAIL
 }

@@ -16,7 +16,7 @@ from harness.base.errors import BuildError, CompilerNotFoundError
 __all__ = ["RUNTIME", "find_compiler", "runtime_helper"]
 
 #: the C runtime inside every FMU and the helpers' sources
-RUNTIME = Path(__file__).with_name("runtime")
+RUNTIME = Path(__file__).resolve().parents[1] / "toolchain" / "runtime"
 
 
 def find_compiler() -> str:
