@@ -571,20 +571,31 @@ class Instance:
         and sets :attr:`terminated`.
         """
         f = self._f
+        if self.fmu.fmi_version == 2:
+            return self.finish_step(t, h, self._raw("fmi2DoStep")(f.component, t, h, 1))
+        _event, term, early, last = self._call(f"fmi3DoStep at t = {t:.9g} s", f.doStep, t, h)
+        return self.finish_step(t, h, 0, term, early, last)
+
+    def finish_step(self, t: float, h: float, status: int, terminate: bool = False, early: bool = False,
+                    last: float = 0.0) -> float:
+        """The rest of :meth:`do_step` once the FMU's doStep from ``t`` over ``h`` returned
+        ``status`` (FMI 3: and ``terminateSimulation``, ``earlyReturn``, ``lastSuccessfulTime``):
+        a compiled loop that made the call hands the step back here. Returns the time reached."""
         end = t + h
         if self.fmu.fmi_version == 2:
-            st = self._raw("fmi2DoStep")(f.component, t, h, 1)
-            if st == 2 and _fmi2_status(self, "fmi2GetBooleanStatus", 3):      # fmi2Discard, fmi2Terminated
+            if status == 2 and _fmi2_status(self, "fmi2GetBooleanStatus", 3):      # fmi2Discard, fmi2Terminated
                 self.terminated = True
                 self.time = float(_fmi2_status(self, "fmi2GetRealStatus", 2, default=t))  # fmi2LastSuccessfulTime
                 return self.time
-            self._check(st, f"fmi2DoStep at t = {t:.9g} s")
+            self._check(status, f"fmi2DoStep at t = {t:.9g} s")
             self.time = end
             return end
-        cur, step = t, h
+        if status > 1:
+            label = ["ok", "warning", "discard", "error", "fatal"][status] if status < 5 else "illegal return code"
+            raise FMUError(f"FMU {self.fmu.name!r}: fmi3DoStep at t = {t:.9g} s failed (fmi3DoStep failed with "
+                           f"status {status} ({label}).){self._log_tail()}")
         for _ in range(100_000):
-            _event, term, early, last = self._call(f"fmi3DoStep at t = {cur:.9g} s", f.doStep, cur, step)
-            if term:
+            if terminate:
                 self.terminated = True
                 self.time = float(last)
                 return self.time
@@ -592,6 +603,7 @@ class Instance:
                 self.time = end
                 return end
             cur, step = float(last), end - float(last)
+            _event, terminate, early, last = self._call(f"fmi3DoStep at t = {cur:.9g} s", self._f.doStep, cur, step)
         raise FMUError(f"FMU {self.fmu.name!r}: doStep keeps returning early before t = {end:.9g} s")
 
     # -- fast paths for the master loop: raw FMI calls on preallocated buffers -----------

@@ -16,17 +16,26 @@ continuous inputs, discrete inputs changed in event mode).
 from __future__ import annotations
 
 import csv
+import ctypes
 import difflib
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from harness.base.compiler import runtime_helper
 from harness.base.csvout import write_csv
 from harness.base.errors import BindingError, FMUError
 from harness.fmi.fmu import FMU, Instance, VariableInfo, _to_fmi
+
+
+class _Unit(ctypes.Structure):
+    _fields_ = [("comp", ctypes.c_void_p), ("fmi", ctypes.c_int), ("set", ctypes.c_void_p),
+                ("get", ctypes.c_void_p), ("step", ctypes.c_void_p)]
+
 
 __all__ = ["MEIntegrator", "SimulationResult", "simulate_fmu", "read_input_csv"]
 
@@ -295,6 +304,93 @@ def simulate_fmu(path, interface: str = "CS", start_time: float | None = None, s
             fmu.close()
 
 
+#: ``BENCH_COMPILED_LOOP=0`` keeps every step in Python (as before issue 30)
+_C_LOOP = os.environ.get("BENCH_COMPILED_LOOP", "1") != "0"
+_REAL = {2: ("Real",), 3: ("Float64",)}
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """What the C loop sets and reads: scalar floats only, the inputs of every step precomputed."""
+
+    u_vrs: tuple[int, ...]
+    U: np.ndarray | None                #: (steps, inputs): what FMPy's Input sets at each step's start
+    r_vrs: tuple[int, ...]
+
+
+def _open_loop_plan(inst, infos, inp, grid: np.ndarray) -> _Plan | None:
+    """The C loop's plan, or None where it cannot make the Python loop's calls: a recorded or an
+    input variable that is not a scalar float (Integer, Boolean, Float32, FMI 3 arrays), or
+    input derivatives."""
+    real = _REAL[inst.fmu.fmi_version]
+    r_vrs = tuple(v.value_reference for v in infos)
+    if any(v.type not in real or v.shape for v in infos):
+        return None
+    if inp is None or inp.t is None:
+        return _Plan((), None, r_vrs)
+    groups = [(g.vrs, g.table, False) for g in inp.continuous] + [(g.vrs, g.table, True) for g in inp.discrete]
+    if getattr(inp, "set_input_derivatives", False) or any(np.asarray(tab).dtype != np.float64 for _, tab, _ in groups):
+        return None
+    from fmpy.simulation import Input
+
+    u_vrs = tuple(int(v) for vrs, _, _ in groups for v in vrs)
+    if not u_vrs:
+        return _Plan((), None, r_vrs)
+    U = np.empty((len(grid) - 1, len(u_vrs)))
+    for k in range(len(grid) - 1):        # what inp.apply(grid[k], after_event=True) sets, group after group
+        U[k] = np.concatenate([np.asarray(Input.interpolate(time=grid[k], t=inp.t, table=tab, discrete=disc,
+                                                            after_event=True)[0], dtype=np.float64).ravel()
+                               for _, tab, disc in groups])
+    return _Plan(u_vrs, U, r_vrs)
+
+
+def _run_c(inst, grid, plan: _Plan, infos, cols: dict, T: list, record) -> None:
+    """Steps 1 .. n of the CS loop in C (:file:`runtime/open_loop.c`); a step that is not plain
+    (an FMU's request to terminate, an early return, an error) is finished by
+    :meth:`~harness.fmi.fmu.Instance.finish_step`, then C goes on from the next."""
+    lib = runtime_helper("open_loop.c")
+    n = len(grid) - 1
+    Y = np.zeros((n + 1, max(1, len(plan.r_vrs))))
+    U = plan.U if plan.U is not None else np.zeros((1, 1))
+    unit = _Unit(inst._f.component, inst.fmu.fmi_version, *inst.call_pointers())
+    u_vr = (ctypes.c_uint * max(1, len(plan.u_vrs)))(*plan.u_vrs)
+    r_vr = (ctypes.c_uint * max(1, len(plan.r_vrs)))(*plan.r_vrs)
+    out = np.zeros(5, dtype=np.int64)
+    last = ctypes.c_double(0.0)
+    g = np.ascontiguousarray(grid, dtype=np.float64)
+    ptr = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
+    k0 = 1                            # the step C starts from
+    while k0 <= n:
+        lib.open_loop(ctypes.byref(unit), ctypes.c_long(k0), ctypes.c_long(n), ptr(g), u_vr,
+                      ctypes.c_int(len(plan.u_vrs)), ptr(U), r_vr, ctypes.c_int(len(plan.r_vrs)), ptr(Y), ptr(out),
+                      ctypes.byref(last))
+        k, end, st, term, early = (int(v) for v in out)
+        _flush(Y, k0, k - 1, infos, cols, T, grid)
+        if end == 0:
+            break
+        t, h = float(grid[k - 1]), float(grid[k] - grid[k - 1])
+        if end == 2:
+            inst._check(st, f"fmi{inst.fmu.fmi_version}Set{_REAL[inst.fmu.fmi_version][0]}")
+        if end == 3:
+            inst._check(st, f"fmi{inst.fmu.fmi_version}Get{_REAL[inst.fmu.fmi_version][0]}")
+            raise FMUError(f"FMU {inst.fmu.name!r}: reading the outputs failed with status {st}")
+        reached = inst.finish_step(t, h, st, bool(term), bool(early), last.value)
+        if inst.terminated:
+            record(reached)
+            return
+        record(grid[k])
+        k0 = k + 1
+
+
+def _flush(Y, k_from: int, k_to: int, infos, cols: dict, T: list, grid) -> None:
+    """Rows ``k_from .. k_to`` of the C loop's outputs into the result's columns, as ``record`` writes them."""
+    if k_to < k_from:
+        return
+    for j, v in enumerate(infos):
+        cols[v.name].extend(Y[k_from:k_to + 1, j].tolist())
+    T.extend(grid[k_from:k_to + 1].astype(float).tolist())
+
+
 def _run(fmu, inst, interface, t0, t1, h, inputs, start_values, infos, rtol, Input) -> SimulationResult:
     n = int(math.floor((t1 - t0) / h + 1e-9))
     grid = t0 + h * np.arange(n + 1)
@@ -319,14 +415,18 @@ def _run(fmu, inst, interface, t0, t1, h, inputs, start_values, infos, rtol, Inp
         if inp is not None:
             inp.apply(t0)
         record(t0)
-        for k in range(1, len(grid)):
-            if inp is not None:              # a jump at the step's start: the value after it, as FMPy takes
-                inp.apply(grid[k - 1], after_event=True)
-            reached = inst.do_step(float(grid[k - 1]), float(grid[k] - grid[k - 1]))
-            if inst.terminated:
-                record(reached)
-                break
-            record(grid[k])
+        plan = _open_loop_plan(inst, infos, inp, grid) if _C_LOOP and len(grid) > 1 else None
+        if plan is not None:                 # the steps from C, the same calls (issue 30 item 2)
+            _run_c(inst, grid, plan, infos, cols, T, record)
+        else:
+            for k in range(1, len(grid)):
+                if inp is not None:              # a jump at the step's start: the value after it, as FMPy takes
+                    inp.apply(grid[k - 1], after_event=True)
+                reached = inst.do_step(float(grid[k - 1]), float(grid[k] - grid[k - 1]))
+                if inst.terminated:
+                    record(reached)
+                    break
+                record(grid[k])
     else:
         integ = MEIntegrator(inst, rtol, inputs=inp, max_step=(t1 - t0) / 50)
         if inp is not None:                       # inputs at t0: continuous now, discrete in an event
