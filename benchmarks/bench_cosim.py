@@ -184,7 +184,9 @@ def _cpu_by_role(roots) -> dict[str, float]:
 def throughput(fmu_dir: Path, runs: int, horizon: float) -> dict:
     from harness.studies.montecarlo import MonteCarloSpec, run_study
 
-    base = replace(load_scenario(EQ5), horizon=horizon)
+    # short runs: not continued past their horizon (a run that has not settled would be continued
+    # up to 10 x, which is not what "200 runs of 0.5 s" measures)
+    base = replace(load_scenario(EQ5), horizon=horizon, max_horizon=horizon)
     out = {}
     tmp = Path(tempfile.mkdtemp(prefix="bench-tp-"))
     try:

@@ -179,17 +179,27 @@ def test_progress_lines_when_not_a_terminal(fmu_dir, tmp_path):
 
 
 def test_lockstep_batches_give_the_same_results(fmu_dir, local_results, tmp_path):
+    """The interpreted law in lockstep batches of 4 (the vectorised law: the same to 1e-6) and the
+    compiled law in tasks of 4 runs one after another (the same to the bit) against one run per
+    task (the compiled law, as the study runs by default)."""
     _, single = local_results
-    res = run_study(small_spec(batch_size=4), fmu_dir, tmp_path, workers=2, write_html=False)
-    from harness.studies.montecarlo import ResultStore
+    from harness.studies.montecarlo import ResultStore, batchable
 
-    st = ResultStore(res.folder / "results.sqlite")
-    try:
-        got = st.results()
-    finally:
-        st.close()
-    pd.testing.assert_frame_equal(single[COMPARE].reset_index(drop=True), got[COMPARE].reset_index(drop=True),
-                                  check_dtype=False, rtol=1e-6)
+    def results(spec):
+        res = run_study(spec, fmu_dir, tmp_path, workers=2, write_html=False)
+        st = ResultStore(res.folder / "results.sqlite")
+        try:
+            return st.results()[COMPARE].reset_index(drop=True)
+        finally:
+            st.close()
+
+    lock = small_spec(batch_size=4, name="lockstep")
+    lock = replace(lock, base=replace(lock.base, law_mode="interpreted"))
+    tasks = small_spec(batch_size=4, name="tasks")
+    assert batchable(lock) and not batchable(tasks)
+    want = single[COMPARE].reset_index(drop=True)
+    pd.testing.assert_frame_equal(want, results(lock), check_dtype=False, rtol=1e-6)
+    pd.testing.assert_frame_equal(want, results(tasks), check_dtype=False, check_exact=True)
 
 
 # ---- the store as a table: real columns, parquet --------------------------------------------

@@ -91,7 +91,7 @@ class MonteCarloSpec:
     gain_rel: float = 0.0            #: the law's gains × (1 + U(−a, a))
     step_range: tuple[float, float] | None = None   #: communication step, log-uniform [s]
     timeout_s: float = TIMEOUT_S     #: wall-clock limit of one run
-    batch_size: int = 1              #: runs simulated in lockstep per task, where the system allows (harness.sim.batch)
+    batch_size: int = 1              #: runs per task: in lockstep where the law allows (sim.batch), else in turn
     max_fail_fraction: float = 0.0   #: the study fails when more runs than this fail
     max_inconclusive_fraction: float = 1.0   #: ... or when more runs than this are inconclusive
     box: "Box | None" = None         #: run the FMUs in a boxed sandbox (studies.sandbox.Box), [execution] isolate
@@ -349,7 +349,10 @@ def _failed_row(spec: MonteCarloSpec, run_id: int, reason: str) -> dict:
 # execution
 # --------------------------------------------------------------------------------------
 def _chunks(spec: MonteCarloSpec, ids: list[int]) -> list[list[int]]:
-    size = spec.batch_size if batchable(spec) else 1
+    """The tasks: ``batch_size`` runs each, in lockstep where :func:`batchable`, else one after the
+    other in the same worker call (a task per run cost a short study 30 % on Dask: 200 tasks of
+    0.15 s, each with the scheduler's, the worker's and the sandbox's round trip)."""
+    size = max(1, spec.batch_size)
     return [ids[i:i + size] for i in range(0, len(ids), size)]
 
 
