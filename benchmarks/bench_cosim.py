@@ -8,9 +8,13 @@
 3. a plain FMPy loop (FMU2Slave, numpy controller), as FMPy's examples do it;
 4. the continuous reference: scipy's solve_ivp (Radau) on the numpy model;
 5. throughput: runs per second with 1 and 2 local workers and a 2-worker Dask cluster,
-   and the peak memory of a 10,000-run study.
+   and the peak memory of a 10,000-run study;
+6. the goals of issue 30, each beside its reference in this sitting: the default verify run with
+   the Python law as shipped (compiled without asking) per step against the limit, 8 such runs,
+   mc_eq5 as shipped on 2 workers, ``simulate`` beside FMPy's ``simulate_fmu`` on the same FMU
+   (``bench_simulate.py``), ``--version``, and the 2-worker scaling of short runs.
 
-Figures and ratios are printed and written to benchmarks/results.json.
+Figures and ratios are printed and written to benchmarks/results.json (``goals_issue_30``).
 """
 from __future__ import annotations
 
@@ -280,6 +284,45 @@ def peak_memory(fmu_dir: Path, runs: int) -> dict:
             "rss_mb_last_10pct": float(last), "wall_s": time.perf_counter() - t0}
 
 
+def goal_row(figure: str, measured: float, goal: float, note: str, higher: bool = False) -> dict:
+    return {"figure": figure, "measured": float(measured), "goal": goal, "higher": higher,
+            "met": bool(measured >= goal if higher else measured <= goal), "note": note}
+
+
+def version_time(repeat: int = 5) -> float:
+    """Wall time of ``python -m harness --version`` (the minimum of ``repeat``)."""
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "harness", "--version"], check=True, capture_output=True, cwd=ROOT)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def mc_eq5(fmu_dir: Path, runs: int, workers: int) -> dict:
+    """studies/mc_eq5.toml as shipped (the Python law, compiled without asking), ``runs`` runs."""
+    from harness.studies.montecarlo import ResultStore, load_study, run_study
+
+    spec = replace(load_study(ROOT / "studies" / "mc_eq5.toml"), runs=runs)
+    tmp = Path(tempfile.mkdtemp(prefix="bench-mc-"))
+    try:
+        t0 = time.perf_counter()
+        o = run_study(spec, fmu_dir, tmp, workers=workers, write_html=False, stream=open(os.devnull, "w"))
+        wall = time.perf_counter() - t0
+        st = ResultStore(o.folder / "results.sqlite")
+        try:
+            df = st.results()
+        finally:
+            st.close()
+        # a run that has not settled at 5 s is continued (up to 10 x): the steps made, not the horizon's
+        return {"runs": runs, "workers": workers, "wall_s": wall, "s_per_run": wall / runs,
+                "simulated_s_per_run": float(df["t_end"].mean()), "horizon_s": spec.base.horizon,
+                "continued_runs": int((df["t_end"] > spec.base.horizon * (1 + 1e-9)).sum()),
+                "passed": int(df["passed"].sum()), "completed": int((df["status"] == "ok").sum())}
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fmus", default=str(ROOT / "fmus"))
@@ -288,6 +331,8 @@ def main() -> int:
     ap.add_argument("--throughput-horizon", type=float, default=0.5)
     ap.add_argument("--memory-runs", type=int, default=10_000)
     ap.add_argument("--skip-reference", action="store_true")
+    ap.add_argument("--mc-runs", type=int, default=1000, help="runs of mc_eq5 on 2 workers (0: skip)")
+    ap.add_argument("--simulate-steps", type=int, default=200_000, help="open-loop steps beside FMPy (0: skip)")
     args = ap.parse_args()
     fmu_dir = Path(args.fmus)
     fmu_path = fmu_dir / "fmi2" / "HandwritingRobot.fmu"
@@ -336,6 +381,27 @@ def main() -> int:
             t_comp_batch = (time.perf_counter() - t0) / Bc
         comp_dev = float(max(abs(rc["x"][-1] - r["x"][-1]), abs(rc["y"][-1] - r["y"][-1])))
         assert all(x.ok for x in [rc, *rcs]), rc.reason
+        # 2d. the default verify run as a user gets it: the Python law as shipped (compiled without
+        # asking, issue 30), one run and 8 one after another, beside the same law interpreted
+        with Runner(fmu_dir) as R:
+            R.run(replace(s, horizon=0.01))                                      # warm (compiles the law)
+            assert type(R.controller(s)).__name__ == "FMUController", "the Python law was not compiled"
+            t_verify = float("inf")
+            for _ in range(3):                     # the minimum of 3, as the limit's
+                t0 = time.perf_counter()
+                rv = R.run(s)
+                t_verify = min(t_verify, time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            rvs = [R.run(s) for _ in range(Bc)]
+            t_verify_batch = (time.perf_counter() - t0) / Bc
+            si = replace(s, law_mode="interpreted")
+            R.run(replace(si, horizon=0.01))
+            t0 = time.perf_counter()
+            ri = R.run(si)
+            t_interp = time.perf_counter() - t0
+        assert all(x.ok for x in [rv, *rvs, ri])
+        law_identical = all(np.array_equal(getattr(rv, f), getattr(ri, f))
+                            for f in ("t", "values", "inputs", "signals"))
     inputs = r.inputs[:n]
     # 1. the limit, with today's integrator and the one before issue 14, alternated
     tmp_int = Path(tempfile.mkdtemp(prefix="bench-int-"))
@@ -364,6 +430,11 @@ def main() -> int:
                           "plain FMPy loop": 1e6 * t_plain / n}
     res["wall_s"] = {"limit (C driver)": t_limit, "harness": t_harness,
                      f"harness, lockstep B={B} (per run)": t_batch / B, "plain FMPy loop": t_plain}
+    res["per_step_us"].update({"verify, Python law as shipped (compiled), one run": 1e6 * t_verify / n,
+                               f"verify, Python law as shipped (compiled), {Bc} runs (per run)":
+                                   1e6 * t_verify_batch / n,
+                               "verify, Python law interpreted (law_mode = interpreted), one run": 1e6 * t_interp / n})
+    res["compiled_law_bit_identical_to_interpreted"] = law_identical
     res["lockstep_vs_single_final_xy_diff_m"] = batch_dev
     res["compiled_loop_vs_python_law_final_xy_diff_m"] = comp_dev
     res["plain_vs_harness_final_xy_diff_m"] = plain_err
@@ -398,6 +469,40 @@ def main() -> int:
         res["ratios"]["Dask 2 workers / 1 worker"] = tp["Dask, 2 workers"] / tp["1 worker"]
     if args.memory_runs:
         res["memory"] = peak_memory(fmu_dir, args.memory_runs)
+    # the goals of issue 30, each ratio measured in this sitting
+    goals = [goal_row("default verify with a Python law, per step / plant C limit", t_verify / t_limit, 1.3,
+                      f"interpreted in this sitting: {t_interp / t_limit:.2f}"),
+             goal_row("compiled batch of Python-law runs (8 one after another), per run-step / limit",
+                      t_verify_batch / t_limit, 1.25,
+                      f"interpreted lockstep B={B} in this sitting: {w[lk] / w['limit (C driver)']:.2f}")]
+    if args.mc_runs:
+        mc = mc_eq5(fmu_dir, args.mc_runs, workers=2)
+        res["mc_eq5"] = {**mc, "limit_s_per_run": t_limit}
+        per_run_limit = t_limit * mc["simulated_s_per_run"] / s.horizon     # the limit of the steps a run made
+        goals.append(goal_row(f"mc_eq5, {args.mc_runs:,} runs on 2 workers, s per run / (limit per run / workers)",
+                              mc["s_per_run"] / (per_run_limit / 2), 1.15,
+                              f"{mc['passed']} of {mc['runs']} pass every check; {mc['continued_runs']} runs "
+                              f"continued past 5 s, {mc['simulated_s_per_run']:.2f} s simulated per run; "
+                              f"against the 5 s limit: {mc['s_per_run'] / (t_limit / 2):.2f}"))
+    if args.simulate_steps:
+        sys.path.insert(0, str(ROOT / "benchmarks"))
+        from bench_simulate import REFERENCE, bench
+
+        for v in (2, 3):
+            row = bench(REFERENCE / f"fmi{v}" / "VanDerPol.fmu", args.simulate_steps, 3)
+            goals.append(goal_row(f"simulate / FMPy simulate_fmu, VanDerPol FMI {v} CS, {args.simulate_steps:,} steps",
+                                  row["ratio"], 0.7, f"{row['bench_s']:.3f} s vs {row['fmpy_s']:.3f} s"))
+    t_version = version_time()
+    goals.append(goal_row("python -m harness --version [s]", t_version, 0.15, "min of 5"))
+    if args.throughput_runs:
+        goals.append(goal_row(f"2 workers / 1 on {args.throughput_runs} x {args.throughput_horizon} s runs",
+                              res["ratios"]["2 workers / 1 worker"], 1.85, "", higher=True))
+        goals.append(goal_row(f"Dask 2 workers / 1 local on {args.throughput_runs} x {args.throughput_horizon} s runs",
+                              res["ratios"]["Dask 2 workers / 1 worker"], 1.8, "", higher=True))
+    res["goals_issue_30"] = goals
+    for g in goals:
+        print(f"{g['figure']}: {g['measured']:.3g} (goal {'>=' if g['higher'] else '<='} {g['goal']:g}: "
+              f"{'met' if g['met'] else 'MISSED'}) {g['note']}")
     print(json.dumps(res, indent=2))
     path = ROOT / "benchmarks" / "results.json"
     allres = json.loads(path.read_text()) if path.exists() else {}
