@@ -299,21 +299,28 @@ def version_time(repeat: int = 5) -> float:
     return best
 
 
+def timed_study(spec, fmu_dir: Path, out: Path, **kw) -> tuple[float, "object"]:
+    """Wall time of a Monte-Carlo study (no report) and its results table."""
+    from harness.studies.montecarlo import ResultStore, run_study
+
+    t0 = time.perf_counter()
+    o = run_study(spec, fmu_dir, out, write_html=False, stream=open(os.devnull, "w"), **kw)
+    wall = time.perf_counter() - t0
+    st = ResultStore(o.folder / "results.sqlite")
+    try:
+        return wall, st.results()
+    finally:
+        st.close()
+
+
 def mc_eq5(fmu_dir: Path, runs: int, workers: int) -> dict:
     """studies/mc_eq5.toml as shipped (the Python law, compiled without asking), ``runs`` runs."""
-    from harness.studies.montecarlo import ResultStore, load_study, run_study
+    from harness.studies.montecarlo import load_study
 
     spec = replace(load_study(ROOT / "studies" / "mc_eq5.toml"), runs=runs)
     tmp = Path(tempfile.mkdtemp(prefix="bench-mc-"))
     try:
-        t0 = time.perf_counter()
-        o = run_study(spec, fmu_dir, tmp, workers=workers, write_html=False, stream=open(os.devnull, "w"))
-        wall = time.perf_counter() - t0
-        st = ResultStore(o.folder / "results.sqlite")
-        try:
-            df = st.results()
-        finally:
-            st.close()
+        wall, df = timed_study(spec, fmu_dir, tmp, workers=workers)
         # a run that has not settled at 5 s is continued (up to 10 x): the steps made, not the horizon's
         return {"runs": runs, "workers": workers, "wall_s": wall, "s_per_run": wall / runs,
                 "simulated_s_per_run": float(df["t_end"].mean()), "horizon_s": spec.base.horizon,

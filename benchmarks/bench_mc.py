@@ -5,7 +5,8 @@
 
 The study is ``studies/mc_eq5.toml`` (the theorem's sets, 5 s, every check), run with the
 controller FMU ``HandwritingEq5`` (the compiled closed loop) or, with ``--law python``, with
-the Python law in lockstep batches. One worker runs a subset (its rate is per run, so a
+the Python law as shipped (compiled without asking since issue 30: the same loop, in tasks of
+``batch_size`` runs). One worker runs a subset (its rate is per run, so a
 subset gives it); the others run the whole study. The goal of issue 14: wall time per run
 at most 1.4 x the limit's per-run time (50,000 doSteps from C, ``bench_cosim.py``) divided
 by the number of workers, the limit measured at the start of the same sitting. Results go
@@ -18,7 +19,6 @@ import json
 import os
 import sys
 import tempfile
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -29,9 +29,10 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
 def main() -> int:
+    import bench_cosim as bc
     from dask_helpers import dask_cluster
 
-    from harness.studies.montecarlo import ResultStore, load_study, run_study
+    from harness.studies.montecarlo import load_study
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=1000)
@@ -47,14 +48,7 @@ def main() -> int:
 
     def one(label, runs, **kw):
         sp = replace(spec, name=label.replace(" ", "_").replace(",", ""), runs=runs)
-        t0 = time.perf_counter()
-        o = run_study(sp, Path(args.fmus), tmp, write_html=False, stream=open(os.devnull, "w"), **kw)
-        wall = time.perf_counter() - t0
-        st = ResultStore(o.folder / "results.sqlite")
-        try:
-            df = st.results()
-        finally:
-            st.close()
+        wall, df = bc.timed_study(sp, Path(args.fmus), tmp, **kw)
         ok = int((df["status"] == "ok").sum())
         out[label] = {"runs": runs, "wall_s": wall, "s_per_run": wall / runs, "runs_ok": ok,
                       "runs_passing_every_check": int(df["passed"].sum()),
@@ -62,8 +56,6 @@ def main() -> int:
         print(label, json.dumps(out[label]), flush=True)
 
     # the limit of this sitting: the default run's inputs replayed into the plant's doStep from C
-    import bench_cosim as bc
-
     from harness.fmi.fmu import FMU
     from harness.sim.cosim import bind, simulate
 
