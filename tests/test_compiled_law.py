@@ -212,7 +212,16 @@ def test_the_key_follows_the_sources(tmp_path, monkeypatch):
         a = lawcache.law_key(spec, 2)
         (folder / "helper.py").write_text("K = 2.0\n")
         lawcache._KEYS.clear()
-        assert lawcache.law_key(spec, 2) != a
+        b = lawcache.law_key(spec, 2)
+        assert b != a
+        for skipped in (".venv/lib", "build", "sub/__pycache__"):     # never read: a venv, a build tree
+            (folder / skipped).mkdir(parents=True)
+            (folder / skipped / "x.py").write_text("X = 1\n")
+        lawcache._KEYS.clear()
+        assert lawcache.law_key(spec, 2) == b
+        (folder / "sub" / "y.py").write_text("Y = 1\n")                # a subpackage is a source
+        lawcache._KEYS.clear()
+        assert lawcache.law_key(spec, 2) != b
     finally:
         sys.path.remove(str(tmp_path))
         sys.modules.pop("mysys.law", None)

@@ -71,8 +71,18 @@ def cache_root() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "manifold-bench" / "laws"
 
 
+#: folders a law's sources are not looked for in (a system folder that holds a virtual environment or
+#: a build tree would otherwise be read whole at every start)
+_SKIP = {"__pycache__", "site-packages", "node_modules", "build", "dist"}
+
+
 def _sources(folder: Path) -> list[Path]:
-    return sorted(p for p in folder.rglob("*") if p.suffix in (".py", ".c", ".h") and "__pycache__" not in p.parts)
+    """The ``.py``, ``.c`` and ``.h`` files below ``folder``, hidden and :data:`_SKIP` folders left out."""
+    out = []
+    for root, dirs, files in os.walk(folder):
+        dirs[:] = sorted(d for d in dirs if not d.startswith(".") and d not in _SKIP)
+        out += [Path(root) / f for f in files if f.endswith((".py", ".c", ".h"))]
+    return sorted(out)
 
 
 def law_key(spec: ControllerFMU, fmi_version: int) -> str:
