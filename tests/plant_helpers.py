@@ -99,3 +99,26 @@ def run_law(runner, s, ctl):
                  tolerance=s.tolerance, record_every=s.record_every)
     assert r.ok, r.reason
     return r
+
+
+def twin_steps(fmu, steps: int, seed: int, scale: float, at_step, at_end):
+    """Two Co-Simulation instances of ``fmu`` set up and stepped side by side (h = 0.1 ms) with
+    the same random inputs (normal, ``scale``): ``at_step(k, a, b)`` after step k's inputs are set
+    and before its doStep; returns ``at_end(a, b)`` after the last step. Both are freed."""
+    vr_u = fmu.vrs([v.name for v in fmu.model_description.modelVariables if v.causality == "input"])
+    a, b = fmu.instantiate("CS", "twin-a"), fmu.instantiate("CS", "twin-b")
+    rng = np.random.default_rng(seed)
+    try:
+        for inst in (a, b):
+            inst.setup()
+        for k in range(steps):
+            u = rng.normal(scale=scale, size=len(vr_u))
+            for inst in (a, b):
+                inst.set(vr_u, u)
+            at_step(k, a, b)
+            for inst in (a, b):
+                inst.do_step(k * 1e-4, 1e-4)
+        return at_end(a, b)
+    finally:
+        a.free()
+        b.free()

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from plant_helpers import run_in_each
+from plant_helpers import run_in_each, twin_steps
 
 from harness.spec.registry import load_scenario
 from harness.toolchain.build import build_model
@@ -61,3 +61,23 @@ def test_default_study_equals_the_integrator_before(fmu_dir, dense_dir):
     for name in ("x", "y"):
         assert np.max(np.abs(a[name] - b[name])) < 1e-9, name
     assert np.max(np.abs(a["lambda"] - b["lambda"])) < 1e-6
+
+
+@pytest.mark.parametrize("version,model,force", [(2, "HandwritingRobot", "lambda"), (3, "HandwritingRobot", "lambda"),
+                                                 (2, "FingerObject", "f")])
+def test_a_step_after_a_full_read_starts_from_the_same_derivatives(version, model, force, fmu_dir):
+    """A master that reads an output needing the whole model (the contact force, every step)
+    before the doStep hands the integrator f(t0, x) already evaluated: the step starts from it
+    instead of evaluating it again. The states after 300 steps with changing inputs are those of
+    an instance that reads nothing, to the bit."""
+    from harness.fmi.fmu import FMU
+
+    fmu = FMU(fmu_dir / f"fmi{version}" / f"{model}.fmu")
+    vr_x = fmu.vrs([d.variable.derivative.name for d in fmu.model_description.derivatives])
+    vr_f = fmu.vrs([force])
+    try:                                            # the first instance reads the force, the second nothing
+        a, b = twin_steps(fmu, 300, 4, 2e-3, lambda k, reads, silent: reads.get(vr_f),
+                          lambda reads, silent: (reads.get(vr_x), silent.get(vr_x)))
+    finally:
+        fmu.close()
+    assert np.array_equal(a, b) and np.ptp(a) > 0

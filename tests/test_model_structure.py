@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from plant_helpers import twin_steps
 
 from harness.spec.registry import load_scenario
 
@@ -119,3 +120,42 @@ def test_planar_reach_declares_dependencies(tmp_path):
         assert unknowns and all(d is not None for d in unknowns.values())
         assert _loop_free(tmp_path / f"fmi{version}" / "PlanarReach.fmu",
                           ("x", "y"), ("u[1]", "u[2]", "u[3]")) == []
+
+
+@pytest.mark.parametrize("version,model", PLANTS)
+def test_a_read_of_state_outputs_alone_gives_the_whole_models_numbers(version, model, fmu_dir):
+    """Outputs that depend on neither inputs nor derivatives (the pen's x, y from the joint angles)
+    are read after a step from their own generated functions, without the whole model
+    (runtime/model_core.c, core_get): the same numbers, to the bit, as after a full update, and
+    never stale (a step, new inputs, a state set in Model Exchange)."""
+    from harness.fmi.fmu import FMU
+
+    fmu = FMU(fmu_dir / f"fmi{version}" / f"{model}.fmu")
+    md = ET.fromstring(zipfile.ZipFile(fmu.path).read("modelDescription.xml"))
+    outputs = [v.get("name") for v in md.find("ModelVariables") if v.get("causality") == "output"]
+    light = [n for n in outputs if n in ("x", "y", "z", "Ekin", "x0", "y0", "phi", "Q", "R")]   # of (t, x, p)
+    heavy = [n for n in outputs if n in ("lambda", "f")]                                      # of the inputs too
+    assert len(light) >= 4 and heavy
+    vr_l, vr_h = fmu.vrs(light), fmu.vrs(heavy)
+    got = []
+
+    def compare(k, a, b):
+        full = np.concatenate([b.get(vr_h), b.get(vr_l)])            # the whole model first
+        got[:] = [a.get(vr_l)]                                        # these alone
+        assert np.array_equal(got[0], full[len(vr_h):]), (k, light)
+
+    last = twin_steps(fmu, 200, 1, 1e-3, compare, lambda a, b: a.get(vr_l))
+    assert not np.array_equal(last, got[0])                           # it moved: nothing stale
+    me = fmu.instantiate("ME", "me")
+    try:
+        me.setup()
+        x = me.states(len(fmu.model_description.derivatives))
+        before = me.get(vr_l)
+        x2 = x + 0.01
+        me.set_states(x2)
+        after = me.get(vr_l)
+        me.get(vr_h)
+        assert not np.array_equal(before, after) and np.array_equal(after, me.get(vr_l))
+    finally:
+        me.free()
+        fmu.close()

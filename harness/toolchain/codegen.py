@@ -118,6 +118,7 @@ def generate_sources(em: ExplicitModel, token: str, out_dir: Path) -> list[str]:
     wz = ca.vertcat(em.xdot, em.z)
     dd = ca.densify(ca.jacobian(wz, ca.vertcat(f.x, f.u)))
     cp = f.calculated if f.calculated.numel() else ca.SX(0, 1)
+    zx = [i for i, row in enumerate(_structure(em.z, f.u)) if not row] if em.z.numel() else []
     funcs = [
         ca.Function(f"{name}_ode", args, [ca.densify(em.xdot)]),
         ca.Function(f"{name}_jac", args, [jac_x, jac_t]),
@@ -125,6 +126,9 @@ def generate_sources(em: ExplicitModel, token: str, out_dir: Path) -> list[str]:
         ca.Function(f"{name}_all", args, [ca.densify(em.xdot), ca.densify(em.z), ca.densify(cp)]),
         ca.Function(f"{name}_dd", args, [dd]),
     ]
+    # each output of (t, x, p) alone as a function of its own: a read after a step evaluates only
+    # what it reads (model_core.c, core_get)
+    funcs += [ca.Function(f"{name}_zx{j}", args, [em.z[i]]) for j, i in enumerate(zx)]
     if lay.n_d:
         funcs.append(ca.Function(f"{name}_disc", args + [em.h_step], [ca.densify(em.d_next)]))
     gen = ca.CodeGenerator("model_gen.c", {"with_header": True, "casadi_real": "double",
@@ -178,6 +182,11 @@ def generate_sources(em: ExplicitModel, token: str, out_dir: Path) -> list[str]:
 #define MODEL_JT {name}_jt
 #define MODEL_ALL {name}_all
 #define MODEL_DD {name}_dd
+#define N_ZX {len(zx)}
+{f"#define ZX_FUNCS {arr([f'{name}_zx{j}' for j in range(len(zx))])}" if zx else ""}
+/* each output's index among the outputs of (t, x, p) alone, or -1 (it needs the whole model) */
+static const int ZX_OF[{max(lay.n_z, 1)}] = {arr([str(zx.index(i)) if i in zx else "-1" for i in range(lay.n_z)])};
+static const int ZX_IDX[{max(len(zx), 1)}] = {arr([str(i) for i in zx])};
 {f"#define MODEL_DISC {name}_disc" if lay.n_d else ""}
 static const double START_VALUES[{max(lay.n_vars, 1)}] = {arr([_c_double(v) for v in starts])};
 static const double STATE_NOMINALS[{max(lay.n_x, 1)}] = {arr([_c_double(v) for v in nominals])};

@@ -76,7 +76,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     CHECK_NULL(c);
     CORE->mode = MODE_INITIALIZATION;
-    CORE->dirty = 1;
+    core_touch(CORE);
     return fmi2OK;
 }
 
@@ -135,7 +135,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
     keep = *CORE;
     memcpy(CORE, s, sizeof(Core));
     CORE->log_env = keep.log_env; CORE->logger = keep.logger; CORE->logging_on = keep.logging_on;
-    CORE->dirty = 1;
+    core_touch(CORE);
     return fmi2OK;
 }
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) { (void)c; if (s) { free(*s); *s = NULL; } return fmi2OK; }
@@ -188,13 +188,13 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSet, fmi2B
     return fmi2OK;
 }
 
-fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) { CHECK_NULL(c); CORE->time = time; CORE->dirty = 1; return fmi2OK; }
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) { CHECK_NULL(c); CORE->time = time; core_touch(CORE); return fmi2OK; }
 
 fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
     CHECK_NULL(c);
     if (nx != N_X) FAIL("expected %d continuous states, got %zu", N_X, nx);
     memcpy(CORE->v + OFF_X, x, sizeof(double) * N_X);
-    CORE->dirty = 1;
+    core_touch(CORE);
     return fmi2OK;
 }
 

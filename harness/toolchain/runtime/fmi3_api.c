@@ -84,7 +84,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
     }
     CORE->time = startTime;
     CORE->mode = MODE_INITIALIZATION;
-    CORE->dirty = 1;
+    core_touch(CORE);
     return fmi3OK;
 }
 
@@ -177,7 +177,7 @@ fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState s) {
     keep = *CORE;
     memcpy(CORE, s, sizeof(Core));
     CORE->log_env = keep.log_env; CORE->logger = keep.logger; CORE->logging_on = keep.logging_on;
-    CORE->dirty = 1;
+    core_touch(CORE);
     return fmi3OK;
 }
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *s) { (void)instance; if (s) { free(*s); *s = NULL; } return fmi3OK; }
@@ -253,13 +253,13 @@ fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSet,
     return fmi3OK;
 }
 
-fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) { CHECK_NULL(instance); CORE->time = time; CORE->dirty = 1; return fmi3OK; }
+fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) { CHECK_NULL(instance); CORE->time = time; core_touch(CORE); return fmi3OK; }
 
 fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 x[], size_t nx) {
     CHECK_NULL(instance);
     if (nx != N_X) FAIL("expected %d continuous states, got %zu", N_X, nx);
     memcpy(CORE->v + OFF_X, x, sizeof(double) * N_X);
-    CORE->dirty = 1;
+    core_touch(CORE);
     return fmi3OK;
 }
 

@@ -45,7 +45,7 @@ void core_reset(Core *m) {
     core_free(m);
     memcpy(m->v, START_VALUES, sizeof(double) * N_VARS);
     m->time = DEFAULT_START_TIME;
-    m->dirty = 1;
+    core_touch(m);
     m->mode = MODE_INSTANTIATED;
     m->rtol = DEFAULT_TOLERANCE;
     m->h_next = 0.0;
@@ -95,6 +95,7 @@ static int eval_jt(Core *m, double t, const double *x, double *ft) {
 
 CoreStatus core_update(Core *m) {
     double t = m->time;
+    int i;
     if (!m->dirty) return CORE_OK;
     m->arg[0] = &t; m->arg[1] = X(m); m->arg[2] = U(m); m->arg[3] = P(m); m->arg[4] = DS(m);
     m->res[0] = m->v + OFF_DX;
@@ -105,7 +106,41 @@ CoreStatus core_update(Core *m) {
         return CORE_ERROR;
     }
     m->dirty = 0;
+    for (i = 0; i < N_ZX; i++) m->zx_fresh[i] = 1;
     return CORE_OK;
+}
+
+/* An output that depends on neither inputs nor derivatives (ZX_IDX: the pen's position from the
+ * joint angles, say) from a generated function of its own: a measurement read after a step costs
+ * the expressions of what it reads, not the whole model's. The same expressions as in MODEL_ALL,
+ * so the same numbers; a full update later writes them again, unchanged. */
+#if N_ZX > 0
+static int (*const ZX_FUN[N_ZX])(const casadi_real **, casadi_real **, casadi_int *, casadi_real *, int) = ZX_FUNCS;
+#endif
+
+static CoreStatus core_update_zx(Core *m, int j) {
+#if N_ZX > 0
+    double t = m->time;
+    if (m->zx_fresh[j]) return CORE_OK;
+    m->arg[0] = &t; m->arg[1] = X(m); m->arg[2] = U(m); m->arg[3] = P(m); m->arg[4] = DS(m);
+    m->res[0] = m->v + OFF_Z + ZX_IDX[j];
+    if (ZX_FUN[j](m->arg, m->res, m->iw, m->w, 0)) {
+        core_log(m, CORE_ERROR, "logStatusError", "evaluation of the model equations failed");
+        return CORE_ERROR;
+    }
+    m->zx_fresh[j] = 1;
+#else
+    (void)m; (void)j;
+#endif
+    return CORE_OK;
+}
+
+/* what reading vr needs: 0 nothing (a stored value), 1 the (t, x, p) outputs, 2 the whole model */
+static int read_needs(unsigned int vr) {
+    if (vr >= OFF_Z && vr < OFF_Z + N_Z) return ZX_OF[vr - OFF_Z] >= 0 ? 1 : 2;
+    if (vr >= OFF_DX && vr < OFF_DX + N_X) return 2;
+    if (vr >= OFF_CP && vr < OFF_CP + N_CP) return 2;
+    return 0;
 }
 
 int core_is_settable(const Core *m, unsigned int vr) {
@@ -133,13 +168,24 @@ CoreStatus core_set(Core *m, const unsigned int vr[], size_t n, const double val
         }
     }
     for (i = 0; i < n; i++) m->v[vr[i]] = value[i];
-    if (n) m->dirty = 1;
+    for (i = 0; i < n; i++)
+        if (vr[i] < OFF_U || vr[i] >= OFF_U + N_U) { core_touch(m); return CORE_OK; }
+    if (n) m->dirty = 1;       /* inputs only: the (t, x, p) outputs stay as they are */
     return CORE_OK;
 }
 
 CoreStatus core_get(Core *m, const unsigned int vr[], size_t n, double value[]) {
     size_t i;
-    if (core_update(m) != CORE_OK) return CORE_ERROR;
+    int need = 0, r;
+    for (i = 0; i < n && need < 2; i++) {
+        r = vr[i] < N_VARS ? read_needs(vr[i]) : 0;
+        if (r > need) need = r;
+    }
+    if (need == 2 && core_update(m) != CORE_OK) return CORE_ERROR;
+    if (need == 1 && m->dirty)
+        for (i = 0; i < n; i++)
+            if (vr[i] < N_VARS && read_needs(vr[i]) == 1 && core_update_zx(m, ZX_OF[vr[i] - OFF_Z]) != CORE_OK)
+                return CORE_ERROR;
     for (i = 0; i < n; i++) {
         if (vr[i] == VR_TIME) { value[i] = m->time; continue; }
         if (vr[i] >= N_VARS) {
@@ -210,16 +256,16 @@ static void iter_solve(Core *m, const IterMatrix *it, double *r) {
 #define JAC_MAX_AGE 20
 #endif
 
-/* One extrapolated step of size H from (t, y). Returns 0 on success, -1 when a stage
- * failed (singular matrix, non-finite values); *err is the scaled error norm. */
-static int limex_step(Core *m, double t, const double *y, double H, double *ynew, double *err) {
-    double f0[N_X > 0 ? N_X : 1], T[K_EXTRAP][K_EXTRAP][N_X > 0 ? N_X : 1];
+/* One extrapolated step of size H from (t, y), f0 = f(t, y) given. Returns 0 on success, -1 when
+ * a stage failed (singular matrix, non-finite values); *err is the scaled error norm. */
+static int limex_step(Core *m, double t, const double *y, const double *f0, double H, double *ynew,
+                      double *err) {
+    double T[K_EXTRAP][K_EXTRAP][N_X > 0 ? N_X : 1];
     double yy[N_X > 0 ? N_X : 1], rhs[N_X > 0 ? N_X : 1];
     const double *ft = m->jac_t;
     int i, j, l, s, n = N_X, fresh = !m->jac_valid || m->jac_age >= JAC_MAX_AGE;
     double sum = 0.0;
 
-    if (eval_f(m, t, y, f0)) return -1;
     if (fresh) {
         m->jac_valid = 0;
         if (eval_jac(m, t, y, m->jac, m->jac_t)) return -1;
@@ -361,7 +407,7 @@ static int inject_fault(Core *m, double t0) {
     case 1: { volatile int *p = 0; *p = 42; return 1; }
     case 2: { volatile int spin = 1; while (spin) { } return 1; }
     case 3: core_log(m, CORE_ERROR, "logStatusError", "injected FMI error at t = %g", t0); return -1;
-    case 4: { int i; for (i = 0; i < N_X; i++) m->v[OFF_X + i] = NAN; m->dirty = 1; return 1; }
+    case 4: { int i; for (i = 0; i < N_X; i++) m->v[OFF_X + i] = NAN; core_touch(m); return 1; }
     }
     if (m->fault_done) return 0;
     m->fault_done = 1;
@@ -375,8 +421,14 @@ void core_free(Core *m) { (void)m; }
 /* Integrate the states from t0 to tend with the extrapolated linearly implicit Euler method. */
 static CoreStatus integrate(Core *m, double t0, double tend) {
     double *x = m->v + OFF_X;
-    double t = t0, h, ynew[N_X > 0 ? N_X : 1], err, H = tend - t0;
+    double t = t0, h, ynew[N_X > 0 ? N_X : 1], err, H = tend - t0, f0[N_X > 0 ? N_X : 1];
     long steps = 0;
+    /* f(t0, x) is known when the whole model was evaluated at this point (a master read an output
+     * that needs it, such as the contact force, after setting the step's inputs): its derivatives
+     * are MODEL_ODE's expressions, so the same numbers. Else, and after every accepted substep, it
+     * is evaluated once per point (a rejected attempt starts from the same f0). */
+    int f0_ok = !m->dirty && t0 == m->time;
+    if (f0_ok) memcpy(f0, m->v + OFF_DX, sizeof(double) * N_X);
     h = m->h_next > 0 ? fmin(m->h_next, H) : fmin(H, 1e-4);
     while (tend - t > 1e-13 * fmax(1.0, fabs(tend))) {
 #ifdef BENCH_DENSE_LU
@@ -388,7 +440,10 @@ static CoreStatus integrate(Core *m, double t0, double tend) {
         double hs = (tend - t) / nsub;
         int last = (nsub <= 1.0);
 #endif
-        int bad = limex_step(m, t, x, hs, ynew, &err);
+        int bad;
+        if (!f0_ok && eval_f(m, t, x, f0)) bad = 1;
+        else bad = limex_step(m, t, x, f0, hs, ynew, &err);
+        f0_ok = !bad;
         if (++steps > MAX_STEPS_PER_CALL) {
             core_log(m, CORE_ERROR, "logStatusError",
                      "integrator: more than %ld steps in one doStep at t = %.17g", MAX_STEPS_PER_CALL, t);
@@ -403,12 +458,13 @@ static CoreStatus integrate(Core *m, double t0, double tend) {
                          "integrator: step size underflow at t = %.17g (%s)", t,
                          bad ? "the states or the iteration matrix are not finite" : "error test failed");
                 m->time = t;
-                m->dirty = 1;
+                core_touch(m);
                 return CORE_ERROR;
             }
             continue;
         }
         memcpy(x, ynew, sizeof(double) * N_X);
+        f0_ok = 0;
         t = last ? tend : t + hs;
         m->n_steps++;
         fac = err > 0 ? fmin(4.0, fmax(0.2, 0.9 * pow(err, -1.0 / K_EXTRAP))) : 4.0;
@@ -482,7 +538,7 @@ static CoreStatus integrate(Core *m, double t0, double tend) {
         core_log(m, CORE_ERROR, "logStatusError", "integrator: CVODE stopped at t = %.17g: %s", (double)tret,
                  CVodeGetReturnFlagName(flag));
         m->time = tret;
-        m->dirty = 1;
+        core_touch(m);
         return CORE_ERROR;
     }
     memcpy(x, N_VGetArrayPointer((N_Vector)m->cv_y), sizeof(double) * N_X);
@@ -526,13 +582,13 @@ CoreStatus core_do_step(Core *m, double t0, double H) {
             return CORE_ERROR;
         }
         memcpy(m->v + OFF_D, dn, sizeof(double) * N_D);
-        m->dirty = 1;
+        core_touch(m);
     }
 #endif
-    if (N_X == 0 || H == 0) { m->time = tend; m->dirty = 1; return CORE_OK; }
+    if (N_X == 0 || H == 0) { m->time = tend; core_touch(m); return CORE_OK; }
     if (integrate(m, t0, tend) != CORE_OK) return CORE_ERROR;
     m->time = tend;
-    m->dirty = 1;
+    core_touch(m);
     return CORE_OK;
 }
 

@@ -43,6 +43,7 @@ typedef struct {
     double time;
     double v[N_VARS];          /* every variable, indexed by value reference */
     int dirty;                 /* derivatives and algebraic values must be re-evaluated */
+    unsigned char zx_fresh[N_ZX > 0 ? N_ZX : 1];   /* each output of (t, x, p) alone (ZX_IDX) is up to date */
     int is_cs;                 /* instantiated for co-simulation */
     CoreMode mode;
     double rtol;               /* relative tolerance of the embedded integrator */
@@ -78,6 +79,13 @@ void core_reset(Core *m);
 void core_free(Core *m);       /* what core_init/doStep allocated (nothing but in the CVODE build) */
 void core_log(Core *m, int status, const char *category, const char *fmt, ...);
 CoreStatus core_update(Core *m);
+
+/* time, states, parameters or discrete states changed: every computed value is stale */
+static inline void core_touch(Core *m) {
+    int i;
+    m->dirty = 1;
+    for (i = 0; i < N_ZX; i++) m->zx_fresh[i] = 0;
+}
 int core_is_settable(const Core *m, unsigned int vr);
 CoreStatus core_set(Core *m, const unsigned int vr[], size_t n, const double value[]);
 CoreStatus core_get(Core *m, const unsigned int vr[], size_t n, double value[]);
