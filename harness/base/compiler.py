@@ -13,7 +13,7 @@ from typing import Any
 
 from harness.base.errors import BuildError, CompilerNotFoundError
 
-__all__ = ["RUNTIME", "find_compiler", "runtime_helper"]
+__all__ = ["RUNTIME", "Unit", "find_compiler", "runtime_helper", "unit_of", "vr_array"]
 
 #: the C runtime inside every FMU and the helpers' sources
 RUNTIME = Path(__file__).resolve().parents[1] / "toolchain" / "runtime"
@@ -32,6 +32,24 @@ def find_compiler() -> str:
 
 
 _HELPERS: dict = {}
+
+
+class Unit(ctypes.Structure):
+    """One FMU instance as the C loops see it (``Unit`` of ``runtime/fmi_calls.h``): its component
+    and FMI version and its own set, get and doStep functions."""
+
+    _fields_ = [("comp", ctypes.c_void_p), ("fmi", ctypes.c_int), ("set", ctypes.c_void_p),
+                ("get", ctypes.c_void_p), ("step", ctypes.c_void_p)]
+
+
+def unit_of(inst: Any) -> Unit:
+    """The :class:`Unit` of an FMU instance (:class:`harness.fmi.fmu.Instance`)."""
+    return Unit(inst._f.component, inst.fmu.fmi_version, *inst.call_pointers())
+
+
+def vr_array(vrs: Any) -> ctypes.Array:
+    """Value references as a C array (never empty: a C loop is handed a pointer either way)."""
+    return (ctypes.c_uint * max(1, len(vrs)))(*vrs)
 
 
 def runtime_helper(name: str) -> Any:

@@ -26,16 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from harness.base.compiler import runtime_helper
+from harness.base.compiler import runtime_helper, unit_of, vr_array
 from harness.base.csvout import write_csv
 from harness.base.errors import BindingError, FMUError
 from harness.fmi.fmu import FMU, Instance, VariableInfo, _to_fmi
-
-
-class _Unit(ctypes.Structure):
-    _fields_ = [("comp", ctypes.c_void_p), ("fmi", ctypes.c_int), ("set", ctypes.c_void_p),
-                ("get", ctypes.c_void_p), ("step", ctypes.c_void_p)]
-
 
 __all__ = ["MEIntegrator", "SimulationResult", "simulate_fmu", "read_input_csv"]
 
@@ -352,9 +346,8 @@ def _run_c(inst, grid, plan: _Plan, infos, cols: dict, T: list, record) -> None:
     n = len(grid) - 1
     Y = np.zeros((n + 1, max(1, len(plan.r_vrs))))
     U = plan.U if plan.U is not None else np.zeros((1, 1))
-    unit = _Unit(inst._f.component, inst.fmu.fmi_version, *inst.call_pointers())
-    u_vr = (ctypes.c_uint * max(1, len(plan.u_vrs)))(*plan.u_vrs)
-    r_vr = (ctypes.c_uint * max(1, len(plan.r_vrs)))(*plan.r_vrs)
+    unit = unit_of(inst)
+    u_vr, r_vr = vr_array(plan.u_vrs), vr_array(plan.r_vrs)
     out = np.zeros(5, dtype=np.int64)
     last = ctypes.c_double(0.0)
     g = np.ascontiguousarray(grid, dtype=np.float64)
