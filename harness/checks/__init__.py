@@ -17,7 +17,7 @@ A system composes them with its own signals (``harness/systems/*/checks.py``):
 :func:`nullspace`       the share and the net drift of the joint path in the null space of a
                         Jacobian the system provides.
 :func:`stability`       poles of the closed loop linearised at the equilibrium nearest the final
-                        state (python-control); none near it: inconclusive.
+                        state (the eigenvalues python-control gives); none near it: inconclusive.
 
 Every check gives pass, fail or inconclusive (:class:`CheckResult`), with its cause.
 :func:`run_completed`   the run reached its horizon.
@@ -48,14 +48,14 @@ from harness.checks.core import (
            thresholds_for,
            trapezoid,
 )
-from harness.checks.declare import Check, check_names, names_of, run_checks, run_declared
+from harness.checks.declare import Check, check_names, names_of, run_checks, run_declared, with_linearised
 from harness.checks.energy import energy_balance
 from harness.checks.lyapunov import lyapunov, lyapunov_split
 from harness.checks.nullspace import nullspace
 from harness.checks.rate import rate_bounded
 from harness.checks.stability import canonical_poles, equilibrium, stability
 
-__all__ = ["Check", "check_names", "names_of", "run_declared", "rate_bounded", "read_thresholds",
+__all__ = ["Check", "check_names", "names_of", "run_declared", "with_linearised", "rate_bounded", "read_thresholds",
            "CheckResult", "default_thresholds", "thresholds_for", "run_checks", "run_completed", "lyapunov",
            "converges", "bounded", "stays_above", "nullspace", "stability", "failed", "settle_time", "trapezoid",
            "damping_work", "energy_balance", "lyapunov_split", "missing_outputs", "DEFAULTS_FILE", "OUTCOMES",

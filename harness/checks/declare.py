@@ -16,7 +16,7 @@ from harness.checks.core import CheckResult, failed, missing_outputs, run_comple
 from harness.sim.result import RunResult
 from harness.spec import registry
 
-__all__ = ["Check", "names_of", "run_declared", "run_checks", "check_names"]
+__all__ = ["Check", "names_of", "run_declared", "run_checks", "with_linearised", "check_names"]
 
 
 @dataclass(frozen=True)
@@ -69,20 +69,33 @@ def run_declared(checks: Sequence[Check], r: RunResult, s: Any, th: dict,
     with its reason.
     """
     todo = [c for c in checks if c.applies(s) and (linearizer is not None or not c.linearised)]
-    out = [run_completed(r, s.horizon)]
-    if len(r.t) < 2:
-        return out + [failed(c.name, r) for c in todo]
-    for c in todo:
-        if c.needs_complete and not r.ok:
-            out.append(failed(c.name, r))
-            continue
-        lack = missing_outputs(r, c.signals, c.name, c.missing) if c.signals else None
-        if lack is not None:
-            out.append(lack)
-        elif c.linearised:
-            out.append(c.function(r, s, th, linearizer))
-        else:
-            out.append(c.function(r, s, th))
+    return [run_completed(r, s.horizon)] + [_one(c, r, s, th, linearizer) for c in todo]
+
+
+def _one(c: Check, r: RunResult, s: Any, th: dict, linearizer: Callable | None) -> CheckResult:
+    """One declared check of one run."""
+    if len(r.t) < 2 or (c.needs_complete and not r.ok):
+        return failed(c.name, r)
+    lack = missing_outputs(r, c.signals, c.name, c.missing) if c.signals else None
+    if lack is not None:
+        return lack
+    return c.function(r, s, th, linearizer) if c.linearised else c.function(r, s, th)
+
+
+def with_linearised(r: RunResult, s: Any, th: dict, linearizer: Callable, checks: list[CheckResult]
+                    ) -> list[CheckResult]:
+    """``run_checks(r, s, th, linearizer)`` from ``checks = run_checks(r, s, th)`` (made
+    without the linearisation): the linearised checks are added in their places, the others
+    taken as they are (they do not read the linearisation). A system with a check function
+    of its own is checked again whole."""
+    declared = registry.of(s).checks
+    if not isinstance(declared, tuple):
+        return declared(r, s, th, linearizer)
+    have = {c.name: c for c in checks}
+    out = [checks[0]]
+    for c in declared:
+        if c.applies(s):
+            out.append(_one(c, r, s, th, linearizer) if c.linearised else have[c.name])
     return out
 
 

@@ -12,10 +12,10 @@ import numpy as np
 
 from harness.base.controller import Controller
 from harness.base.errors import BindingError, FMUError
-from harness.checks import run_checks
+from harness.checks import run_checks, with_linearised
 from harness.fmi.fmu import FMU, Instance
 from harness.sim.batch import simulate_batch
-from harness.sim.cosim import Binding, RunResult, bind, simulate
+from harness.sim.cosim import Binding, Continuation, RunResult, bind, simulate_continuable
 from harness.sim.linearize import linearize, linearize_cs, needs_cs_probing
 from harness.spec import registry as systems
 from harness.spec.scenario import ScenarioBase
@@ -62,6 +62,11 @@ class Runner:
         self._controllers: dict[tuple, FMUController] = {}
         self._agreed: dict[tuple, str] = {}     #: (law FMU, parameters, law, step) -> "" or what differs
         self.instantiations = 0     #: FMU instances created so far (reused across runs)
+        #: the last run, when it can go on where it ended (run_checked continues it): (scenario, continuation)
+        self._live: tuple[ScenarioBase, Continuation] | None = None
+        #: whether run_checked continues a run that has not settled (False: it runs again from t = 0, as
+        #: before; the numbers are the same to the bit)
+        self.continue_runs = True
 
     def fmu(self, model: str, version: int) -> FMU:
         key = (model, version)
@@ -83,6 +88,7 @@ class Runner:
         return (s.fmu or s.model, s.fmi_version, *rest)
 
     def instance(self, s: ScenarioBase) -> Instance:
+        self._live = None            # whoever asks for the instance may change it: the last run cannot go on
         key = self._key(s, s.interface)
         if key not in self._instances:
             self._instances[key] = self.fmu_of(s).instantiate(s.interface, s.name)
@@ -93,6 +99,7 @@ class Runner:
         """The scenario's controller FMU, or its Python law: compiled into C where it can be
         (:mod:`harness.toolchain.lawcache`, bit-identical), else interpreted (one instance per
         FMU, parameters per run)."""
+        self._live = None            # the controller FMU's parameters may change: the last run cannot go on
         if not s.controller_fmu:
             ctl = self.compiled_controller(s)
             return ctl if ctl is not None else s.make_controller()
@@ -145,10 +152,11 @@ class Runner:
         controller = self.controller(s)
         fmu = self.fmu_of(s)
         binding: Binding = bind(fmu, controller, record, track=systems.of(s).every_step)
-        r = simulate(self.instance(s), controller, binding, horizon=s.horizon, h=s.step,
-                     start_values=s.start_values(), tolerance=s.tolerance,
-                     record_every=s.record_every, bounds=s.run_bounds(binding.record_names), master=s.master,
-                     master_options=s.master_options, watch=self.watch(s) if self.watch is not None else None)
+        r, live = simulate_continuable(
+            self.instance(s), controller, binding, horizon=s.horizon, h=s.step, start_values=s.start_values(),
+            tolerance=s.tolerance, record_every=s.record_every, bounds=s.run_bounds(binding.record_names),
+            master=s.master, master_options=s.master_options, watch=self.watch(s) if self.watch is not None else None)
+        self._live = (s, live) if live is not None else None
         if self.on_run is not None:
             self.on_run(s, r)
         return r
@@ -158,33 +166,39 @@ class Runner:
         """Run ``s`` (or take its ``result``), check it, and continue a run that has not settled.
 
         A run whose convergence check says it has not settled (``details["settled"]`` False:
-        :func:`harness.checks.converges`) is run again over a longer horizon, up to the
+        :func:`harness.checks.converges`) goes on over a longer horizon, up to the
         scenario's ``max_horizon`` (default 10 × horizon): to 1.2 × the projected settle
         time of its tail, or twice as long when there is no projection, at least 1.25 × as
-        long, on whole recording intervals. The run is deterministic in its step grid, so
-        the samples it had are reproduced exactly and the checks see one run that simply
-        extends. Returns the final run and its checks (stability on the final run only).
+        long, on whole recording intervals. A run of the C loop goes on from where it ended
+        (:class:`~harness.sim.cosim.Continuation`: the FMI calls of a run made that long at
+        once); any other is run again from t = 0 (deterministic in its step grid, so the
+        samples it had come out again to the bit). Either way the checks see one run that
+        simply extends. Returns the final run and its checks (stability on the final run only).
         """
 
-        lin = self.linearize if stability else None
         r = result if result is not None else self.run(s)
-        checks = run_checks(r, s, th, lin)
+        checks = run_checks(r, s, th)           # the linearised checks once, on the final run
         H, H_max = s.horizon, s.max_horizon or 10.0 * s.horizon
         grid = s.step * s.record_every
         s_run = s
-        extended = False
         while r.ok and H < H_max * (1 - 1e-12) and _unsettled(checks):
             proj = max((c.details.get("projected_settle_s", math.inf) for c in checks), default=math.inf)
             target = 1.2 * proj if math.isfinite(proj) else 2.0 * H
             target = max(target, 1.25 * H)
             H = min(H_max, math.ceil(target / grid - 1e-9) * grid)
             H = round(H / s.step) * s.step            # a whole number of steps
-            s_run = replace(s, horizon=H)
-            r = self.run(s_run)
-            checks = run_checks(r, s_run, th, None)
-            extended = True
-        if extended:
-            checks = run_checks(r, s_run, th, lin)
+            s_prev, s_run = s_run, replace(s, horizon=H)
+            live = self._live
+            if self.continue_runs and live is not None and live[0] is s_prev and live[1].result is r:
+                r, cont = live[1].extend(H, watch=self.watch(s_run) if self.watch is not None else None)
+                self._live = (s_run, cont) if cont is not None else None
+                if self.on_run is not None:
+                    self.on_run(s_run, r)
+            else:
+                r = self.run(s_run)
+            checks = run_checks(r, s_run, th)
+        if stability:
+            checks = with_linearised(r, s_run, th, self.linearize, checks)
         return r, checks
 
     def linearize(self, s: ScenarioBase, controller: Controller, x: np.ndarray) -> Any:
@@ -222,6 +236,7 @@ class Runner:
         """Runs of one FMU in lockstep with the system's vectorised law (see :mod:`harness.sim.batch`)."""
 
         s0 = scenarios[0]
+        self._live = None
         sys_ = systems.of(s0)
         if sys_.batch is None:
             raise ValueError(f"system {sys_.name!r} has no vectorised controller for lockstep batches")

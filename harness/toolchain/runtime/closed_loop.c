@@ -20,10 +20,12 @@ static int all_finite(const double *v, int n) {
 }
 
 /* out: [records written, tracked steps written, step index where it ended, END_*, CALL_* (fmi_calls.h),
- *       FMI status, measurement not finite]
+ *       FMI status, measurement not finite, (in) resume after the end]
  * The run is made in pieces [k_begin, k_end): a piece ends with END_PAUSE at the top of step k_end (the
  * caller's watch then looks at the wall clock), and the next piece goes on from there with the state
- * kept in y, u and out. */
+ * kept in y, u and out. A run that ended (END_OK at its last step k_begin) goes on over a longer
+ * horizon n with out[7] = 1: step k_begin's inputs, tracked signals and record are already there, so
+ * the piece starts with its doStep, and the FMI calls are those of a run made to n at once. */
 void closed_loop(const Unit *P, const Unit *C, long k_begin, long k_end, long n, double t0, double h,
                  long record_every, long nrec,
                  const unsigned *p_read, const unsigned *c_in, int n_y,
@@ -33,7 +35,8 @@ void closed_loop(const Unit *P, const Unit *C, long k_begin, long k_end, long n,
                  double *T, double *Y, double *Ui, double *S, double *Tt, double *D,
                  double *y, double *u, long *out) {
     long k = k_begin, k_rec = 0, k_trk = 0;
-    int st, end = END_OK, call = 0, bad_y = 0, i;
+    int st, end = END_OK, call = 0, bad_y = 0, i, resumed = 0;
+    double t = t0, tn;
 #define FAIL(E, CALL, ST) do { end = (E); call = (CALL); st = (ST); goto done; } while (0)
     st = 0;
     if (k_begin == 0) {
@@ -44,10 +47,14 @@ void closed_loop(const Unit *P, const Unit *C, long k_begin, long k_end, long n,
             if ((st = get_(C, c_out, n_u, u)) > 1) FAIL(END_CONTROLLER, CALL_GET, st);
         }
     } else {
-        k_rec = out[0]; k_trk = out[1]; bad_y = (int)out[6];
+        k_rec = out[0]; k_trk = out[1]; bad_y = (int)out[6]; resumed = out[7] == 1;
     }
     for (k = k_begin; k <= n; k++) {
-        double t = t0 + k * h, tn;
+        t = t0 + k * h;
+        if (resumed) {            /* the top of this step was made by the run that ended here */
+            resumed = 0;
+            goto step;
+        }
         if (k == k_end) FAIL(END_PAUSE, 0, 0);
         if (bad_y) FAIL(END_MEASUREMENT, 0, 0);
         if (!all_finite(u, n_u)) FAIL(END_INPUT, 0, 0);
@@ -71,6 +78,7 @@ void closed_loop(const Unit *P, const Unit *C, long k_begin, long k_end, long n,
                 if (!(b_lo[i] <= row[b_col[i]] && row[b_col[i]] <= b_hi[i])) FAIL(END_SAMPLE, 0, 0);
         }
         if (k == n) break;
+    step:
         if ((st = step_(P, t, h)) > 1 || st < 0) FAIL(st < 0 ? END_TERMINATE : END_PLANT, CALL_STEP, st);
         tn = t0 + (k + 1) * h;
         if ((st = get_(P, p_read, n_y, y)) > 1) FAIL(END_PLANT, CALL_GET, st);
