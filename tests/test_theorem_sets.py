@@ -194,3 +194,31 @@ def test_region_cli_refuses_a_study_without_a_region_table(tmp_path):
                         "--no-build", "--reports", str(tmp_path)], capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 2
     assert p.stderr.strip().count("\n") == 0 and "needs a [region] table" in p.stderr
+
+
+def test_the_scalar_constraint_is_the_reference_to_the_bit():
+    """The sampler's projection onto φ = 0 evaluates φ and J_φ in plain floats (50 times
+    faster than the reference's complex arrays): the same bits on random postures, the array
+    path where a zero angle could carry a sign, and the same samples either way."""
+    import harness.systems.handwriting.sampling as sm
+    from harness.reference import handwriting as hw
+
+    rng = np.random.default_rng(3)
+    P = hw.ArmParameters(l=(0.05, 0.081, 0.049, 0.03))
+    for _ in range(3000):
+        q = hw.Q0 + rng.normal(scale=0.4, size=4)
+        got = sm._phi_scalar(q, P)
+        phi, J = hw.constraint_position(q, P)
+        assert got is not None and got[0] == phi and np.array_equal(got[1], J), q
+        assert got[1][0] == 0.0 == J[0]
+    assert sm._phi_scalar(np.array([0.0, *hw.Q0[1:]]), P) is None          # the base yaw exactly 0
+    spec = load_study(ROOT / "studies" / "mc_eq5.toml")
+    euclid = replace(spec, set="euclidean", r=0.1, delta=0.2)
+    for sp in (spec, euclid):
+        fast = [sample(sp, i) for i in range(8)]
+        try:
+            sm.SCALAR_PHI = False
+            slow = [sample(sp, i) for i in range(8)]
+        finally:
+            sm.SCALAR_PHI = True
+        assert repr(fast) == repr(slow)

@@ -50,12 +50,44 @@ def _plant(spec, rng):
     return P.with_(m=tuple(m), l=tuple(l), C0=C0)
 
 
+#: whether :func:`project_to_constraint` evaluates φ and J_φ in scalar arithmetic (the same
+#: numbers as :func:`harness.reference.handwriting.constraint_position`, 50 times faster)
+SCALAR_PHI = True
+
+
+def _phi_scalar(q: np.ndarray, P) -> tuple[float, np.ndarray] | None:
+    """(φ(q), J_φ(q)) as :func:`~harness.reference.handwriting.constraint_position` computes
+    them, operation for operation on the real parts (its imaginary parts are zero), with
+    ``math`` instead of NumPy's complex functions; None where a zero could carry a sign
+    that a Newton step would see (a joint angle or a J_φ entry exactly 0), so that the
+    caller takes the array path there. J_φ[0] is 0: the pen's height does not depend on the
+    base yaw (eq 3); NumPy may give it as -0.0, which moves no q[0] ≠ 0."""
+    q0, q1, q2, q3 = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+    if q0 == 0.0 or q1 == 0.0 or q2 == 0.0 or q3 == 0.0:
+        return None
+    l0, l1, l2, l3 = P.l
+    p2 = q1 + q2                                   # absolute pitch angles, cumulated as np.cumsum does
+    p3 = p2 + q3
+    s1, s2, s3 = math.sin(q1), math.sin(p2), math.sin(p3)
+    sq, cq = math.sin(q0), math.cos(q0)
+    dx, dy = sq, -cq                               # reach direction d (eq 3)
+    x1, y1 = l1 * (s1 * dx), l1 * (s1 * dy)        # joints 3, 4 and the tip, from link vectors l_i e_i
+    x2, y2 = x1 + l2 * (s2 * dx), y1 + l2 * (s2 * dy)
+    x3, y3 = x2 + l3 * (s3 * dx), y2 + l3 * (s3 * dy)
+    phi = l0 + ((l1 * math.cos(q1) + l2 * math.cos(p2)) + l3 * math.cos(p3))      # the tip's height z
+    J = (cq * y3 - sq * x3, cq * (y3 - y1) - sq * (x3 - x1), cq * (y3 - y2) - sq * (x3 - x2))
+    if 0.0 in J:
+        return None
+    return phi, np.array((0.0, *J))
+
+
 def project_to_constraint(q, P, iters: int = 30) -> np.ndarray:
     """Minimum-norm Newton steps onto φ(q) = 0."""
 
     q = np.array(q, dtype=float)
     for _ in range(iters):
-        phi, J = hw.constraint_position(q, P)
+        fast = _phi_scalar(q, P) if SCALAR_PHI else None
+        phi, J = fast if fast is not None else hw.constraint_position(q, P)
         if abs(phi) < 1e-14:
             break
         q -= J * phi / (J @ J)
