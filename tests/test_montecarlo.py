@@ -288,14 +288,17 @@ def test_mc_exports_parquet(fmu_dir, tmp_path):
                 assert list(z[col]) == list(want_res[col].astype(str)), col
 
 
-def test_a_study_of_long_runs_is_never_silent(fmu_dir):
+def test_a_study_of_long_runs_is_never_silent(fmu_dir, monkeypatch):
     # issue 29: no command silent for more than 10 s; the local pool polls every 2 s and a study
-    # with no run finished says where it is (Progress.tick prints after 8 s without a line)
+    # with no run finished says where it is (Progress.tick prints after 8 s without a line). The
+    # poll is made shorter than the run (a sandbox starts and runs 3 s in about 1 s since issue 30)
     import io
 
+    from harness.studies import montecarlo
     from harness.studies.montecarlo import _run_local
     from harness.studies.progress import Progress
 
+    monkeypatch.setattr(montecarlo, "POLL_S", 0.05)
     spec = small_spec(runs=1, horizon=3.0, name="long")
     beats, got = [], []
     _run_local(spec, [0], fmu_dir, 1, None, lambda smp, res: got.append(res), heartbeat=lambda: beats.append(1))

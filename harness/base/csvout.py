@@ -10,9 +10,11 @@ never touched (a negative number stays a number). The bench reads its own files 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import pandas as pd
+if TYPE_CHECKING:
+    import pandas as pd  # only for annotations: pandas loads where a table is made (0.5 s)
+
 
 __all__ = ["TRIGGERS", "neutralise", "write_csv", "read_csv"]
 
@@ -31,6 +33,8 @@ def _restore(v: Any) -> Any:
 
 def write_csv(df: pd.DataFrame, path: str | Path, **kw: Any) -> None:
     """``df.to_csv(path, **kw)`` with text cells and column names neutralised (:func:`neutralise`)."""
+    import pandas as pd
+
     out = df.rename(columns={c: neutralise(c) for c in df.columns if isinstance(c, str)})
     text = [c for c in out.columns if not pd.api.types.is_numeric_dtype(out[c])]     # object or str dtype
     if text:
@@ -40,6 +44,8 @@ def write_csv(df: pd.DataFrame, path: str | Path, **kw: Any) -> None:
 
 def read_csv(path: str | Path, **kw: Any) -> pd.DataFrame:
     """A CSV the bench wrote, with the neutralising apostrophes removed."""
+    import pandas as pd
+
     df = pd.read_csv(path, **kw)
     df = df.rename(columns={c: _restore(c) for c in df.columns})
     for c in df.columns:

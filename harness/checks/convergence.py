@@ -3,6 +3,7 @@
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -35,18 +36,35 @@ class TailFit:
         return bool(self.rate_upper < 0 and self.rate_late_upper < 0 and self.rate_late <= 0.5 * self.rate)
 
 
+#: Student's t quantile 0.975 for the degrees of freedom a tail fit of ten windows has (1 to 8,
+#: and a few more): ``scipy.stats.t.ppf(0.975, dof)`` to the bit (the tests hold them against it),
+#: so that a worker of a study need not import scipy.stats (1.4 s) or scipy.special (0.5 s)
+T975 = {1: 12.706204736174694, 2: 4.302652729749462, 3: 3.1824463052837078, 4: 2.7764451051977934,
+        5: 2.5705818356363146, 6: 2.4469118511449786, 7: 2.364624251592784, 8: 2.306004135204166,
+        9: 2.262157162798205, 10: 2.228138851986274, 11: 2.200985160091639, 12: 2.1788128296672284}
+
+
+@functools.lru_cache(maxsize=256)
+def _t975(dof: int) -> float:
+    """Student's t quantile 0.975 with ``dof`` degrees of freedom (:data:`T975`, else
+    ``scipy.stats.t.ppf(0.975, dof)``, which is ``scipy.special.stdtrit(dof, 0.975)``)."""
+    if dof in T975:
+        return T975[dof]
+    from scipy.special import stdtrit
+
+    return float(stdtrit(dof, 0.975))
+
+
 def _log_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float, float]:
     """Least-squares line y ≈ a + b (x − x̄): (b, its standard error, the upper end of its
     one-sided 97.5 % bound, a)."""
-    from scipy.stats import t as student
-
     xm = x - x.mean()
     A = np.column_stack([np.ones_like(x), xm])
     coef, *_ = np.linalg.lstsq(A, y, rcond=None)
     res = y - A @ coef
     dof = len(x) - 2
     se = float(np.sqrt((res @ res) / dof / (xm @ xm)))
-    return float(coef[1]), se, float(coef[1]) + float(student.ppf(0.975, dof)) * se, float(coef[0])
+    return float(coef[1]), se, float(coef[1]) + _t975(dof) * se, float(coef[0])
 
 
 def tail_decay(t: np.ndarray, d: np.ndarray, frac: float = 0.5, windows: int = 10) -> TailFit | None:

@@ -146,14 +146,15 @@ def failed(name: str, r: RunResult) -> CheckResult:
 
 
 def trapezoid(t: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Cumulative trapezoidal integral of samples ``f`` over ``t``, starting at 0
-    (``scipy.integrate.cumulative_trapezoid`` along the first axis)."""
-    from scipy.integrate import cumulative_trapezoid
-
+    """Cumulative trapezoidal integral of samples ``f`` over ``t``, starting at 0: what
+    ``scipy.integrate.cumulative_trapezoid(f, t, axis=0, initial=0)`` computes, operation for
+    operation (the same numbers; without importing scipy.integrate, 0.6 s in every worker)."""
     f = np.asarray(f, dtype=float)
     if len(f) == 0:
         return np.zeros(1)
-    return cumulative_trapezoid(f, np.asarray(t, dtype=float), axis=0, initial=0.0)
+    d = np.diff(np.asarray(t, dtype=float)).reshape((-1,) + (1,) * (f.ndim - 1))
+    res = np.cumsum(d * (f[1:] + f[:-1]) / 2.0, axis=0)
+    return np.concatenate((np.zeros((1,) + res.shape[1:]), res), axis=0)
 
 
 def settle_time(t: np.ndarray, err: np.ndarray, frac: float) -> float:

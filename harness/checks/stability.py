@@ -20,7 +20,7 @@ if typing.TYPE_CHECKING:
 
 from harness.checks.core import CheckResult, failed
 
-__all__ = ["canonical_poles", "stability", "equilibrium"]
+__all__ = ["canonical_poles", "closed_loop_poles", "stability", "equilibrium"]
 
 
 def canonical_poles(poles: np.ndarray, resolution: float) -> np.ndarray:
@@ -90,9 +90,15 @@ def equilibrium(lin_at: Callable[[np.ndarray], Any], x0: np.ndarray, max_distanc
     return lin, x, float(np.linalg.norm(x - x0)), fn, f_start
 
 
-def _stability(r: RunResult, s: ScenarioBase, th: dict, linearizer: Linearizer, note: str) -> CheckResult:
-    import control
+def closed_loop_poles(lin: Any) -> np.ndarray:
+    """The poles of the closed loop ``lin.A_cl`` as python-control gives them for
+    ``lin.state_space()`` (``StateSpace.poles``: NumPy's eigenvalues of A, as complex), without
+    importing python-control: with its plotting it takes 2 s to import, in every worker of a study."""
+    A = np.array(lin.A_cl, dtype=float)
+    return np.linalg.eigvals(A).astype(complex) if A.shape[0] else np.array([])
 
+
+def _stability(r: RunResult, s: ScenarioBase, th: dict, linearizer: Linearizer, note: str) -> CheckResult:
     x_end = np.array([r[n][-1] for n in s.state_names()])
     if callable(linearizer):
         lin_at = lambda x: linearizer(s, s.make_controller(), x)
@@ -114,9 +120,9 @@ def _stability(r: RunResult, s: ScenarioBase, th: dict, linearizer: Linearizer, 
                                        f"final state (Newton reached |f| = {f_res:.3g} at {dist:.3g} from it, "
                                        f"|f| = {f_end:.3g} at the final state): its poles there would mean nothing"
                                        + note)
-    sys_ = lin.state_space()
-    res = 1e-9 * max(1.0, float(np.max(np.abs(np.linalg.eigvals(lin.A_cl)))))
-    poles = canonical_poles(np.asarray(control.poles(sys_)), res)
+    eig = closed_loop_poles(lin)
+    res = 1e-9 * max(1.0, float(np.max(np.abs(eig))))
+    poles = canonical_poles(eig, res)
     zeta = -poles.real / np.maximum(np.abs(poles), 1e-300)
     zeta = np.where(np.abs(poles) > 0, zeta, 1.0)
     zero = np.abs(poles.real) <= tol

@@ -16,7 +16,6 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 #: CONVENTIONS.md initial state: θ = 0, Y = 0.005 m, ψ3 = π/2, at rest
 Q0 = np.array([-0.28244608, 0.98468568, 0.86855672])
@@ -176,6 +175,8 @@ class FingerTrajectory:
 def simulate(t_eval, q0=Q0, qd0=np.zeros(3), theta0=0.0, thetad0=0.0, u_of=None,
              P: FingerParameters = FingerParameters(), rtol=1e-10, atol=1e-13, method="DOP853") -> FingerTrajectory:
     """Integrate the constrained dynamics in continuous time; ``u_of(t, z, zd)`` gives u."""
+    from scipy.integrate import solve_ivp
+
     def rhs(t, s):
         z, zd = s[:4], s[4:]
         u = np.zeros(3) if u_of is None else u_of(t, z, zd)

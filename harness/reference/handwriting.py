@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 #: CONVENTIONS.md initial posture: pen at (0, 0.0912, 0) m, pen link vertical
 Q0 = np.array([0.0, -1.221719190373, -1.593618307854, -0.326255155362])
@@ -241,6 +240,8 @@ def simulate(t_eval, q0=Q0, qd0=np.zeros(4), u_of=None, P: ArmParameters = ArmPa
 
     ``u_of(t, q, qd)`` gives the joint torques (zero when omitted).
     """
+    from scipy.integrate import solve_ivp
+
     u_of = u_of or (lambda t, q, qd: np.zeros(4))
     t_eval = np.asarray(t_eval, dtype=float)
     sol = solve_ivp(rhs, (t_eval[0], t_eval[-1]), np.concatenate([q0, qd0]), method=method,

@@ -13,9 +13,7 @@ import shutil
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
-import pandas as pd
+from typing import TYPE_CHECKING, Any
 
 from harness.base.atomic import atomic_folder
 from harness.base.ownership import check_folder, write_marker
@@ -27,6 +25,9 @@ from harness.report.junit import Case, Suite
 from harness.sim.cosim import RunResult
 from harness.spec import registry as systems
 from harness.spec.scenario import ScenarioBase
+
+if TYPE_CHECKING:
+    import pandas as pd  # only for annotations: pandas loads where a table is made (0.5 s)
 
 __all__ = ["RunRecord", "StudyReport", "safe_name", "study_plots", "by_system", "pyplot", "finish_grid",
            "write_report", "junit_suites"]
@@ -89,6 +90,7 @@ class StudyReport:
 
     def to_dataframe(self) -> pd.DataFrame:
 
+        import pandas as pd
         rows = []
         for r in self.runs:
             for c in r.checks:

@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from harness.base.controller import Controller
 from harness.base.errors import BindingError
@@ -53,6 +52,8 @@ class Linearization:
         M = np.zeros((n + m, n + m))
         M[:n, :n] = self.A * h
         M[:n, n:] = self.B * h
+        from scipy.linalg import expm
+
         E = expm(M)
         Phi, Gamma = E[:n, :n], E[:n, n:]
         return Phi + Gamma @ self.K @ self.C

@@ -3,11 +3,14 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from harness.sim.binding import closest as _closest
+
+if TYPE_CHECKING:
+    import pandas as pd  # only for annotations: pandas loads where a table is made (0.5 s)
 
 __all__ = ["RunResult"]
 
@@ -59,6 +62,7 @@ class RunResult:
 
     def to_dataframe(self) -> pd.DataFrame:
         """All signals as a pandas DataFrame indexed by time."""
+        import pandas as pd
         data = np.column_stack([self.values, self.inputs, self.signals]) if len(self.t) else np.zeros((0, 0))
         cols = list(self.names) + list(self.input_names) + list(self.signal_names)
         df = pd.DataFrame(data, columns=cols)

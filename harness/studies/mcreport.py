@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 import shlex
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from harness.base.atomic import atomic_files
 from harness.base.pages import render, save_figure
@@ -16,6 +16,9 @@ from harness.report.junit import Case, Suite
 from harness.report.verification import pyplot, verdict_counts
 from harness.spec import registry as systems
 from harness.studies.store import ResultStore, checks_of
+
+if TYPE_CHECKING:
+    import pandas as pd  # only for annotations: pandas loads where a table is made (0.5 s)
 
 __all__ = ["clopper_pearson_upper", "write_mc_report"]
 
@@ -36,6 +39,8 @@ def clopper_pearson_upper(failures: int, n: int, confidence: float = 0.95) -> fl
 def outcomes(res: pd.DataFrame, prefix: str = "") -> pd.Series:
     """Each row's outcome (pass, fail, inconclusive) of the check ``prefix`` (``"m1."``), or of the
     whole run (``""``); a store written before the three outcomes reads its pass flags."""
+    import pandas as pd
+
     col, flag = f"{prefix}outcome", f"{prefix}pass" if prefix else "passed"
     old = res[flag].map(lambda v: "fail" if pd.isna(v) or not bool(v) else "pass") if flag in res else None
     if col in res:
@@ -127,6 +132,8 @@ def write_mc_report(outcome) -> Path:
 
 
 def _write_mc_files(outcome, res, smp, out: Path) -> None:
+    import pandas as pd
+
     spec = outcome.spec
 
     exporters.write("csv", smp, out / "samples.csv")

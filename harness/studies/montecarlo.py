@@ -381,6 +381,10 @@ def _call_chunk(box: Sandbox, spec: MonteCarloSpec, ids: list[int], overrides: d
     return results
 
 
+#: how long the local pool waits for a result before the study says where it is (heartbeat) [s]
+POLL_S = 2.0
+
+
 def _run_local(spec: MonteCarloSpec, ids: list[int], fmu_dir: Path, workers: int, overrides: dict | None,
                on_result: Callable[[dict | None, dict], None], heartbeat: Callable[[], None] = lambda: None) -> None:
 
@@ -410,7 +414,7 @@ def _run_local(spec: MonteCarloSpec, ids: list[int], fmu_dir: Path, workers: int
         left = len(ids)
         while left:
             try:
-                res = results.get(timeout=2.0)
+                res = results.get(timeout=POLL_S)
             except _queue.Empty:
                 heartbeat()                # no run finished for a while: the study says where it is
                 continue

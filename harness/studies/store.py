@@ -7,14 +7,15 @@ import json
 import sqlite3
 import time
 from pathlib import Path
-from typing import Any
-
-import pandas as pd
+from typing import TYPE_CHECKING, Any
 
 from harness.base.atomic import atomic_files, storage_error
 from harness.base.errors import ScenarioError, StudyError
 from harness.checks import check_names
 from harness.report import exporters
+
+if TYPE_CHECKING:
+    import pandas as pd  # only for annotations: pandas loads where a table is made (0.5 s)
 
 __all__ = ["checks_of", "ResultStore", "BatchWriter", "export"]
 
@@ -222,6 +223,7 @@ class ResultStore:
 
     def _frame(self, tbl: str) -> pd.DataFrame:
 
+        import pandas as pd
         df = pd.read_sql_query(f"SELECT * FROM {tbl} ORDER BY run_id", self.db)
         kinds = dict(self.db.execute("SELECT name, kind FROM columns WHERE tbl = ?", (tbl,)).fetchall())
         for c in df.columns:

@@ -2,8 +2,6 @@
 the default study, eq (5) with k = 15 from the CONVENTIONS posture (gating)."""
 from __future__ import annotations
 
-import pandas as pd
-
 from harness.plugin import (
     Job,
     JobContext,
@@ -24,6 +22,8 @@ __all__ = ["JOBS", "paper", "default"]
 
 def paper(ctx: JobContext) -> StudyReport:
     """Figs 5-8, Section 5 and the communication-step study, as a report of their own."""
+    import pandas as pd
+
     paper_dir = ctx.reports / "paper"
     check_folder(paper_dir, "verify")             # the figures are written there before the report
     paper_dir.mkdir(parents=True, exist_ok=True)

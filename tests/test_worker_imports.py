@@ -1,0 +1,90 @@
+"""What a worker of a study imports (issue 30 item 4: a sandbox started 3.7 s before its first
+result, 3.3 s of it imports: python-control with matplotlib for the poles, scipy.stats for one
+quantile, scipy.integrate for a cumulative trapezoid, pandas through the system's jobs).
+
+The checks now compute those numbers with NumPy as the libraries do; the tests hold each
+against the library itself, to the bit, and run two runs of a study in a fresh interpreter to
+show that none of those libraries is imported.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from harness.checks.convergence import T975, _t975
+from harness.checks.core import trapezoid
+from harness.checks.stability import closed_loop_poles
+from harness.spec.registry import load_scenario
+from harness.studies.runner import Runner
+
+ROOT = Path(__file__).resolve().parents[1]
+SLOW = ("pandas", "control", "matplotlib", "scipy.stats", "scipy.integrate", "scipy.special", "scipy.signal")
+
+
+def test_the_trapezoid_is_scipys_cumulative_trapezoid():
+    from scipy.integrate import cumulative_trapezoid
+
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 3, 17, 5001):
+        t = np.cumsum(rng.uniform(1e-5, 1e-3, n))
+        for f in (rng.normal(size=n), rng.normal(size=(n, 4)) * 1e3):
+            want = cumulative_trapezoid(f, t, axis=0, initial=0.0)
+            got = trapezoid(t, f)
+            assert got.shape == want.shape and np.array_equal(got, want)
+
+
+def test_the_t_quantiles_are_scipys():
+    from scipy.stats import t as student
+
+    for dof in range(1, 40):
+        assert _t975(dof) == float(student.ppf(0.975, dof))
+    assert set(T975) >= set(range(1, 9))                # every dof of a ten-window tail fit
+
+
+def test_the_poles_are_python_controls(fmu_dir):
+    import control
+
+    s = replace(load_scenario(ROOT / "scenarios" / "handwriting_eq5.toml"), horizon=0.5)
+    with Runner(fmu_dir) as R:
+        r = R.run(s)
+        x = np.array([r[n][-1] for n in s.state_names()])
+        lin = R.linearize(s, s.make_controller(), x)
+    want = np.asarray(control.poles(lin.state_space()))
+    got = closed_loop_poles(lin)
+    assert got.dtype == want.dtype and np.array_equal(got, want)
+    rng = np.random.default_rng(2)
+    for n in (1, 3, 8):
+        A = rng.normal(size=(n, n))
+        lin_r = type("L", (), {"A_cl": A, "state_space": lambda self: control.ss(A, np.zeros((n, 1)), np.eye(n),
+                                                                                 np.zeros((n, 1)))})()
+        assert np.array_equal(closed_loop_poles(lin_r), control.poles(lin_r.state_space()))
+
+
+def test_a_worker_imports_none_of_the_slow_libraries(fmu_dir):
+    code = f"""
+import json, sys
+from dataclasses import replace
+from pathlib import Path
+from harness.studies.montecarlo import load_study, run_ids
+from harness.studies.runner import Runner
+spec = load_study({str(ROOT / 'studies' / 'mc_eq5.toml')!r})
+spec = replace(spec, base=replace(spec.base, horizon=0.3, max_horizon=0.6))
+with Runner(Path({str(fmu_dir)!r})) as R:
+    out = run_ids(R, spec, [0, 1])
+print(json.dumps({{"rows": [r["outcome"] for _, r in out], "modules": sorted(sys.modules)}}))
+"""
+    run = lambda: subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                                 env={**os.environ, "MPLBACKEND": "Agg"}, timeout=600)
+    run()                                          # the first may compile the law (CasADi): not a worker's lot
+    p = run()
+    assert p.returncode == 0, p.stderr[-2000:]
+    got = json.loads(p.stdout.strip().splitlines()[-1])
+    assert len(got["rows"]) == 2 and all(o in ("pass", "fail", "inconclusive") for o in got["rows"])
+    loaded = [m for m in SLOW if m in got["modules"]]
+    assert not loaded, f"a worker imported {loaded}"
