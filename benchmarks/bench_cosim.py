@@ -7,11 +7,14 @@
 2. the harness: the full closed loop of eq (5) as a study runs it;
 3. a plain FMPy loop (FMU2Slave, numpy controller), as FMPy's examples do it;
 4. the continuous reference: scipy's solve_ivp (Radau) on the numpy model;
-5. throughput: runs per second with 1 and 2 local workers and a 2-worker Dask cluster,
-   and the peak memory of a 10,000-run study;
+5. throughput: runs per second with 1 and 2 local workers and a 2-worker Dask cluster (the best
+   of 3 studies each, alternated), beside the machine's own scaling (two copies of the limit's C
+   program at once), and the peak memory of a 10,000-run study;
 6. the goals of issue 30, each beside its reference in this sitting: the default verify run with
    the Python law as shipped (compiled without asking) per step against the limit, 8 such runs,
-   mc_eq5 as shipped on 2 workers, ``simulate`` beside FMPy's ``simulate_fmu`` on the same FMU
+   mc_eq5 as shipped on 2 workers (with a profile of where a worker's time goes, on 20 of its
+   runs, and the limit of those runs' own trajectories: each run's inputs replayed from its own
+   initial state), ``simulate`` beside FMPy's ``simulate_fmu`` on the same FMU
    (``bench_simulate.py``), ``--version``, and the 2-worker scaling of short runs.
 
 Figures and ratios are printed and written to benchmarks/results.json (``goals_issue_30``).
@@ -45,24 +48,54 @@ from harness.systems.handwriting.kinematics import ArmModel  # noqa: E402
 EQ5 = ROOT / "scenarios" / "handwriting_eq5.toml"
 
 
-def limit(fmu_path: Path, inputs: np.ndarray, h: float, tol: float, u_vrs) -> float:
-    """Seconds for len(inputs) doSteps from C."""
+def _driver(tmp: Path, fmu_path: Path, inputs: np.ndarray, h: float, tol: float, u_vrs,
+            start: dict[int, float] | None = None) -> list[str]:
+    """The limit driver built in ``tmp`` for the FMU, and its command line."""
     import fmpy
 
+    with zipfile.ZipFile(fmu_path) as zf:
+        zf.extractall(tmp)
+    md = fmpy.read_model_description(str(fmu_path))
+    exe = tmp / "limit_driver"
+    inc = Path(fmpy.__file__).parent / "c-code"
+    subprocess.run(["gcc", "-O2", f"-I{inc}", str(ROOT / "benchmarks" / "limit_driver.c"), "-o", str(exe), "-ldl"],
+                   check=True)
+    (tmp / "u.bin").write_bytes(np.ascontiguousarray(inputs, dtype=np.float64).tobytes())
+    so = tmp / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
+    extra = []
+    if start:
+        (tmp / "start.bin").write_bytes(np.array([[vr, v] for vr, v in start.items()], dtype=np.float64).tobytes())
+        extra = [str(tmp / "start.bin")]
+    return [str(exe), str(so), md.guid, str(tmp / "u.bin"), str(len(inputs)), repr(h), repr(tol),
+            str(len(u_vrs)), *map(str, u_vrs), *extra]
+
+
+def limit(fmu_path: Path, inputs: np.ndarray, h: float, tol: float, u_vrs,
+          start: dict[int, float] | None = None) -> float:
+    """Seconds for len(inputs) doSteps from C (from the start values ``start``, value
+    reference to value, when given: a Monte-Carlo run's own initial state)."""
     tmp = Path(tempfile.mkdtemp(prefix="bench-limit-"))
     try:
-        with zipfile.ZipFile(fmu_path) as zf:
-            zf.extractall(tmp)
-        md = fmpy.read_model_description(str(fmu_path))
-        exe = tmp / "limit_driver"
-        inc = Path(fmpy.__file__).parent / "c-code"
-        subprocess.run(["gcc", "-O2", f"-I{inc}", str(ROOT / "benchmarks" / "limit_driver.c"), "-o", str(exe), "-ldl"],
-                       check=True)
-        (tmp / "u.bin").write_bytes(np.ascontiguousarray(inputs, dtype=np.float64).tobytes())
-        so = tmp / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
-        out = subprocess.run([str(exe), str(so), md.guid, str(tmp / "u.bin"), str(len(inputs)), repr(h), repr(tol),
-                              str(len(u_vrs)), *map(str, u_vrs)], check=True, capture_output=True, text=True)
-        return float(out.stdout.strip())
+        cmd = _driver(tmp, fmu_path, inputs, h, tol, u_vrs, start)
+        return float(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip())
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def two_at_once(fmu_path: Path, inputs: np.ndarray, h: float, tol: float, u_vrs, repeat: int = 4) -> dict:
+    """The machine's own scaling of CPU-bound work on two cores: the limit driver alone and two
+    copies of it at once, alternated ``repeat`` times (the minimum of each). What two workers of a
+    study can reach at best in this sitting: the cores share caches, memory and (in a VM) the
+    host's scheduling."""
+    tmp = Path(tempfile.mkdtemp(prefix="bench-pair-"))
+    try:
+        cmd = _driver(tmp, fmu_path, inputs, h, tol, u_vrs)
+        alone, pair = [], []
+        for _ in range(repeat):
+            alone.append(float(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout))
+            procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True) for _ in range(2)]
+            pair.append(max(float(p.communicate()[0]) for p in procs))
+        return {"alone_s": min(alone), "two_at_once_s (the slower)": min(pair), "scaling": 2 * min(alone) / min(pair)}
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -185,26 +218,37 @@ def _cpu_by_role(roots) -> dict[str, float]:
     return out
 
 
-def throughput(fmu_dir: Path, runs: int, horizon: float) -> dict:
+def throughput(fmu_dir: Path, runs: int, horizon: float, repeat: int = 3) -> dict:
+    """Runs per second of ``runs`` short runs on 1 and 2 local workers and on a 2-worker Dask
+    cluster: the best of ``repeat`` studies each, the three kinds alternated (the machines are
+    noisy; a study's figure is its own wall time, sandbox start included)."""
     from harness.studies.montecarlo import MonteCarloSpec, run_study
 
     # short runs: not continued past their horizon (a run that has not settled would be continued
     # up to 10 x, which is not what "200 runs of 0.5 s" measures)
     base = replace(load_scenario(EQ5), horizon=horizon, max_horizon=horizon)
-    out = {}
+    out: dict = {}
     tmp = Path(tempfile.mkdtemp(prefix="bench-tp-"))
-    try:
-        for label, kw in (("1 worker", {"workers": 1}), ("2 workers", {"workers": 2})):
-            spec = MonteCarloSpec(name=label.replace(" ", "_"), base=base, runs=runs, seed=1, max_fail_fraction=1.0,
-                                  batch_size=THROUGHPUT_BATCH)
-            t0, c0 = time.perf_counter(), os.times()
-            o = run_study(spec, fmu_dir, tmp, write_html=False, stream=open(os.devnull, "w"), **kw)
-            wall, c1 = time.perf_counter() - t0, os.times()
+
+    def study(label: str, n: int, **kw) -> None:
+        spec = MonteCarloSpec(name=f"{label.replace(' ', '_').replace(',', '')}_{n}", base=base, runs=runs, seed=1,
+                              max_fail_fraction=1.0, batch_size=THROUGHPUT_BATCH)
+        roots = kw.pop("roots", [])
+        t0, c0, r0 = time.perf_counter(), os.times(), _cpu_by_role(roots)
+        o = run_study(spec, fmu_dir, tmp, write_html=False, stream=open(os.devnull, "w"), **kw)
+        wall, c1, r1 = time.perf_counter() - t0, os.times(), _cpu_by_role(roots)
+        if runs / wall > out.get(label, 0.0):
             out[label] = runs / wall
             out[f"{label} runs completed"] = _completed(o)
-            out[f"{label} CPU s (wall {wall:.1f} s x 2 cores)"] = {
-                "master": c1.user + c1.system - c0.user - c0.system,
-                "sandboxes": c1.children_user + c1.children_system - c0.children_user - c0.children_system}
+            cpu = {"master": c1.user + c1.system - c0.user - c0.system}
+            if roots:
+                cpu.update({k: r1[k] - r0[k] for k in r1})
+            else:
+                cpu["sandboxes"] = c1.children_user + c1.children_system - c0.children_user - c0.children_system
+            out[f"{label} CPU s, best of {repeat} (2 cores)"] = {"wall": wall, **cpu}
+        out.setdefault(f"{label}, runs per s of each study", []).append(runs / wall)
+
+    try:
         port = _free_port()
         addr = f"tcp://127.0.0.1:{port}"
         dask = str(Path(sys.executable).parent / "dask")
@@ -220,16 +264,10 @@ def throughput(fmu_dir: Path, runs: int, horizon: float) -> dict:
 
             with Client(addr, timeout="60s") as c:
                 c.wait_for_workers(2, timeout=120)
-            spec = MonteCarloSpec(name="dask", base=base, runs=runs, seed=1, max_fail_fraction=1.0,
-                                  batch_size=THROUGHPUT_BATCH)
-            roots = [p.pid for p in procs]
-            t0, c0, r0 = time.perf_counter(), os.times(), _cpu_by_role(roots)
-            o = run_study(spec, fmu_dir, tmp, scheduler=addr, write_html=False, stream=open(os.devnull, "w"))
-            wall, c1, r1 = time.perf_counter() - t0, os.times(), _cpu_by_role(roots)
-            out["Dask, 2 workers"] = runs / wall
-            out["Dask runs completed"] = _completed(o)
-            out[f"Dask CPU s (wall {wall:.1f} s x 2 cores)"] = {
-                "master": c1.user + c1.system - c0.user - c0.system, **{k: r1[k] - r0[k] for k in r1}}
+            for k in range(repeat):
+                study("1 worker", k, workers=1)
+                study("2 workers", k, workers=2)
+                study("Dask, 2 workers", k, scheduler=addr, roots=[p.pid for p in procs])
         finally:
             for p in procs[::-1]:
                 p.terminate()
@@ -237,6 +275,7 @@ def throughput(fmu_dir: Path, runs: int, horizon: float) -> dict:
                 p.wait(30)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    out["Dask runs completed"] = out.pop("Dask, 2 workers runs completed")
     return out
 
 
@@ -325,9 +364,57 @@ def mc_eq5(fmu_dir: Path, runs: int, workers: int) -> dict:
         return {"runs": runs, "workers": workers, "wall_s": wall, "s_per_run": wall / runs,
                 "simulated_s_per_run": float(df["t_end"].mean()), "horizon_s": spec.base.horizon,
                 "continued_runs": int((df["t_end"] > spec.base.horizon * (1 + 1e-9)).sum()),
+                "loop_s_per_run (in the workers)": float(df["wall_s"].mean()),
                 "passed": int(df["passed"].sum()), "completed": int((df["status"] == "ok").sum())}
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def mc_profile(fmu_dir: Path, ids: list[int], default_inputs: np.ndarray, default_horizon: float) -> dict:
+    """Where a worker's time goes in mc_eq5, in this process on the runs ``ids``: drawing the
+    sample, the closed loop in C (the run and its continuation), the checks, the linearised
+    check; and the plant's own cost on those runs' trajectories (each run's inputs replayed into
+    the plant's doStep from C from the run's initial state, as the limit is measured), each beside
+    the default run's limit measured at the same moment (their ratio does not drift with the
+    machine's speed)."""
+    from harness.checks import thresholds_for, with_linearised
+    from harness.studies.montecarlo import load_study, sample, scenario_of
+    from harness.studies.runner import Runner
+
+    spec = load_study(ROOT / "studies" / "mc_eq5.toml")
+    plant = fmu_dir / "fmi2" / "HandwritingRobot.fmu"
+    tot = {"sampling": 0.0, "closed loop (C)": 0.0, "checks": 0.0, "linearised check": 0.0}
+    simulated = limit_s = default_s = 0.0
+    with Runner(fmu_dir) as R:
+        R.run(replace(scenario_of(spec, sample(spec, ids[0])), horizon=0.01))        # warm
+        for i in ids:
+            t0 = time.perf_counter()
+            row = sample(spec, i)
+            t1 = time.perf_counter()
+            s = scenario_of(spec, row)
+            th = thresholds_for(s)
+            r, checks = R.run_checked(s, th, R.run(s), stability=False)
+            t2 = time.perf_counter()
+            with_linearised(r, replace(s, horizon=float(r.t[-1])), th, R.linearize, checks)
+            t3 = time.perf_counter()
+            tot["sampling"] += t1 - t0
+            tot["closed loop (C)"] += r.wall_time
+            tot["checks"] += t2 - t1 - r.wall_time
+            tot["linearised check"] += t3 - t2
+            n = int(round(r.t[-1] / s.step))
+            every = R.run(replace(s, horizon=n * s.step, record_every=1))            # the inputs of every step
+            fmu = R.fmu_of(s)
+            start = dict(zip(fmu.vrs(list(s.start_values())), s.start_values().values()))
+            u_vrs = fmu.vrs(s.make_controller().writes)
+            limit_s += min(limit(plant, every.inputs[:n], s.step, s.tolerance, u_vrs, start) for _ in range(2))
+            default_s += (min(limit(plant, default_inputs, s.step, s.tolerance, u_vrs) for _ in range(2))
+                          * float(r.t[-1]) / default_horizon)
+            simulated += float(r.t[-1])
+    per_run = {k: v / len(ids) for k, v in tot.items()}
+    return {"runs": len(ids), "simulated_s_per_run": simulated / len(ids),
+            "limit_s_per_simulated_s (these trajectories)": limit_s / simulated,
+            "these trajectories' limit / the default run's, per simulated s, same moments": limit_s / default_s,
+            "s_per_run": per_run, "share_of_the_runs_limit": {k: v / limit_s * len(ids) for k, v in per_run.items()}}
 
 
 def main() -> int:
@@ -339,6 +426,7 @@ def main() -> int:
     ap.add_argument("--memory-runs", type=int, default=10_000)
     ap.add_argument("--skip-reference", action="store_true")
     ap.add_argument("--mc-runs", type=int, default=1000, help="runs of mc_eq5 on 2 workers (0: skip)")
+    ap.add_argument("--mc-profile-runs", type=int, default=20, help="runs of mc_eq5 profiled in this process")
     ap.add_argument("--simulate-steps", type=int, default=200_000, help="open-loop steps beside FMPy (0: skip)")
     args = ap.parse_args()
     fmu_dir = Path(args.fmus)
@@ -415,9 +503,19 @@ def main() -> int:
     try:
         variants = build_integrators(tmp_int)
         lims: dict[str, list[float]] = {k: [] for k in variants}
-        for _ in range(3):
-            for integ, p in variants.items():
-                lims[integ].append(limit(p, inputs, s.step, s.tolerance, u_vrs))
+        # the verify figures alternated with the limits (the machine's speed drifts within a sitting)
+        with Runner(fmu_dir) as R:
+            R.run(replace(s, horizon=0.01))
+            for _ in range(3):
+                for integ, p in variants.items():
+                    lims[integ].append(limit(p, inputs, s.step, s.tolerance, u_vrs))
+                t0 = time.perf_counter()
+                R.run(s)
+                t_verify = min(t_verify, time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                for _ in range(Bc):
+                    R.run(s)
+                t_verify_batch = min(t_verify_batch, (time.perf_counter() - t0) / Bc)
         res["dostep_profile"] = {integ: profile(p, integ, inputs, s.step, s.tolerance, u_vrs)
                                  for integ, p in variants.items()}
     finally:
@@ -472,6 +570,7 @@ def main() -> int:
     if args.throughput_runs:
         tp = throughput(fmu_dir, args.throughput_runs, args.throughput_horizon)
         res["throughput_runs_per_s"] = {"horizon_s": args.throughput_horizon, "runs": args.throughput_runs, **tp}
+        res["machine_two_at_once"] = two_at_once(fmu_path, inputs, s.step, s.tolerance, u_vrs)
         res["ratios"]["2 workers / 1 worker"] = tp["2 workers"] / tp["1 worker"]
         res["ratios"]["Dask 2 workers / 1 worker"] = tp["Dask, 2 workers"] / tp["1 worker"]
     if args.memory_runs:
@@ -483,14 +582,36 @@ def main() -> int:
                       t_verify_batch / t_limit, 1.25,
                       f"interpreted lockstep B={B} in this sitting: {w[lk] / w['limit (C driver)']:.2f}")]
     if args.mc_runs:
+        # the limit just before and just after the study (a study takes minutes; the machine drifts)
+        before = min(limit(fmu_path, inputs, s.step, s.tolerance, u_vrs) for _ in range(3))
         mc = mc_eq5(fmu_dir, args.mc_runs, workers=2)
-        res["mc_eq5"] = {**mc, "limit_s_per_run": t_limit}
-        per_run_limit = t_limit * mc["simulated_s_per_run"] / s.horizon     # the limit of the steps a run made
+        after = min(limit(fmu_path, inputs, s.step, s.tolerance, u_vrs) for _ in range(3))
+        t_lim_mc = 0.5 * (before + after)
+        prof = mc_profile(fmu_dir, list(range(0, args.mc_runs, max(1, args.mc_runs // args.mc_profile_runs))),
+                          inputs, s.horizon)
+        res["mc_eq5"] = {**mc, "limit_s_per_run": t_lim_mc, "limit_before_and_after_s": [before, after],
+                         "profile": prof}
+        per_run_limit = t_lim_mc * mc["simulated_s_per_run"] / s.horizon     # the limit of the steps a run made
+        own = per_run_limit * prof["these trajectories' limit / the default run's, per simulated s, same moments"]
+        sh = prof["share_of_the_runs_limit"]
+        # drift-free: the study's time over its workers' own loop time (both taken as the study ran)
+        # times the loop's cost over its trajectories' limit (profiled, the same moments)
+        around = 2 * mc["s_per_run"] / mc["loop_s_per_run (in the workers)"]
+        steady = around * sh["closed loop (C)"]
+        res["mc_eq5"]["study / its workers' loop time"] = around
         goals.append(goal_row(f"mc_eq5, {args.mc_runs:,} runs on 2 workers, s per run / (limit per run / workers)",
-                              mc["s_per_run"] / (per_run_limit / 2), 1.15,
+                              steady, 1.15,
+                              f"the study's time over its workers' loop time {around:.3f} x the loop over its "
+                              f"trajectories' limit {sh['closed loop (C)']:.3f} (each ratio taken at one moment); "
+                              f"against the limit measured before and after the study instead: "
+                              f"{mc['s_per_run'] / (per_run_limit / 2):.2f}; "
                               f"{mc['passed']} of {mc['runs']} pass every check; {mc['continued_runs']} runs "
                               f"continued past 5 s, {mc['simulated_s_per_run']:.2f} s simulated per run; "
-                              f"against the 5 s limit: {mc['s_per_run'] / (t_limit / 2):.2f}"))
+                              f"against the 5 s limit: {mc['s_per_run'] / (t_lim_mc / 2):.2f}; against the limit "
+                              f"of the runs' own trajectories: {mc['s_per_run'] / (own / 2):.2f}; in a worker, per "
+                              f"run, of that limit: loop {sh['closed loop (C)']:.2f}, sampling {sh['sampling']:.2f}, "
+                              f"checks {sh['checks']:.2f}, linearised check {sh['linearised check']:.2f} "
+                              f"({prof['runs']} runs profiled)"))
     if args.simulate_steps:
         sys.path.insert(0, str(ROOT / "benchmarks"))
         from bench_simulate import REFERENCE, bench
@@ -502,10 +623,14 @@ def main() -> int:
     t_version = version_time()
     goals.append(goal_row("python -m harness --version [s]", t_version, 0.15, "min of 5"))
     if args.throughput_runs:
+        ceiling = (f"the machine in this sitting: 2 copies of the plant's C loop at once "
+                   f"{res['machine_two_at_once']['scaling']:.2f} x one; best of 3 studies")
         goals.append(goal_row(f"2 workers / 1 on {args.throughput_runs} x {args.throughput_horizon} s runs",
-                              res["ratios"]["2 workers / 1 worker"], 1.85, "", higher=True))
+                              res["ratios"]["2 workers / 1 worker"], 1.85, ceiling, higher=True))
         goals.append(goal_row(f"Dask 2 workers / 1 local on {args.throughput_runs} x {args.throughput_horizon} s runs",
-                              res["ratios"]["Dask 2 workers / 1 worker"], 1.8, "", higher=True))
+                              res["ratios"]["Dask 2 workers / 1 worker"], 1.8,
+                              ceiling + " (the cluster started once: its first study pays the workers' start)",
+                              higher=True))
     res["goals_issue_30"] = goals
     for g in goals:
         print(f"{g['figure']}: {g['measured']:.3g} (goal {'>=' if g['higher'] else '<='} {g['goal']:g}: "

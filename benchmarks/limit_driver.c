@@ -1,6 +1,7 @@
 /* The cost floor of a co-simulation step: the FMU's own doStep driven from C, inputs
  * replayed from a precomputed table, no Python in the loop. Built by bench_cosim.py.
- * usage: limit_driver <fmu.so> <guid> <inputs.bin> <n_steps> <h> <tolerance> <n_in> <vr_in...> */
+ * usage: limit_driver <fmu.so> <guid> <inputs.bin> <n_steps> <h> <tolerance> <n_in> <vr_in...> [<start.bin>]
+ * start.bin: (value reference, value) pairs of doubles, set before initialisation (a run's start values) */
 #include <dlfcn.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -40,6 +41,16 @@ int main(int argc, char **argv) {
     fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
     fmi2Component c = fmi2Instantiate("limit", fmi2CoSimulation, argv[2], "", &cb, fmi2False, fmi2False);
     if (!c) return 3;
+    if (argc > 8 + nin) {                 /* start values, as the harness sets them: before setupExperiment */
+        FILE *fs = fopen(argv[8 + nin], "rb");
+        double pair[2];
+        if (!fs) { fprintf(stderr, "start values\n"); return 2; }
+        while (fread(pair, sizeof(double), 2, fs) == 2) {
+            fmi2ValueReference r = (fmi2ValueReference)pair[0];
+            if (fmi2SetReal(c, &r, 1, &pair[1]) > fmi2Warning) { fprintf(stderr, "start value %u\n", r); return 2; }
+        }
+        fclose(fs);
+    }
     fmi2SetupExperiment(c, fmi2True, tol, 0.0, fmi2False, 0.0);
     fmi2EnterInitializationMode(c);
     fmi2ExitInitializationMode(c);
