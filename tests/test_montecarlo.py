@@ -202,6 +202,28 @@ def test_lockstep_batches_give_the_same_results(fmu_dir, local_results, tmp_path
     pd.testing.assert_frame_equal(want, results(tasks), check_dtype=False, check_exact=True)
 
 
+def test_tasks_taper_off_so_that_workers_finish_together():
+    """Runs one after another go in tasks that shrink towards the end (down to one run), each
+    run once and in order; a lockstep batch, whose size sets its numbers, keeps it."""
+    from harness.studies.montecarlo import _chunks
+
+    ids = list(range(200))
+    tasks = small_spec(runs=200, batch_size=10, name="tasks")
+    for workers in (2, 3, 8):
+        got = _chunks(tasks, ids, workers)
+        assert [i for c in got for i in c] == ids
+        sizes = [len(c) for c in got]
+        assert max(sizes) == 10 and sizes[-1] == 1 and sizes == sorted(sizes, reverse=True)
+        done = 0
+        for c in got:                   # no task is more than a 2 * workers-th of what is left
+            assert len(c) <= max(1, -(-(200 - done) // (2 * workers)))
+            done += len(c)
+    assert _chunks(tasks, ids, 1) == [ids[i:i + 10] for i in range(0, 200, 10)]
+    lock = small_spec(runs=200, batch_size=10, name="lockstep")
+    lock = replace(lock, base=replace(lock.base, law_mode="interpreted"))
+    assert _chunks(lock, ids, 2) == [ids[i:i + 10] for i in range(0, 200, 10)]
+
+
 # ---- the store as a table: real columns, parquet --------------------------------------------
 def test_store_has_a_typed_column_per_field_that_sqlite_can_query(local_results):
     """sqlite3 alone (no bench code) reads the verdicts and metrics as numbers, and pandas reads

@@ -348,12 +348,27 @@ def _failed_row(spec: MonteCarloSpec, run_id: int, reason: str) -> dict:
 # --------------------------------------------------------------------------------------
 # execution
 # --------------------------------------------------------------------------------------
-def _chunks(spec: MonteCarloSpec, ids: list[int]) -> list[list[int]]:
+def _chunks(spec: MonteCarloSpec, ids: list[int], workers: int = 1) -> list[list[int]]:
     """The tasks: ``batch_size`` runs each, in lockstep where :func:`batchable`, else one after the
     other in the same worker call (a task per run cost a short study 30 % on Dask: 200 tasks of
-    0.15 s, each with the scheduler's, the worker's and the sandbox's round trip)."""
+    0.15 s, each with the scheduler's, the worker's and the sandbox's round trip).
+
+    Runs one after the other taper off towards the end (guided self-scheduling: never more than
+    a ``2 * workers``-th of the runs left, down to one run), so that ``workers`` workers finish
+    together instead of one waiting for the other's last whole task (on 2 workers, 200 runs of
+    0.5 s in tasks of 10 lost a quarter of a task on average, 5 % of the study). A lockstep
+    batch keeps its size: its members' numbers depend on it (:mod:`harness.sim.batch`), a run's
+    alone do not.
+    """
     size = max(1, spec.batch_size)
-    return [ids[i:i + size] for i in range(0, len(ids), size)]
+    if size == 1 or workers <= 1 or batchable(spec):
+        return [ids[i:i + size] for i in range(0, len(ids), size)]
+    out, i = [], 0
+    while i < len(ids):
+        k = max(1, min(size, math.ceil((len(ids) - i) / (2 * workers))))
+        out.append(ids[i:i + k])
+        i += k
+    return out
 
 
 def _lost(spec: MonteCarloSpec, i: int, reason: str) -> tuple[dict | None, dict]:
@@ -389,7 +404,7 @@ def _run_local(spec: MonteCarloSpec, ids: list[int], fmu_dir: Path, workers: int
                on_result: Callable[[dict | None, dict], None], heartbeat: Callable[[], None] = lambda: None) -> None:
 
     todo: _queue.Queue = _queue.Queue()
-    for chunk in _chunks(spec, ids):
+    for chunk in _chunks(spec, ids, max(1, workers)):
         todo.put(chunk)
     results: _queue.Queue = _queue.Queue()
     stop = threading.Event()
@@ -513,11 +528,13 @@ def _run_dask(spec: MonteCarloSpec, ids: list[int], fmu_dir: Path, scheduler: st
             return client.submit(_dask_task, paths, pickle.dumps((spec, chunk, str(fmu_dir), overrides)),
                                  pure=False, key=key)
 
-        def window() -> int:
-            threads = sum(w.get("nthreads", 1) for w in client.scheduler_info().get("workers", {}).values())
-            return max(4, _INFLIGHT_PER_THREAD * threads)
+        def threads() -> int:
+            return sum(w.get("nthreads", 1) for w in client.scheduler_info().get("workers", {}).values())
 
-        pending = _chunks(spec, ids)[::-1]
+        def window() -> int:
+            return max(4, _INFLIGHT_PER_THREAD * threads())
+
+        pending = _chunks(spec, ids, max(1, threads()))[::-1]
         futures: dict = {}
         retry: list[int] = []
         no_workers_since = None
