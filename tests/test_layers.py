@@ -24,12 +24,15 @@ LAZY = {
     "harness.report.exporters": "the formats' libraries load when a file is written: the command line lists them",
     "harness.pytest_plugin": "every pytest session loads the plugin: the Modelica tool chain only when it builds",
     "harness.toolchain.lawcache": "CasADi loads only to compile a law, not to run one the cache holds",
+    "harness.studies.montecarlo": "the report's modules (jinja2) load where a study writes its report, not in "
+                                  "every worker it starts",
 }
 
 
 #: libraries that other modules import inside the function that needs them: each is slow to
-#: import (0.1 s to 1 s) and needed by one command, one check or one report only
-HEAVY = {"casadi", "control", "dask", "distributed", "fmpy", "matplotlib", "pandas", "psutil", "pymoca",
+#: import (0.1 s to 1 s) and needed by one command, one check or one report only (jinja2, 25 ms,
+#: is here because every worker of a study would pay it and none renders a page)
+HEAVY = {"casadi", "control", "dask", "distributed", "fmpy", "jinja2", "matplotlib", "pandas", "psutil", "pymoca",
          "pyssp_standard", "scipy", "xmlschema"}
 
 

@@ -24,7 +24,8 @@ from harness.spec.registry import load_scenario
 from harness.studies.runner import Runner
 
 ROOT = Path(__file__).resolve().parents[1]
-SLOW = ("pandas", "control", "matplotlib", "scipy.stats", "scipy.integrate", "scipy.special", "scipy.signal")
+SLOW = ("pandas", "control", "matplotlib", "scipy.stats", "scipy.integrate", "scipy.special", "scipy.signal",
+        "jinja2", "harness.studies.mcreport")        # the last two: the report's, 45 ms of a worker's start
 
 
 def test_the_trapezoid_is_scipys_cumulative_trapezoid():
@@ -88,3 +89,46 @@ print(json.dumps({{"rows": [r["outcome"] for _, r in out], "modules": sorted(sys
     assert len(got["rows"]) == 2 and all(o in ("pass", "fail", "inconclusive") for o in got["rows"])
     loaded = [m for m in SLOW if m in got["modules"]]
     assert not loaded, f"a worker imported {loaded}"
+
+
+def test_the_workers_memory_and_descriptor_columns_are_psutils():
+    """A worker reads its resident memory and open descriptors from /proc, without importing
+    psutil: the numbers psutil gives, descriptors opened and closed in between."""
+    import psutil
+
+    from harness.studies.montecarlo import _open_fds, _rss_kb
+
+    me = psutil.Process()
+    files = []
+    for _ in range(3):
+        assert _open_fds() == me.num_fds()
+        files.append(open(__file__))
+    for f in files:
+        f.close()
+    assert _open_fds() == me.num_fds()
+    block = np.ones(4_000_000)                      # 32 MB more resident
+    assert abs(_rss_kb() - me.memory_info().rss // 1024) < 1024 and _rss_kb() > block.nbytes // 1024
+
+
+def test_a_worker_takes_the_law_keys_its_parent_hashed(fmu_dir):
+    """A sandbox child is handed the law keys its parent hashed (the same sources: 30 ms of each
+    worker's start); anything else in that variable is ignored and the keys are hashed again."""
+    from harness.studies.sandbox import Sandbox
+    from harness.toolchain import lawcache
+
+    code = "from harness.toolchain import lawcache; print(sorted(lawcache._KEYS.items()))"
+    run = lambda v: subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                                   env={**os.environ, lawcache.KEYS_ENV: v}, timeout=120).stdout.strip()
+    assert run(json.dumps([[["Law", 2, "/x"], "0123abcd"]])) == "[(('Law', 2, '/x'), '0123abcd')]"
+    assert run("not json") == run('{"a": 1}') == "[]"
+    s = load_scenario(ROOT / "scenarios" / "handwriting_eq5.toml")
+    law, _ = lawcache.compiled_law(s)
+    assert law is not None and lawcache._KEYS
+    box = Sandbox(fmu_dir)
+    try:
+        box._start()
+        env = open(f"/proc/{box.proc.pid}/environ", "rb").read().split(b"\0")
+    finally:
+        box.close()
+    sent = [e.split(b"=", 1)[1].decode() for e in env if e.startswith(lawcache.KEYS_ENV.encode() + b"=")]
+    assert sent == [lawcache.keys_for_children()] and law.key in sent[0]

@@ -10,9 +10,10 @@ import base64
 import functools
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import jinja2
+if TYPE_CHECKING:
+    import jinja2  # loads where a page is rendered: a study's worker renders none
 
 __all__ = ["render", "save_figure", "data_uri"]
 
@@ -40,6 +41,8 @@ def _fmt(spec: str) -> Callable[[Any], str]:
 
 @functools.lru_cache(maxsize=1)
 def _env() -> jinja2.Environment:
+    import jinja2
+
     env = jinja2.Environment(loader=jinja2.PackageLoader("harness", "templates"),
                              autoescape=jinja2.select_autoescape(["html", "xml"], default=True),
                              undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True)

@@ -55,7 +55,6 @@ from harness.spec import registry as systems
 from harness.spec.registry import load_scenario, parse_scenario
 from harness.spec.scenario import ScenarioBase
 from harness.studies.lock import StudyLock
-from harness.studies.mcreport import write_mc_report
 from harness.studies.progress import TIMEOUT_S, Progress, RunWatch
 from harness.studies.runner import Runner
 from harness.studies.sandbox import Box, Sandbox
@@ -314,8 +313,17 @@ def _result_row(runner: Runner, s: ScenarioBase, row: dict, r: RunResult, overri
     return out
 
 
+_PAGE = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
+
+
 def _rss_kb() -> int | None:
-    """Resident memory of this (worker) process [kB] (psutil)."""
+    """Resident memory of this (worker) process [kB]: ``/proc/self/statm`` where there is one
+    (what psutil reads on Linux, without its 20 ms import in every worker), else psutil."""
+    try:
+        with open("/proc/self/statm", "rb") as f:
+            return int(f.read().split()[1]) * _PAGE // 1024
+    except (OSError, ValueError, IndexError):
+        pass
     import psutil
 
     try:
@@ -325,7 +333,12 @@ def _rss_kb() -> int | None:
 
 
 def _open_fds() -> int | None:
-    """Open file descriptors of this process (psutil; files, pipes and sockets alike)."""
+    """Open file descriptors of this process (files, pipes and sockets alike): the entries of
+    ``/proc/self/fd`` where there is one (the number psutil gives), else psutil."""
+    try:
+        return len(os.listdir("/proc/self/fd"))       # with the one listdir opens, as psutil counts
+    except OSError:
+        pass
     import psutil
 
     try:
@@ -641,6 +654,7 @@ def run_study(spec: MonteCarloSpec, fmu_dir: Path, reports_dir: Path, *, workers
     try:
         outcome = _run_locked(spec, folder, fmu_dir, workers, scheduler, overrides, stream, connect_timeout_s)
         if write_html:
+            from harness.studies.mcreport import write_mc_report  # the report's modules: not a worker's
 
             write_mc_report(outcome)
     finally:

@@ -195,6 +195,10 @@ class Sandbox:
             env, cwd = dict(os.environ, TMPDIR=self.tmp), None
         else:
             env, cwd = clean_env(os.environ, self.tmp), self.tmp
+        lawcache = sys.modules.get("harness.toolchain.lawcache")
+        if lawcache is not None:                          # the law keys this process has hashed already
+            env[lawcache.KEYS_ENV] = lawcache.keys_for_children()
+        if self.box is not None:
             # the child must find the harness package from its private working directory
             root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
             env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
@@ -338,6 +342,15 @@ def _main(fmu_dir: str, box_json: str | None = None) -> None:
                 _write(proto_out, ("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=3)}"))
     finally:
         runner.close()
+    # Asked to stop, every answer written and the FMU instances freed: the interpreter's teardown
+    # (0.1 s of module finalisation that frees nothing the OS does not) is what the parent's close
+    # would wait for, at the end of every study. The logs and streams are flushed, then the exit.
+    import logging
+
+    logging.shutdown()
+    for f in (proto_out, sys.stderr):
+        f.flush()
+    os._exit(0)
 
 
 def box_info(runner) -> dict:

@@ -28,6 +28,7 @@ import contextlib
 import fcntl
 import hashlib
 import importlib.metadata
+import json
 import logging
 import os
 import sys
@@ -52,6 +53,26 @@ ASKED = 'law_mode = "interpreted"'
 
 _HARNESS = Path(__file__).resolve().parents[1]
 _KEYS: dict[tuple, str] = {}
+
+#: the keys a parent computed, handed to its sandbox children (:func:`keys_for_children`): a child
+#: runs the parent's sources, and hashing them again cost each worker 30 ms of its start
+KEYS_ENV = "MANIFOLD_BENCH_LAW_KEYS"
+
+
+def keys_for_children() -> str:
+    """The law keys computed in this process, as :data:`KEYS_ENV` carries them to a child."""
+    return json.dumps([[list(ident), key] for ident, key in _KEYS.items()])
+
+
+def _inherited() -> None:
+    try:
+        for ident, key in json.loads(os.environ.get(KEYS_ENV) or "[]"):
+            _KEYS[tuple(ident)] = key
+    except (ValueError, TypeError):       # not ours, or garbled: the keys are computed here
+        pass
+
+
+_inherited()
 
 
 @dataclass(frozen=True)
