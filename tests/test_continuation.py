@@ -145,3 +145,34 @@ def test_the_linearised_checks_added_afterwards_are_those_of_one_pass(fmu_dir):
     assert "stability" in [c.name for c in later]
     for a, b in zip(once, later):
         assert (a.verdict, a.message) == (b.verdict, b.message), a.name
+
+
+def test_while_a_run_goes_on_only_the_checks_that_decide_it_are_judged(fmu_dir, monkeypatch):
+    """The checks of a continued run are those of judging the final run whole (every verdict,
+    metric, message and detail), and the checks that do not say whether the run settled (the
+    null-space share, say) are judged once, on the final run, not at every extension."""
+    from harness import checks as C
+
+    spec = load_study(ROOT / "studies" / "mc_eq5.toml")
+    spec = replace(spec, base=replace(spec.base, horizon=1.0, max_horizon=6.0))     # 1 s, 2 s, 4 s, 6 s
+    s = scenario_of(spec, sample(spec, 0))
+    th = thresholds_for(s)
+    calls = []
+    orig = C.nullspace
+    monkeypatch.setattr(C, "nullspace", lambda *a, **k: (calls.append(1), orig(*a, **k))[1])
+    runs = []
+    with Runner(fmu_dir) as R:
+        R.on_run = lambda s_, r_: runs.append(float(r_.t[-1]))
+        r, checks = R.run_checked(s, th)
+        assert len(runs) >= 3, runs                       # the run and at least two extensions
+        assert len(calls) == 2                            # the first horizon's, the final run's
+        final = replace(s, horizon=round(float(r.t[-1]) / s.step) * s.step)
+        whole = run_checks(r, final, th, R.linearize)
+    assert [c.name for c in checks] == [c.name for c in whole]
+    for a, b in zip(checks, whole):
+        assert (a.verdict, a.message, a.criterion) == (b.verdict, b.message, b.criterion), a.name
+        assert a.metric == b.metric or (a.metric != a.metric and b.metric != b.metric), a.name
+        assert a.details.keys() == b.details.keys(), a.name
+        for k in a.details:
+            x, y = a.details[k], b.details[k]
+            assert x == y or (x != x and y != y), (a.name, k)

@@ -8,7 +8,7 @@ check runs only when the loop can be linearised.
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -61,14 +61,16 @@ def names_of(checks: Sequence[Check], scenario: Any) -> tuple[str, ...]:
 
 
 def run_declared(checks: Sequence[Check], r: RunResult, s: Any, th: dict,
-                 linearizer: Callable | None = None) -> list[CheckResult]:
-    """Every declared check of one run, in order.
+                 linearizer: Callable | None = None, only: Collection[str] | None = None) -> list[CheckResult]:
+    """Every declared check of one run, in order (``only``: just the checks of those names, after
+    ``run``).
 
     A run that stopped early is still checked on the samples it recorded (so that a rising
     Lyapunov-like function shows up), and fails ``run`` and the ``needs_complete`` checks
     with its reason.
     """
-    todo = [c for c in checks if c.applies(s) and (linearizer is not None or not c.linearised)]
+    todo = [c for c in checks if c.applies(s) and (linearizer is not None or not c.linearised)
+            and (only is None or c.name in only)]
     return [run_completed(r, s.horizon)] + [_one(c, r, s, th, linearizer) for c in todo]
 
 
@@ -99,12 +101,14 @@ def with_linearised(r: RunResult, s: Any, th: dict, linearizer: Callable, checks
     return out
 
 
-def run_checks(r: RunResult, s: Any, th: dict, linearizer: Callable | None = None) -> list[CheckResult]:
+def run_checks(r: RunResult, s: Any, th: dict, linearizer: Callable | None = None,
+               only: Collection[str] | None = None) -> list[CheckResult]:
     """The checks of the scenario's system (:attr:`harness.spec.system.System.checks`: its list of
-    :class:`Check`, or a function of its own)."""
+    :class:`Check`, or a function of its own). ``only``: just the declared checks of those names
+    (a system with a function of its own is checked whole either way)."""
     declared = registry.of(s).checks
     if isinstance(declared, tuple):
-        return run_declared(declared, r, s, th, linearizer)
+        return run_declared(declared, r, s, th, linearizer, only)
     return declared(r, s, th, linearizer)
 
 

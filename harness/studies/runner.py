@@ -178,9 +178,14 @@ class Runner:
 
         r = result if result is not None else self.run(s)
         checks = run_checks(r, s, th)           # the linearised checks once, on the final run
+        # while the run goes on only the checks that decide it are judged (those that say whether it
+        # settled), the whole set once on the final run: each check reads the run alone, so the results
+        # are those of judging every check every time
+        deciding = {c.name for c in checks if "settled" in c.details}
         H, H_max = s.horizon, s.max_horizon or 10.0 * s.horizon
         grid = s.step * s.record_every
         s_run = s
+        extended = False
         while r.ok and H < H_max * (1 - 1e-12) and _unsettled(checks):
             proj = max((c.details.get("projected_settle_s", math.inf) for c in checks), default=math.inf)
             target = 1.2 * proj if math.isfinite(proj) else 2.0 * H
@@ -196,6 +201,9 @@ class Runner:
                     self.on_run(s_run, r)
             else:
                 r = self.run(s_run)
+            checks = run_checks(r, s_run, th, only=deciding)
+            extended = True
+        if extended:
             checks = run_checks(r, s_run, th)
         if stability:
             checks = with_linearised(r, s_run, th, self.linearize, checks)
