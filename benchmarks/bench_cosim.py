@@ -372,11 +372,11 @@ def mc_eq5(fmu_dir: Path, runs: int, workers: int) -> dict:
 
 def mc_profile(fmu_dir: Path, ids: list[int], default_inputs: np.ndarray, default_horizon: float) -> dict:
     """Where a worker's time goes in mc_eq5, in this process on the runs ``ids``: drawing the
-    sample, the closed loop in C (the run and its continuation), the checks, the linearised
-    check; and the plant's own cost on those runs' trajectories (each run's inputs replayed into
-    the plant's doStep from C from the run's initial state, as the limit is measured), each beside
-    the default run's limit measured at the same moment (their ratio does not drift with the
-    machine's speed)."""
+    sample, the closed loop in C (the run and its continuation; the better of two, as the limit
+    is), the checks, the linearised check; and the plant's own cost on those runs' trajectories
+    (each run's inputs replayed into the plant's doStep from C from the run's initial state, as
+    the limit is measured), each beside the default run's limit measured at the same moment
+    (their ratio does not drift with the machine's speed)."""
     from harness.checks import thresholds_for, with_linearised
     from harness.studies.montecarlo import load_study, sample, scenario_of
     from harness.studies.runner import Runner
@@ -397,11 +397,14 @@ def mc_profile(fmu_dir: Path, ids: list[int], default_inputs: np.ndarray, defaul
             t2 = time.perf_counter()
             with_linearised(r, replace(s, horizon=float(r.t[-1])), th, R.linearize, checks)
             t3 = time.perf_counter()
+            n = int(round(r.t[-1] / s.step))
+            # the loop timed as the limit is, the better of two: the run as the study made it (continued
+            # where it had not settled) and the same run made to its final horizon at once
+            again = R.run(replace(s, horizon=n * s.step)).wall_time
             tot["sampling"] += t1 - t0
-            tot["closed loop (C)"] += r.wall_time
+            tot["closed loop (C)"] += min(r.wall_time, again)
             tot["checks"] += t2 - t1 - r.wall_time
             tot["linearised check"] += t3 - t2
-            n = int(round(r.t[-1] / s.step))
             every = R.run(replace(s, horizon=n * s.step, record_every=1))            # the inputs of every step
             fmu = R.fmu_of(s)
             start = dict(zip(fmu.vrs(list(s.start_values())), s.start_values().values()))
