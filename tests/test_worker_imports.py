@@ -132,3 +132,28 @@ def test_a_worker_takes_the_law_keys_its_parent_hashed(fmu_dir):
         box.close()
     sent = [e.split(b"=", 1)[1].decode() for e in env if e.startswith(lawcache.KEYS_ENV.encode() + b"=")]
     assert sent == [lawcache.keys_for_children()] and law.key in sent[0]
+
+
+def test_a_worker_that_exits_early_still_flushes_what_was_printed(tmp_path, monkeypatch, capfd, fmu_dir):
+    """The sandbox child skips the interpreter's teardown when it stops (os._exit): what an FMU
+    printed through the C library without a newline, and what was logged, still comes out."""
+    (tmp_path / "bench_printer.py").write_text(
+        "import ctypes, logging\n"
+        "def emit(runner, text):\n"
+        "    ctypes.CDLL(None).printf(text.encode() + b' (C, no newline)')\n"
+        "    logging.getLogger('harness').warning(text + ' (logged)')\n"
+        "    return 'done'\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delenv("PYTHONUNBUFFERED", raising=False)     # the child's C streams buffered, as by default
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")]))
+    import bench_printer
+
+    from harness.studies.sandbox import Sandbox
+
+    box = Sandbox(fmu_dir)
+    try:
+        assert box.call(bench_printer.emit, ("said by the FMU",), 60).value == "done"
+    finally:
+        box.close()
+    err = capfd.readouterr().err
+    assert "said by the FMU (C, no newline)" in err and "said by the FMU (logged)" in err

@@ -344,12 +344,18 @@ def _main(fmu_dir: str, box_json: str | None = None) -> None:
         runner.close()
     # Asked to stop, every answer written and the FMU instances freed: the interpreter's teardown
     # (0.1 s of module finalisation that frees nothing the OS does not) is what the parent's close
-    # would wait for, at the end of every study. The logs and streams are flushed, then the exit.
+    # would wait for, at the end of every study. The logs and streams are flushed (the C library's
+    # too: an FMU's printf into the redirected stdout), then the exit.
+    import ctypes
     import logging
 
     logging.shutdown()
     for f in (proto_out, sys.stderr):
         f.flush()
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):          # no C library to ask (not a POSIX build)
+        pass
     os._exit(0)
 
 
