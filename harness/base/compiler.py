@@ -13,7 +13,7 @@ from typing import Any
 
 from harness.base.errors import BuildError, CompilerNotFoundError
 
-__all__ = ["RUNTIME", "Unit", "find_compiler", "runtime_helper", "unit_of", "vr_array"]
+__all__ = ["RUNTIME", "Unit", "array_ptr", "find_compiler", "runtime_helper", "unit_of", "vr_array"]
 
 #: the C runtime inside every FMU and the helpers' sources
 RUNTIME = Path(__file__).resolve().parents[1] / "toolchain" / "runtime"
@@ -50,6 +50,11 @@ def unit_of(inst: Any) -> Unit:
 def vr_array(vrs: Any) -> ctypes.Array:
     """Value references as a C array (never empty: a C loop is handed a pointer either way)."""
     return (ctypes.c_uint * max(1, len(vrs)))(*vrs)
+
+
+def array_ptr(a: Any) -> ctypes.c_void_p:
+    """A NumPy array's data as the ``void *`` a C loop writes into or reads from."""
+    return a.ctypes.data_as(ctypes.c_void_p)
 
 
 def runtime_helper(name: str) -> Any:

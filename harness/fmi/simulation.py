@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from harness.base.compiler import array_ptr as ptr
 from harness.base.compiler import runtime_helper, unit_of, vr_array
 from harness.base.csvout import write_csv
 from harness.base.errors import BindingError, FMUError
@@ -351,7 +352,6 @@ def _run_c(inst, grid, plan: _Plan, infos, cols: dict, T: list, record) -> None:
     out = np.zeros(5, dtype=np.int64)
     last = ctypes.c_double(0.0)
     g = np.ascontiguousarray(grid, dtype=np.float64)
-    ptr = lambda a: a.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
     k0 = 1                            # the step C starts from
     while k0 <= n:
         lib.open_loop(ctypes.byref(unit), ctypes.c_long(k0), ctypes.c_long(n), ptr(g), u_vr,

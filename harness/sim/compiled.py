@@ -20,6 +20,7 @@ import os
 
 import numpy as np
 
+from harness.base.compiler import array_ptr as _ptr
 from harness.base.compiler import runtime_helper, unit_of
 from harness.base.compiler import vr_array as _vr
 from harness.base.errors import FMUError
@@ -54,10 +55,6 @@ def applies(instance, controller, master: str) -> bool:
     if master != "sample-and-hold" or instance.kind != "CS" or not isinstance(controller, FMUController):
         return False
     return not (getattr(instance, "_early", False) or getattr(controller.inst, "_early", False))
-
-
-def _ptr(a: np.ndarray) -> ctypes.c_void_p:
-    return a.ctypes.data_as(ctypes.c_void_p)
 
 
 class CompiledRun:
