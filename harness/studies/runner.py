@@ -185,7 +185,6 @@ class Runner:
         H, H_max = s.horizon, s.max_horizon or 10.0 * s.horizon
         grid = s.step * s.record_every
         s_run = s
-        extended = False
         while r.ok and H < H_max * (1 - 1e-12) and _unsettled(checks):
             proj = max((c.details.get("projected_settle_s", math.inf) for c in checks), default=math.inf)
             target = 1.2 * proj if math.isfinite(proj) else 2.0 * H
@@ -202,8 +201,7 @@ class Runner:
             else:
                 r = self.run(s_run)
             checks = run_checks(r, s_run, th, only=deciding)
-            extended = True
-        if extended:
+        if s_run is not s:                      # it went on: the whole set on the final run
             checks = run_checks(r, s_run, th)
         if stability:
             checks = with_linearised(r, s_run, th, self.linearize, checks)
