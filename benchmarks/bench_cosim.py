@@ -26,6 +26,7 @@ import json
 import os
 import platform
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -218,10 +219,39 @@ def _cpu_by_role(roots) -> dict[str, float]:
     return out
 
 
+def _cluster_signal(roots, sig: int) -> None:
+    """``sig`` to every process of the trees under ``roots`` (scheduler, workers, nannies and the
+    sandboxes the workers hold)."""
+    import psutil
+
+    for root in roots:
+        try:
+            procs = [psutil.Process(root)] + psutil.Process(root).children(recursive=True)
+        except psutil.Error:
+            continue
+        for pr in procs:
+            try:
+                pr.send_signal(sig)
+            except psutil.Error:
+                pass
+
+
+def _idle_cpu_per_s(roots, seconds: float = 3.0) -> float:
+    """CPU seconds per second the idle cluster under ``roots`` takes (its heartbeats and monitors)."""
+    c0 = sum(_cpu_by_role(roots).values())
+    time.sleep(seconds)
+    return (sum(_cpu_by_role(roots).values()) - c0) / seconds
+
+
 def throughput(fmu_dir: Path, runs: int, horizon: float, repeat: int = 3) -> dict:
     """Runs per second of ``runs`` short runs on 1 and 2 local workers and on a 2-worker Dask
     cluster: the best of ``repeat`` studies each, the three kinds alternated (the machines are
-    noisy; a study's figure is its own wall time, sandbox start included)."""
+    noisy; a study's figure is its own wall time, sandbox start included).
+
+    The Dask cluster is stopped (SIGSTOP) while the local studies run and continued for its own:
+    idle, its scheduler, workers and nannies take about a tenth of a core (heartbeats, memory
+    monitors; measured and written beside the figures), which on 2 busy cores is a load beside the
+    2 local workers that a user running locally would not have (it cost their figure 5 %)."""
     from harness.studies.montecarlo import MonteCarloSpec, run_study
 
     # short runs: not continued past their horizon (a run that has not settled would be continued
@@ -264,12 +294,19 @@ def throughput(fmu_dir: Path, runs: int, horizon: float, repeat: int = 3) -> dic
 
             with Client(addr, timeout="60s") as c:
                 c.wait_for_workers(2, timeout=120)
+            roots = [p.pid for p in procs]
+            time.sleep(1.0)
+            out["idle Dask cluster, CPU s per s"] = _idle_cpu_per_s(roots)
             for k in range(repeat):
+                _cluster_signal(roots, signal.SIGSTOP)
                 study("1 worker", k, workers=1)
                 study("2 workers", k, workers=2)
-                study("Dask, 2 workers", k, scheduler=addr, roots=[p.pid for p in procs])
+                _cluster_signal(roots, signal.SIGCONT)
+                time.sleep(1.0)                       # its overdue heartbeats, before the clock starts
+                study("Dask, 2 workers", k, scheduler=addr, roots=roots)
         finally:
             for p in procs[::-1]:
+                _cluster_signal([p.pid], signal.SIGCONT)    # a stopped process would not see the TERM
                 p.terminate()
             for p in procs:
                 p.wait(30)
