@@ -157,3 +157,45 @@ def test_a_worker_that_exits_early_still_flushes_what_was_printed(tmp_path, monk
         box.close()
     err = capfd.readouterr().err
     assert "said by the FMU (C, no newline)" in err and "said by the FMU (logged)" in err
+
+
+def test_a_worker_takes_the_systems_its_parent_checked(fmu_dir, monkeypatch):
+    """A sandbox child registers the systems its parent found and validated without scanning the
+    installed packages or validating their records again (40 ms of each worker's start); a record
+    that is not a System is still refused, and anything but a JSON table is ignored."""
+    from harness.spec import registry
+    from harness.studies import sandbox
+    from harness.studies.sandbox import Sandbox
+
+    code = ("from harness.spec import registry as r; reg = r.registry(); "
+            "print(r.found_by(), sorted((n, s.source, s.model) for n, s in reg.items()))")
+    run = lambda v: subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                                   env={**os.environ, registry.CHECKED_ENV: v}, timeout=120)
+    scanned = run("")
+    assert scanned.stdout.startswith("entry points [") and "handwriting" in scanned.stdout
+    registry.registry()
+    sent = registry.checked_for_children()
+    assert sent is not None and json.loads(sent)["handwriting"] == "harness.systems.handwriting:SYSTEM"
+    taken = run(sent)
+    assert taken.stdout == scanned.stdout.replace("entry points [", "parent [", 1)
+    assert run("not json").stdout == run('["a"]').stdout == scanned.stdout
+    bad = run(json.dumps({"handwriting": "harness.systems.handwriting:SYSTEM", "dumps": "json:dumps"}))
+    assert "entry point dumps = json:dumps" in bad.stderr
+    assert "does not define a harness.spec.system.System" in bad.stderr
+
+    def child_env(plugins: bool) -> dict[str, str]:
+        monkeypatch.setattr(sandbox, "_pydantic_plugins", lambda: plugins)
+        box = Sandbox(fmu_dir)
+        try:
+            box._start()
+            raw = open(f"/proc/{box.proc.pid}/environ", "rb").read().split(b"\0")
+        finally:
+            box.close()
+        return dict(e.decode().split("=", 1) for e in raw if b"=" in e)
+
+    monkeypatch.delenv("PYDANTIC_DISABLE_PLUGINS", raising=False)
+    env = child_env(plugins=False)
+    assert env[registry.CHECKED_ENV] == sent and env["PYDANTIC_DISABLE_PLUGINS"] == "__all__"
+    assert "PYDANTIC_DISABLE_PLUGINS" not in child_env(plugins=True)      # a plugin installed: pydantic loads it
+    monkeypatch.setenv("PYDANTIC_DISABLE_PLUGINS", "logfire")
+    assert child_env(plugins=False)["PYDANTIC_DISABLE_PLUGINS"] == "logfire"   # the user's own choice

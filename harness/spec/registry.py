@@ -12,6 +12,7 @@ import difflib
 import hashlib
 import importlib
 import importlib.util
+import json
 import os
 import sys
 from collections.abc import Iterable
@@ -28,12 +29,19 @@ from harness.spec.scenario import ScenarioBase
 from harness.spec.system import ENTRY_POINT_GROUP, PATHS_ENV, System
 
 __all__ = ["System", "ENTRY_POINT_GROUP", "registry", "get", "by_model", "of", "load_path", "preload",
-           "loaded_paths", "parse_scenario", "load_scenario"]
+           "loaded_paths", "parse_scenario", "load_scenario", "CHECKED_ENV", "checked_for_children", "found_by"]
 
 
 _REGISTRY: dict[str, System] = {}
 _PATHS: dict[str, str] = {}           #: resolved path -> system name
 _ENTRY_POINTS_LOADED = False
+_FOUND: dict[str, str] = {}           #: entry point name -> value, as loaded and checked here
+_FOUND_BY = ""                        #: "entry points" (scanned here) or "parent" (inherited)
+
+#: the entry points the parent process found and checked (JSON, name -> value), set by a sandbox's
+#: parent: its children register those systems without scanning the installed packages again or
+#: validating the records the parent validated (40-50 ms of every sandbox's start)
+CHECKED_ENV = "MANIFOLD_BENCH_SYSTEMS_CHECKED"
 
 
 def _check(obj: Any, where: str) -> System:
@@ -67,12 +75,28 @@ def _register(sys_: System) -> System:
     return sys_
 
 
+def _inherited() -> dict[str, str] | None:
+    """The entry points the parent process checked (:data:`CHECKED_ENV`), if it said."""
+    raw = os.environ.get(CHECKED_ENV)
+    if not raw:
+        return None
+    try:
+        found = json.loads(raw)
+    except ValueError:
+        return None
+    ok = isinstance(found, dict) and all(isinstance(k, str) and isinstance(v, str) for k, v in found.items())
+    return found if ok and found else None
+
+
 def _load_entry_points() -> None:
-    global _ENTRY_POINTS_LOADED
+    global _ENTRY_POINTS_LOADED, _FOUND_BY
     if _ENTRY_POINTS_LOADED:
         return
     _ENTRY_POINTS_LOADED = True
-    found = {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    inherited = _inherited()
+    found = inherited if inherited is not None else {ep.name: ep.value
+                                                     for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    _FOUND_BY = "parent" if inherited is not None else "entry points"
     if not found:
         raise ScenarioError(f"no systems registered under the entry-point group {ENTRY_POINT_GROUP!r}: "
                             "install the bench (pip install -e .) so that its own systems are found")
@@ -85,8 +109,25 @@ def _load_entry_points() -> None:
         except Exception as exc:
             raise ScenarioError(f"entry point {name} = {value} ({ENTRY_POINT_GROUP}): cannot load: "
                                 f"{type(exc).__name__}: {exc}") from None
-        obj = getattr(obj, "SYSTEM", obj)
-        _register(replace(_check(obj, f"entry point {name} = {value}"), source=f"entry point {value}"))
+        rec: Any = getattr(obj, "SYSTEM", obj)
+        # the parent validated what it passed on; anything else is validated here
+        trusted = inherited is not None and isinstance(rec, System)
+        sys_ = rec if trusted else _check(rec, f"entry point {name} = {value}")
+        _register(replace(sys_, source=f"entry point {value}"))
+        _FOUND[name] = value
+
+
+def checked_for_children() -> str | None:
+    """:data:`CHECKED_ENV`'s value for a child process: the entry points this process loaded and
+    checked (None before it has looked them up: the child then looks them up itself)."""
+    return json.dumps(_FOUND, sort_keys=True) if _ENTRY_POINTS_LOADED and _FOUND else None
+
+
+def found_by() -> str:
+    """How this process found the entry points' systems: ``"entry points"`` (it scanned the installed
+    packages and checked each record), ``"parent"`` (it took those its parent had checked,
+    :data:`CHECKED_ENV`) or ``""`` (not looked up yet)."""
+    return _FOUND_BY
 
 
 def registry() -> dict[str, System]:

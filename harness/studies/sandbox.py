@@ -23,8 +23,8 @@ library:
   current directory), through Landlock (Linux 5.13+); it may read what the user can read;
 * signals and abstract Unix sockets scoped to the box (Landlock ABI 6, Linux 6.12+), so
   that it cannot kill the process that started it;
-* an environment of named variables only (locale, ``PATH``, thread counts, the bench's
-  own): credentials and tokens the user has in the environment never reach it.
+* an environment of named variables only (locale, ``PATH``, thread counts, pydantic's plugin
+  switch, the bench's own): credentials and tokens the user has in the environment never reach it.
 
 What the box does not promise: secrecy of files the user can read, limits on the memory
 bandwidth or threads it uses, or protection where the kernel lacks Landlock (the child
@@ -33,6 +33,7 @@ says which parts are missing).
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 import pickle
@@ -53,7 +54,7 @@ _HEADER = struct.Struct("<Q")
 #: environment variables a boxed child keeps (names, or prefixes ending in ``*``)
 KEEP_ENV = ("PATH", "LANG", "LANGUAGE", "LC_*", "TZ", "TERM", "PYTHONPATH", "PYTHONHASHSEED", "PYTHONDONTWRITEBYTECODE",
             "VIRTUAL_ENV", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
-            "MANIFOLD_BENCH_*", "BENCH_SYSTEM_PATHS")
+            "MANIFOLD_BENCH_*", "BENCH_SYSTEM_PATHS", "PYDANTIC_DISABLE_PLUGINS")
 
 _WARNED = False          #: the incomplete-box warning was printed (once per process)
 
@@ -116,6 +117,32 @@ def _value(name: str, value):
     if not (num > 0 and math.isfinite(num)):
         raise ValueError(f"box limit {name} must be a finite positive number, not {value!r}")
     return float(num) if name == "cpu_s" else int(num)
+
+
+@functools.lru_cache(maxsize=1)
+def _pydantic_plugins() -> bool:
+    """Whether a pydantic plugin is installed (the ``pydantic`` entry points)."""
+    from importlib.metadata import entry_points
+
+    return bool(entry_points(group="pydantic"))
+
+
+def _inherited_env() -> dict[str, str]:
+    """What a child takes from this process instead of finding it again (about 60 ms of its start,
+    in every study): the law keys this process hashed, the systems it found and checked
+    (:data:`harness.spec.registry.CHECKED_ENV`), and, where no pydantic plugin is installed, that
+    none is (pydantic looks for plugins among every installed package's entry points otherwise)."""
+    out: dict[str, str] = {}
+    lawcache = sys.modules.get("harness.toolchain.lawcache")
+    if lawcache is not None:                          # the law keys this process has hashed already
+        out[lawcache.KEYS_ENV] = lawcache.keys_for_children()
+    registry = sys.modules.get("harness.spec.registry")
+    checked = registry.checked_for_children() if registry is not None else None
+    if registry is not None and checked:
+        out[registry.CHECKED_ENV] = checked
+    if "PYDANTIC_DISABLE_PLUGINS" not in os.environ and not _pydantic_plugins():
+        out["PYDANTIC_DISABLE_PLUGINS"] = "__all__"
+    return out
 
 
 def clean_env(env: dict, tmp: str) -> dict:
@@ -195,9 +222,7 @@ class Sandbox:
             env, cwd = dict(os.environ, TMPDIR=self.tmp), None
         else:
             env, cwd = clean_env(os.environ, self.tmp), self.tmp
-        lawcache = sys.modules.get("harness.toolchain.lawcache")
-        if lawcache is not None:                          # the law keys this process has hashed already
-            env[lawcache.KEYS_ENV] = lawcache.keys_for_children()
+        env.update(_inherited_env())
         if self.box is not None:
             # the child must find the harness package from its private working directory
             root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
