@@ -72,13 +72,16 @@ def _driver(tmp: Path, fmu_path: Path, inputs: np.ndarray, h: float, tol: float,
 
 
 def limit(fmu_path: Path, inputs: np.ndarray, h: float, tol: float, u_vrs,
-          start: dict[int, float] | None = None) -> float:
+          start: dict[int, float] | None = None, track=(), reads=()) -> float:
     """Seconds for len(inputs) doSteps from C (from the start values ``start``, value
-    reference to value, when given: a Monte-Carlo run's own initial state)."""
+    reference to value, when given: a Monte-Carlo run's own initial state). With ``track`` and
+    ``reads`` (value references) the plant's side of the closed loop instead: each step also reads
+    the tracked signals before its doStep and the measurements after it, as the compiled loop does."""
     tmp = Path(tempfile.mkdtemp(prefix="bench-limit-"))
     try:
         cmd = _driver(tmp, fmu_path, inputs, h, tol, u_vrs, start)
-        return float(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip())
+        env = dict(os.environ, LIMIT_TRACK=",".join(map(str, track)), LIMIT_READS=",".join(map(str, reads)))
+        return float(subprocess.run(cmd, check=True, capture_output=True, text=True, env=env).stdout.strip())
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -407,6 +410,10 @@ def mc_eq5(fmu_dir: Path, runs: int, workers: int) -> dict:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+PLANT_SIDE = "the plant's side of the loop / the limit"
+REST = "the rest of the loop (controller FMU, the run's set-up and result) / the limit"
+
+
 def mc_profile(fmu_dir: Path, ids: list[int], default_inputs: np.ndarray, default_horizon: float) -> dict:
     """Where a worker's time goes in mc_eq5, in this process on the runs ``ids``: drawing the
     sample, the closed loop in C (the run and its continuation; the better of two, as the limit
@@ -415,13 +422,14 @@ def mc_profile(fmu_dir: Path, ids: list[int], default_inputs: np.ndarray, defaul
     the limit is measured), each beside the default run's limit measured at the same moment
     (their ratio does not drift with the machine's speed)."""
     from harness.checks import thresholds_for, with_linearised
+    from harness.spec import registry as systems
     from harness.studies.montecarlo import load_study, sample, scenario_of
     from harness.studies.runner import Runner
 
     spec = load_study(ROOT / "studies" / "mc_eq5.toml")
     plant = fmu_dir / "fmi2" / "HandwritingRobot.fmu"
     tot = {"sampling": 0.0, "closed loop (C)": 0.0, "checks": 0.0, "linearised check": 0.0}
-    simulated = limit_s = default_s = 0.0
+    simulated = limit_s = default_s = plant_side_s = 0.0
     with Runner(fmu_dir) as R:
         R.run(replace(scenario_of(spec, sample(spec, ids[0])), horizon=0.01))        # warm
         for i in ids:
@@ -447,6 +455,9 @@ def mc_profile(fmu_dir: Path, ids: list[int], default_inputs: np.ndarray, defaul
             start = dict(zip(fmu.vrs(list(s.start_values())), s.start_values().values()))
             u_vrs = fmu.vrs(s.make_controller().writes)
             limit_s += min(limit(plant, every.inputs[:n], s.step, s.tolerance, u_vrs, start) for _ in range(2))
+            b = bind(fmu, s.make_controller(), None, track=systems.of(s).every_step)
+            plant_side_s += min(limit(plant, every.inputs[:n], s.step, s.tolerance, u_vrs, start, b.track_vrs,
+                                      b.read_vrs) for _ in range(2))
             default_s += (min(limit(plant, default_inputs, s.step, s.tolerance, u_vrs) for _ in range(2))
                           * float(r.t[-1]) / default_horizon)
             simulated += float(r.t[-1])
@@ -454,7 +465,10 @@ def mc_profile(fmu_dir: Path, ids: list[int], default_inputs: np.ndarray, defaul
     return {"runs": len(ids), "simulated_s_per_run": simulated / len(ids),
             "limit_s_per_simulated_s (these trajectories)": limit_s / simulated,
             "these trajectories' limit / the default run's, per simulated s, same moments": limit_s / default_s,
-            "s_per_run": per_run, "share_of_the_runs_limit": {k: v / limit_s * len(ids) for k, v in per_run.items()}}
+            "s_per_run": per_run, "share_of_the_runs_limit": {k: v / limit_s * len(ids) for k, v in per_run.items()},
+            # the loop's own parts: the plant's (doStep, the inputs set, the tracked signals and the
+            # measurements read, as the loop makes those calls) and the rest (the controller FMU: the law)
+            PLANT_SIDE: plant_side_s / limit_s, REST: (tot["closed loop (C)"] - plant_side_s) / limit_s}
 
 
 def main() -> int:
@@ -650,7 +664,9 @@ def main() -> int:
                               f"against the 5 s limit: {mc['s_per_run'] / (t_lim_mc / 2):.2f}; against the limit "
                               f"of the runs' own trajectories: {mc['s_per_run'] / (own / 2):.2f}; in a worker, per "
                               f"run, of that limit: loop {sh['closed loop (C)']:.2f}, sampling {sh['sampling']:.2f}, "
-                              f"checks {sh['checks']:.2f}, linearised check {sh['linearised check']:.2f} "
+                              f"checks {sh['checks']:.2f}, linearised check {sh['linearised check']:.2f}; the loop: "
+                              f"the plant's side {prof[PLANT_SIDE]:.2f} (doStep and the reads the loop makes), "
+                              f"the rest {prof[REST]:.2f} (the controller FMU with the law, the run's set-up) "
                               f"({prof['runs']} runs profiled)"))
     if args.simulate_steps:
         sys.path.insert(0, str(ROOT / "benchmarks"))

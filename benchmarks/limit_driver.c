@@ -1,7 +1,10 @@
 /* The cost floor of a co-simulation step: the FMU's own doStep driven from C, inputs
  * replayed from a precomputed table, no Python in the loop. Built by bench_cosim.py.
  * usage: limit_driver <fmu.so> <guid> <inputs.bin> <n_steps> <h> <tolerance> <n_in> <vr_in...> [<start.bin>]
- * start.bin: (value reference, value) pairs of doubles, set before initialisation (a run's start values) */
+ * start.bin: (value reference, value) pairs of doubles, set before initialisation (a run's start values)
+ * LIMIT_TRACK, LIMIT_READS (environment, comma-separated value references): the plant's side of the
+ * closed loop, read as harness/toolchain/runtime/closed_loop.c reads them: the tracked signals after the
+ * inputs are set, the measurements after the doStep */
 #include <dlfcn.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -14,6 +17,18 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
                    fmi2String msg, ...) {
     (void)env; (void)cat;
     if (status > fmi2Warning) fprintf(stderr, "[%s] %s\n", name, msg);
+}
+
+/* "1,2,3" into vr (at most max), the count; 0 for NULL or "" */
+static size_t vr_list(const char *s, fmi2ValueReference *vr, size_t max) {
+    size_t n = 0;
+    char *end;
+    while (s && *s && n < max) {
+        vr[n++] = (fmi2ValueReference)strtoul(s, &end, 10);
+        s = *end == ',' ? end + 1 : end;
+        if (end == s && *s) break;
+    }
+    return n;
 }
 
 #define LOAD(T, name) T *name = (T *)dlsym(lib, #name); if (!name) { fprintf(stderr, "missing %s\n", #name); return 2; }
@@ -29,6 +44,7 @@ int main(int argc, char **argv) {
     LOAD(fmi2SetRealTYPE, fmi2SetReal)
     LOAD(fmi2DoStepTYPE, fmi2DoStep)
     LOAD(fmi2FreeInstanceTYPE, fmi2FreeInstance)
+    LOAD(fmi2GetRealTYPE, fmi2GetReal)
     long n = atol(argv[4]);
     double h = atof(argv[5]), tol = atof(argv[6]);
     int nin = atoi(argv[7]), i;
@@ -54,11 +70,16 @@ int main(int argc, char **argv) {
     fmi2SetupExperiment(c, fmi2True, tol, 0.0, fmi2False, 0.0);
     fmi2EnterInitializationMode(c);
     fmi2ExitInitializationMode(c);
+    fmi2ValueReference tvr[64], rvr[64];
+    double got[64];
+    size_t nt = vr_list(getenv("LIMIT_TRACK"), tvr, 64), nr = vr_list(getenv("LIMIT_READS"), rvr, 64);
     struct timespec t0, t1;
     clock_gettime(CLOCK_MONOTONIC, &t0);
     for (long k = 0; k < n; k++) {
         fmi2SetReal(c, vr, (size_t)nin, u + k * nin);
+        if (nt && fmi2GetReal(c, tvr, nt, got) > fmi2Warning) return 4;
         if (fmi2DoStep(c, k * h, h, fmi2True) > fmi2Warning) { fprintf(stderr, "doStep failed at %ld\n", k); return 4; }
+        if (nr && fmi2GetReal(c, rvr, nr, got) > fmi2Warning) return 4;
     }
     clock_gettime(CLOCK_MONOTONIC, &t1);
     printf("%.9f\n", (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec));
