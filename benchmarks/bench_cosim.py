@@ -200,11 +200,11 @@ def _completed(outcome) -> int:
 THROUGHPUT_BATCH = 10
 
 
-def _cpu_by_role(roots) -> dict[str, float]:
-    """CPU seconds (user + system) so far of the process trees under ``roots``, by role."""
+def _each_process(roots, do) -> None:
+    """``do(process)`` for every process of the trees under ``roots`` (psutil), skipping those
+    that end while they are visited."""
     import psutil
 
-    out = {"sandboxes": 0.0, "dask scheduler": 0.0, "dask workers and nannies": 0.0}
     for root in roots:
         try:
             procs = [psutil.Process(root)] + psutil.Process(root).children(recursive=True)
@@ -212,31 +212,30 @@ def _cpu_by_role(roots) -> dict[str, float]:
             continue
         for pr in procs:
             try:
-                cmd = " ".join(pr.cmdline())
-                t = pr.cpu_times()
+                do(pr)
             except psutil.Error:
-                continue
-            role = ("sandboxes" if "harness.studies.sandbox" in cmd else "dask scheduler" if " scheduler" in cmd
-                    else "dask workers and nannies")
-            out[role] += t.user + t.system
+                pass
+
+
+def _cpu_by_role(roots) -> dict[str, float]:
+    """CPU seconds (user + system) so far of the process trees under ``roots``, by role."""
+    out = {"sandboxes": 0.0, "dask scheduler": 0.0, "dask workers and nannies": 0.0}
+
+    def add(pr) -> None:
+        cmd = " ".join(pr.cmdline())
+        t = pr.cpu_times()
+        role = ("sandboxes" if "harness.studies.sandbox" in cmd else "dask scheduler" if " scheduler" in cmd
+                else "dask workers and nannies")
+        out[role] += t.user + t.system
+
+    _each_process(roots, add)
     return out
 
 
 def _cluster_signal(roots, sig: int) -> None:
     """``sig`` to every process of the trees under ``roots`` (scheduler, workers, nannies and the
     sandboxes the workers hold)."""
-    import psutil
-
-    for root in roots:
-        try:
-            procs = [psutil.Process(root)] + psutil.Process(root).children(recursive=True)
-        except psutil.Error:
-            continue
-        for pr in procs:
-            try:
-                pr.send_signal(sig)
-            except psutil.Error:
-                pass
+    _each_process(roots, lambda pr: pr.send_signal(sig))
 
 
 def _idle_cpu_per_s(roots, seconds: float = 3.0) -> float:
@@ -334,20 +333,9 @@ def peak_memory(fmu_dir: Path, runs: int) -> dict:
     peak, samples, t0 = 0, [], time.perf_counter()
 
     def tree_rss(pid):
-        import psutil
-
-        total, count = 0, 0
-        try:
-            procs = [psutil.Process(pid)] + psutil.Process(pid).children(recursive=True)
-        except psutil.Error:
-            procs = []
-        for p in procs:
-            try:
-                total += p.memory_info().rss
-                count += 1
-            except psutil.Error:
-                pass
-        return total / 2**20, count
+        rss: list[int] = []
+        _each_process([pid], lambda p: rss.append(p.memory_info().rss))
+        return sum(rss) / 2**20, len(rss)
 
     while proc.poll() is None:
         m, count = tree_rss(proc.pid)

@@ -110,10 +110,22 @@ def test_the_workers_memory_and_descriptor_columns_are_psutils():
     assert abs(_rss_kb() - me.memory_info().rss // 1024) < 1024 and _rss_kb() > block.nbytes // 1024
 
 
+def _child_environment(fmu_dir) -> dict[str, str]:
+    """The environment a sandbox child of this process starts with (read from /proc)."""
+    from harness.studies.sandbox import Sandbox
+
+    box = Sandbox(fmu_dir)
+    try:
+        box._start()
+        raw = open(f"/proc/{box.proc.pid}/environ", "rb").read().split(b"\0")
+    finally:
+        box.close()
+    return dict(e.decode().split("=", 1) for e in raw if b"=" in e)
+
+
 def test_a_worker_takes_the_law_keys_its_parent_hashed(fmu_dir):
     """A sandbox child is handed the law keys its parent hashed (the same sources: 30 ms of each
     worker's start); anything else in that variable is ignored and the keys are hashed again."""
-    from harness.studies.sandbox import Sandbox
     from harness.toolchain import lawcache
 
     code = "from harness.toolchain import lawcache; print(sorted(lawcache._KEYS.items()))"
@@ -124,14 +136,8 @@ def test_a_worker_takes_the_law_keys_its_parent_hashed(fmu_dir):
     s = load_scenario(ROOT / "scenarios" / "handwriting_eq5.toml")
     law, _ = lawcache.compiled_law(s)
     assert law is not None and lawcache._KEYS
-    box = Sandbox(fmu_dir)
-    try:
-        box._start()
-        env = open(f"/proc/{box.proc.pid}/environ", "rb").read().split(b"\0")
-    finally:
-        box.close()
-    sent = [e.split(b"=", 1)[1].decode() for e in env if e.startswith(lawcache.KEYS_ENV.encode() + b"=")]
-    assert sent == [lawcache.keys_for_children()] and law.key in sent[0]
+    sent = _child_environment(fmu_dir)[lawcache.KEYS_ENV]
+    assert sent == lawcache.keys_for_children() and law.key in sent
 
 
 def test_a_worker_that_exits_early_still_flushes_what_was_printed(tmp_path, monkeypatch, capfd, fmu_dir):
@@ -165,7 +171,6 @@ def test_a_worker_takes_the_systems_its_parent_checked(fmu_dir, monkeypatch):
     that is not a System is still refused, and anything but a JSON table is ignored."""
     from harness.spec import registry
     from harness.studies import sandbox
-    from harness.studies.sandbox import Sandbox
 
     code = ("from harness.spec import registry as r; reg = r.registry(); "
             "print(r.found_by(), sorted((n, s.source, s.model) for n, s in reg.items()))")
@@ -185,13 +190,7 @@ def test_a_worker_takes_the_systems_its_parent_checked(fmu_dir, monkeypatch):
 
     def child_env(plugins: bool) -> dict[str, str]:
         monkeypatch.setattr(sandbox, "_pydantic_plugins", lambda: plugins)
-        box = Sandbox(fmu_dir)
-        try:
-            box._start()
-            raw = open(f"/proc/{box.proc.pid}/environ", "rb").read().split(b"\0")
-        finally:
-            box.close()
-        return dict(e.decode().split("=", 1) for e in raw if b"=" in e)
+        return _child_environment(fmu_dir)
 
     monkeypatch.delenv("PYDANTIC_DISABLE_PLUGINS", raising=False)
     env = child_env(plugins=False)

@@ -120,7 +120,7 @@ def _load_entry_points() -> None:
 def checked_for_children() -> str | None:
     """:data:`CHECKED_ENV`'s value for a child process: the entry points this process loaded and
     checked (None before it has looked them up: the child then looks them up itself)."""
-    return json.dumps(_FOUND, sort_keys=True) if _ENTRY_POINTS_LOADED and _FOUND else None
+    return json.dumps(_FOUND, sort_keys=True) if _FOUND else None
 
 
 def found_by() -> str:

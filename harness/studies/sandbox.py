@@ -137,8 +137,7 @@ def _inherited_env() -> dict[str, str]:
     if lawcache is not None:                          # the law keys this process has hashed already
         out[lawcache.KEYS_ENV] = lawcache.keys_for_children()
     registry = sys.modules.get("harness.spec.registry")
-    checked = registry.checked_for_children() if registry is not None else None
-    if registry is not None and checked:
+    if registry is not None and (checked := registry.checked_for_children()):
         out[registry.CHECKED_ENV] = checked
     if "PYDANTIC_DISABLE_PLUGINS" not in os.environ and not _pydantic_plugins():
         out["PYDANTIC_DISABLE_PLUGINS"] = "__all__"
